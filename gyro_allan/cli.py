@@ -1,0 +1,218 @@
+"""The ``gyro-allan`` command line: one function per subcommand.
+
+Errors of the package (GyroAllanError) print one line, ``error: <what> — <how to fix>``,
+and exit with status 2; anything else is a bug and shows its traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from gyro_allan.errors import GyroAllanError, InputError
+
+EXIT_USAGE = 2
+
+
+class Progress:
+    """Prints ``label: i/n`` to stderr, but only once a run has taken more than ``after_s``."""
+
+    def __init__(self, label: str, after_s: float = 2.0) -> None:
+        self.label = label
+        self.after_s = after_s
+        self.t0 = time.monotonic()
+        self.shown = False
+
+    def __call__(self, done: int, total: int) -> None:
+        elapsed = time.monotonic() - self.t0
+        if elapsed < self.after_s and done < total:
+            return
+        if elapsed >= self.after_s or self.shown:
+            self.shown = True
+            end = "\n" if done >= total else ""
+            print(f"\r{self.label}: {done}/{total} taus, {elapsed:.1f} s", end=end, file=sys.stderr, flush=True)
+
+
+def _parse_taus(spec: str) -> str | list[float]:
+    if "," in spec or spec.replace(".", "", 1).replace("e", "", 1).replace("-", "").isdigit():
+        try:
+            return [float(t) for t in spec.split(",") if t.strip()]
+        except ValueError:
+            raise InputError(f"--taus {spec!r} is neither a grid name nor a list of seconds") from None
+    return spec
+
+
+def _out_dir(path: str) -> Path:
+    out = Path(path)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot create output directory {out} ({exc.strerror}) — choose a writable --out") from None
+    return out
+
+
+def analyze_samples(rate_rad_s: np.ndarray, sample_rate_hz: float, out: Path, *, taus: str | list[float],
+                    overlapping: bool, ci: float, axis: str, rostopic: str, label: str,
+                    plot: bool = True, truth=None, quiet: bool = False) -> dict:
+    """Allan curve, fit and every output file for one channel; returns the model.json dict."""
+    from gyro_allan import report
+    from gyro_allan.core.allan import allan_deviation
+    from gyro_allan.core.fit import fit_noise_model
+
+    t0 = time.perf_counter()
+    res = allan_deviation(rate_rad_s, sample_rate_hz, taus, overlapping=overlapping, ci=ci,
+                          progress=Progress("allan"), with_octaves=True)
+    t_allan = time.perf_counter() - t0
+    display = res
+    if not isinstance(taus, str) or taus != "octave":
+        # the display grid is what the user asked for; the fit uses its octave points
+        from gyro_allan.core.allan import tau_grid
+        wanted = tau_grid(taus, res.n_samples, sample_rate_hz)
+        display = res.subset(np.isin(res.m, wanted))
+    t1 = time.perf_counter()
+    fit = fit_noise_model(res.octave())
+    t_fit = time.perf_counter() - t1
+    report.write_allan_csv(out / "allan.csv", display)
+    doc = report.model_dict(fit, axis, {"timing_s": {"allan": t_allan, "fit": t_fit}})
+    report.write_model_json(out / "model.json", doc)
+    report.write_imu_yaml(out / "imu.yaml", fit, rostopic)
+    if plot:
+        from gyro_allan.plot import plot_allan
+        plot_allan(out / "allan.png", [(label, display)], fit,
+                   title=f"{label}: {res.duration_s / 3600:.2f} h at {sample_rate_hz:g} Hz")
+    if not quiet:
+        print(f"{label}: {res.n_samples} samples, {res.duration_s:.1f} s at {sample_rate_hz:g} Hz; "
+              f"Allan {t_allan:.2f} s, fit {t_fit:.2f} s")
+        print(report.allan_table(display))
+        print()
+        print(report.fit_table(fit, truth))
+        print()
+        print(f"wrote {out / 'allan.csv'}, {out / 'model.json'}, {out / 'imu.yaml'}"
+              + (f", {out / 'allan.png'}" if plot else ""))
+    return doc
+
+
+def cmd_analyze(args: argparse.Namespace) -> int:
+    """gyro-allan analyze INPUT --rate HZ --units U --out DIR."""
+    from gyro_allan.io.series import load_series
+    from gyro_allan.units import rate_unit_factor
+
+    factor = rate_unit_factor(args.units)
+    series = load_series(args.input, column=args.column, key=args.key)
+    rate = args.rate if args.rate is not None else series.sample_rate_hz
+    if rate is None:
+        raise InputError(f"{args.input} does not state its sample rate — pass --rate HZ")
+    values = np.asarray(series.values)
+    if not np.issubdtype(values.dtype, np.number):
+        raise InputError(f"{series.source} is not numeric — give rate samples")
+    y = values.astype(np.float64) * factor
+    out = _out_dir(args.out)
+    analyze_samples(y, float(rate), out, taus=_parse_taus(args.taus), overlapping=args.overlap,
+                    ci=args.ci, axis=args.axis, rostopic=args.rostopic, label=Path(series.source).name,
+                    plot=not args.no_plot)
+    return 0
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    """gyro-allan simulate --model model.json --duration S --rate HZ --out FILE."""
+    from gyro_allan.core.simulate import simulate
+    from gyro_allan.report import load_model_json
+
+    model = load_model_json(args.model)
+    if not (args.duration > 0 and args.rate > 0):
+        raise InputError(f"--duration {args.duration} s and --rate {args.rate} Hz must be positive")
+    rate_needed = 1.0 / model.tau_range_s[0] if model.tau_range_s else None
+    if rate_needed and args.rate < 0.999 * rate_needed and "quantization" in model.coefficients:
+        raise InputError(f"--rate {args.rate} Hz cannot resolve quantization identified at "
+                         f"tau {model.tau_range_s[0]:g} s — use at least {rate_needed:g} Hz")
+    y = simulate(model, args.duration, args.rate, np.random.default_rng(args.seed),
+                 bias_instability=args.bias_instability)
+    out = Path(args.out)
+    if out.suffix == ".npy":
+        np.save(out, y)
+    elif out.suffix in (".csv", ".txt"):
+        np.savetxt(out, y, header="rate_rad_s", comments="", fmt="%.12e")
+    else:
+        raise InputError(f"output {out} must end in .npy or .csv")
+    print(f"wrote {y.size} samples ({args.duration:g} s at {args.rate:g} Hz, rad/s) to {out}; "
+          f"terms: {', '.join(model.names)}")
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """gyro-allan demo: generate a CRM100-like recording and analyse it (no hardware)."""
+    from gyro_allan.core.simulate import simulate
+    from gyro_allan.crm100 import crm100_truth, quantize_lsb
+
+    out = _out_dir(args.out)
+    truth = crm100_truth()
+    rng = np.random.default_rng(args.seed)
+    y = simulate(truth, args.duration, args.rate, rng)
+    y = quantize_lsb(y + math.radians(args.bias_dps), range_dps=75.0)
+    rec = out / "crm100_like_rad_s.npy"
+    np.save(rec, y)
+    print(f"generated {rec}: {args.duration:g} s at {args.rate:g} Hz, CRM100-like "
+          f"(N = 0.2209 deg/sqrt(h), B = 24.4691 deg/h, bias {args.bias_dps} deg/s, 16-bit output)")
+    analyze_samples(y, args.rate, out, taus="log:10", overlapping=True, ci=0.68, axis="z",
+                    rostopic="/imu/data_raw", label="CRM100-like", truth=truth)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of every subcommand."""
+    p = argparse.ArgumentParser(prog="gyro-allan", description="Allan-deviation noise identification for gyros (IEEE Std 952).")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    a = sub.add_parser("analyze", help="Allan curve, noise terms and Kalibr yaml from a recording")
+    a.add_argument("input", help="CSV/TXT, .npy or .npz file of rate samples")
+    a.add_argument("--rate", type=float, help="sample rate, Hz (an .npz fs_hz array is used if absent)")
+    a.add_argument("--units", required=True, choices=["rad/s", "deg/s", "deg/h"], help="unit of the samples")
+    a.add_argument("--column", help="column index (0-based) or header name")
+    a.add_argument("--key", help="array name inside an .npz")
+    a.add_argument("--taus", default="log:10", help="octave, decade, log:K or a comma list of seconds (default log:10)")
+    a.add_argument("--overlap", dest="overlap", action="store_true", default=True, help="overlapping estimator (default)")
+    a.add_argument("--no-overlap", dest="overlap", action="store_false", help="non-overlapping estimator")
+    a.add_argument("--ci", type=float, default=0.68, help="confidence level of the intervals (default 0.68)")
+    a.add_argument("--axis", default="z", help="axis label written to model.json (default z)")
+    a.add_argument("--rostopic", default="/imu/data_raw", help="topic written to imu.yaml")
+    a.add_argument("--no-plot", action="store_true", help="skip allan.png (no matplotlib needed)")
+    a.add_argument("--out", required=True, help="output directory")
+    a.set_defaults(func=cmd_analyze)
+
+    s = sub.add_parser("simulate", help="rate samples (rad/s) from a model.json")
+    s.add_argument("--model", required=True)
+    s.add_argument("--duration", type=float, required=True, help="seconds")
+    s.add_argument("--rate", type=float, required=True, help="Hz")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--bias-instability", choices=["gm-sum", "first-order"], default="gm-sum")
+    s.add_argument("--out", required=True, help="FILE.npy or FILE.csv")
+    s.set_defaults(func=cmd_simulate)
+
+    d = sub.add_parser("demo", help="analyse a generated CRM100-like recording (no hardware)")
+    d.add_argument("--out", default="gyro_allan_demo", help="output directory")
+    d.add_argument("--duration", type=float, default=3600.0, help="seconds (default 3600)")
+    d.add_argument("--rate", type=float, default=100.0, help="Hz (default 100)")
+    d.add_argument("--bias-dps", type=float, default=0.35, help="constant bias, deg/s")
+    d.add_argument("--seed", type=int, default=2024)
+    d.set_defaults(func=cmd_demo)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``gyro-allan``."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except GyroAllanError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":
+    sys.exit(main())

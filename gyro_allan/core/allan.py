@@ -1,0 +1,296 @@
+"""Allan deviation of gyro rate samples, with tau grids and chi-square confidence intervals.
+
+Overlapping Allan variance of rate samples y_k at interval tau0 (IEEE Std 952-1997 annex C,
+eq. C.14; NIST SP 1065 eq. 11, p. 16), written with the angle x_k = tau0 * sum_{i<k} y_i:
+
+    AVAR(tau) = 1 / (2 tau^2 (N - 2m)) * sum_{k=0}^{N-2m-1} (x_{k+2m} - 2 x_{k+m} + x_k)^2
+
+with tau = m tau0 and N + 1 angle points. The non-overlapping form (NIST SP 1065 eq. 6,
+p. 14) strides k by m. Intervals: chi-square with the Greenhall-Riley EDF
+(NIST SP 1065 sec. 5.3, eq. 43): AVAR * edf / chi2_{(1±p)/2}(edf).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from scipy.stats import chi2
+
+from gyro_allan.core.edf import edf_allan, lag1_noise_id
+from gyro_allan.errors import InputError
+
+#: chunk length of the running sum: the chunk stays in cache
+_CHUNK = 1 << 16
+#: at most this many tau-averages feed the lag-1 noise identification
+_ID_MAX_AVERAGES = 100_000
+
+ProgressFn = Callable[[int, int], None]
+
+
+@dataclass(frozen=True)
+class AllanResult:
+    """Allan deviation at each tau; every rate-like quantity is in rad/s (or the input unit)."""
+
+    tau_s: np.ndarray
+    adev: np.ndarray
+    adev_lo: np.ndarray
+    adev_hi: np.ndarray
+    n_terms: np.ndarray
+    edf: np.ndarray
+    alpha: np.ndarray
+    m: np.ndarray
+    sample_rate_hz: float
+    n_samples: int
+    ci: float
+    overlapping: bool
+
+    @property
+    def avar(self) -> np.ndarray:
+        """Allan variance, (rad/s)^2."""
+        return self.adev**2
+
+    def subset(self, keep: np.ndarray) -> AllanResult:
+        """The same result on the taus where ``keep`` (bool mask or indices) selects."""
+        return AllanResult(self.tau_s[keep], self.adev[keep], self.adev_lo[keep], self.adev_hi[keep],
+                           self.n_terms[keep], self.edf[keep], self.alpha[keep], self.m[keep],
+                           self.sample_rate_hz, self.n_samples, self.ci, self.overlapping)
+
+    def octave(self) -> AllanResult:
+        """The taus whose m is a power of two (the grid the fit uses)."""
+        return self.subset((self.m & (self.m - 1)) == 0)
+
+    @property
+    def duration_s(self) -> float:
+        """Length of the recording, s."""
+        return self.n_samples / self.sample_rate_hz
+
+
+def validate_rate(rate: np.ndarray, sample_rate_hz: float) -> np.ndarray:
+    """Promote samples to float64 and reject what no Allan variance can be computed from."""
+    if not (isinstance(sample_rate_hz, (int, float)) and math.isfinite(sample_rate_hz)
+            and sample_rate_hz > 0):
+        raise InputError(f"sample rate {sample_rate_hz!r} Hz must be a positive number — "
+                         "pass --rate HZ")
+    y = np.asarray(rate)
+    if y.ndim != 1:
+        raise InputError(f"rate samples must be one-dimensional, got shape {y.shape} — "
+                         "pick one column or axis")
+    if not (np.issubdtype(y.dtype, np.number) or y.dtype == bool):
+        raise InputError(f"rate samples have non-numeric dtype {y.dtype} — give numbers")
+    y = y.astype(np.float64, copy=False)
+    if y.size < 3:
+        raise InputError(f"{y.size} samples are too few — an Allan variance needs at least 3")
+    finite = np.isfinite(y)
+    if not finite.all():
+        bad = np.flatnonzero(~finite)
+        raise InputError(f"{bad.size} non-finite samples, the first at index {bad[0]} — "
+                         "remove or interpolate them before the analysis")
+    return y
+
+
+def accurate_mean(y: np.ndarray) -> float:
+    """Mean with one refinement pass, so a bias of 1e9 times the noise leaves no residue."""
+    mu = float(np.mean(y))
+    return mu + float(np.mean(y - mu))
+
+
+def angle_from_rate(y: np.ndarray) -> np.ndarray:
+    """Angle sums x_k = sum_{i<k} (y_i - mean), k = 0..N, in units of rate samples.
+
+    The mean is removed first (it cancels exactly in a second difference but would
+    dominate the sums). The running sum restarts in every cache-sized chunk and the
+    chunk's offset is added once per point, so rounding grows with the partial sums of
+    one chunk rather than with the whole record (float64 throughout; a bias of 1e6
+    times the noise matches an extended-precision reference to 1e-15, see the tests).
+    """
+    mu = accurate_mean(y)
+    x = np.empty(y.size + 1, dtype=np.float64)
+    x[0] = 0.0
+    carry = 0.0
+    for a in range(0, y.size, _CHUNK):
+        seg = x[a + 1:a + 1 + min(_CHUNK, y.size - a)]
+        np.subtract(y[a:a + seg.size], mu, out=seg)
+        np.cumsum(seg, out=seg)
+        seg += carry
+        carry = float(seg[-1])
+    return x
+
+
+def tau_grid(spec: str | Sequence[float], n_samples: int, sample_rate_hz: float,
+             with_octaves: bool = False) -> np.ndarray:
+    """Averaging factors m for a grid name or explicit taus; at least one difference remains.
+
+    ``octave``: m = 1, 2, 4, ...; ``decade``: 1, 2, 4 x 10^k; ``log:K``: K per decade
+    (integer m de-duplicated); a sequence: explicit taus in seconds, rounded to whole m.
+    m never exceeds N/2 so that N + 1 - 2m >= 1 difference term exists.
+    """
+    m_max = n_samples // 2
+    if m_max < 1:
+        raise InputError(f"{n_samples} samples leave no tau with a difference term — record longer")
+    if isinstance(spec, str):
+        name = spec.strip().lower()
+        if name == "octave":
+            ms = 2 ** np.arange(0, int(math.log2(m_max)) + 1)
+        elif name == "decade":
+            ms = np.array([b * 10**k for k in range(0, int(math.log10(m_max)) + 2) for b in (1, 2, 4)])
+        elif name.startswith("log"):
+            _, _, per = name.partition(":")
+            try:
+                k = int(per) if per else 10
+            except ValueError:
+                raise InputError(f"tau grid {spec!r} is not log:K with an integer K — "
+                                 "write e.g. log:10") from None
+            if k < 1:
+                raise InputError(f"tau grid {spec!r} needs K >= 1 points per decade")
+            exps = np.arange(0, math.log10(m_max) * k + 1) / k
+            ms = np.unique(np.round(10.0**exps).astype(np.int64))
+        else:
+            raise InputError(f"unknown tau grid {spec!r} — use octave, decade, log:K or a list of taus")
+    else:
+        taus = np.asarray(list(spec), dtype=float)
+        if taus.size == 0 or not np.all(np.isfinite(taus)) or np.any(taus <= 0):
+            raise InputError("explicit taus must be positive finite seconds")
+        ms = np.unique(np.maximum(1, np.round(taus * sample_rate_hz)).astype(np.int64))
+        if ms[-1] > m_max:
+            raise InputError(f"tau {ms[-1] / sample_rate_hz:g} s is beyond the longest tau "
+                             f"{m_max / sample_rate_hz:g} s this record allows — drop it or record longer")
+    ms = np.asarray(ms, dtype=np.int64)
+    if with_octaves:
+        ms = np.union1d(ms, 2 ** np.arange(0, int(math.log2(m_max)) + 1))
+    return ms[(ms >= 1) & (ms <= m_max)]
+
+
+@numba.njit(cache=True, nogil=True)
+def _overlapping_sum(x: np.ndarray, m: int) -> float:  # pragma: no cover - compiled
+    # Written by hand (numba) because one fused pass with four accumulators is about
+    # 3x faster than numpy's four-pass form and needs no record-sized temporaries.
+    n_terms = x.size - 2 * m
+    a0 = 0.0
+    a1 = 0.0
+    a2 = 0.0
+    a3 = 0.0
+    k = 0
+    while k + 4 <= n_terms:
+        d0 = (x[k + 2 * m] - x[k + m]) - (x[k + m] - x[k])
+        d1 = (x[k + 1 + 2 * m] - x[k + 1 + m]) - (x[k + 1 + m] - x[k + 1])
+        d2 = (x[k + 2 + 2 * m] - x[k + 2 + m]) - (x[k + 2 + m] - x[k + 2])
+        d3 = (x[k + 3 + 2 * m] - x[k + 3 + m]) - (x[k + 3 + m] - x[k + 3])
+        a0 += d0 * d0
+        a1 += d1 * d1
+        a2 += d2 * d2
+        a3 += d3 * d3
+        k += 4
+    while k < n_terms:
+        d0 = (x[k + 2 * m] - x[k + m]) - (x[k + m] - x[k])
+        a0 += d0 * d0
+        k += 1
+    return (a0 + a1) + (a2 + a3)
+
+
+def second_difference_sums(x: np.ndarray, ms: np.ndarray, overlapping: bool = True,
+                           progress: ProgressFn | None = None,
+                           workers: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Sum of squared second differences of x at lag m, and how many were summed.
+
+    The overlapping sums run one tau per thread (the compiled kernel releases the GIL).
+    """
+    n_phase = x.size
+    ms_list = [int(m) for m in ms]
+    if overlapping:
+        counts = np.array([n_phase - 2 * m for m in ms_list], dtype=np.int64)
+        workers = workers or min(len(ms_list), os.cpu_count() or 1)
+        sums = np.zeros(len(ms_list))
+        # the longest sums (small m) first, so the threads finish together
+        with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+            futures = {pool.submit(_overlapping_sum, x, m): i for i, m in enumerate(ms_list)}
+            for done, fut in enumerate(as_completed(futures), start=1):
+                sums[futures[fut]] = fut.result()
+                if progress is not None:
+                    progress(done, len(ms_list))
+        return sums, counts
+    sums = np.zeros(len(ms_list))
+    counts = np.zeros(len(ms_list), dtype=np.int64)
+    for i, m in enumerate(ms_list):
+        xs = x[::m]
+        d = (xs[2:] - xs[1:-1]) - (xs[1:-1] - xs[:-2])
+        sums[i] = float(np.dot(d, d))
+        counts[i] = d.size
+        if progress is not None:
+            progress(i + 1, len(ms_list))
+    return sums, counts
+
+
+def identify_alphas(x: np.ndarray, ms: np.ndarray) -> np.ndarray:
+    """Dominant power-law alpha at each m (lag-1 ACF of tau-averages, from the angle sums).
+
+    Where fewer than 32 averages exist the last identified alpha is carried on;
+    white rate noise (alpha = 0) is assumed until one is identified.
+    """
+    alphas = np.zeros(ms.size, dtype=np.int64)
+    last = 0
+    for i, m in enumerate(ms.tolist()):
+        # 1e5 averages resolve r1 to about 0.003; more would only cost memory
+        stop = min(x.size, _ID_MAX_AVERAGES * m + 1)
+        means = np.diff(x[:stop:m]) / m
+        a = lag1_noise_id(means)
+        if a is not None:
+            last = a
+        alphas[i] = last
+    return alphas
+
+
+def chi2_interval(avar: np.ndarray, edf: np.ndarray, ci: float) -> tuple[np.ndarray, np.ndarray]:
+    """Chi-square interval of AVAR at two-sided level ci (NIST SP 1065 eq. 43, p. 45)."""
+    edf = np.maximum(np.asarray(edf, dtype=float), 1e-3)
+    lo = avar * edf / chi2.ppf(0.5 + ci / 2.0, edf)
+    hi = avar * edf / chi2.ppf(0.5 - ci / 2.0, edf)
+    return lo, hi
+
+
+def allan_deviation(rate: np.ndarray, sample_rate_hz: float,
+                    taus: str | Sequence[float] = "log:10", overlapping: bool = True,
+                    ci: float = 0.68, alphas: np.ndarray | None = None,
+                    progress: ProgressFn | None = None, with_octaves: bool = False) -> AllanResult:
+    """Overlapping (default) or non-overlapping Allan deviation of rate samples.
+
+    IEEE Std 952-1997 eq. C.14 / NIST SP 1065 eq. 11 (overlapping), eq. 6 (non-overlapping).
+
+    Args:
+        rate: rate samples in any unit (rad/s recommended); float32 and integers are
+            promoted to float64, never summed in their own type.
+        sample_rate_hz: sampling rate, Hz (tau0 = 1 / sample_rate_hz).
+        taus: ``octave``, ``decade``, ``log:K`` or explicit taus in s.
+        overlapping: overlapping estimator (stride 1) or not (stride m).
+        ci: two-sided confidence level of the intervals, in (0, 1).
+        alphas: power-law exponent per tau for the EDF; identified from the data if None.
+        progress: called with (taus done, taus total).
+        with_octaves: add the octave taus (m = 2^k) the fit uses to the grid.
+
+    Returns:
+        AllanResult with ADEV and bounds in the input unit.
+    """
+    if not 0.0 < ci < 1.0:
+        raise InputError(f"confidence level {ci=} must lie strictly between 0 and 1 — e.g. 0.68")
+    y = validate_rate(rate, sample_rate_hz)
+    ms = tau_grid(taus, y.size, sample_rate_hz, with_octaves)
+    x = angle_from_rate(y)
+    sums, counts = second_difference_sums(x, ms, overlapping, progress)
+    m_f = ms.astype(float)
+    avar = sums / (2.0 * m_f**2 * counts)
+    if alphas is None:
+        alphas = identify_alphas(x, ms)
+    alphas = np.asarray(alphas, dtype=np.int64)
+    edf = np.array([edf_allan(int(a), int(m), y.size + 1, overlapping)
+                    for a, m in zip(alphas, ms)])
+    lo, hi = chi2_interval(avar, edf, ci)
+    tau0 = 1.0 / sample_rate_hz
+    return AllanResult(tau_s=m_f * tau0, adev=np.sqrt(avar), adev_lo=np.sqrt(lo),
+                       adev_hi=np.sqrt(hi), n_terms=counts, edf=edf, alpha=alphas, m=ms,
+                       sample_rate_hz=float(sample_rate_hz), n_samples=int(y.size), ci=ci,
+                       overlapping=overlapping)

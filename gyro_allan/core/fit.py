@@ -1,0 +1,211 @@
+"""Identify the IEEE Std 952 terms from an Allan variance curve.
+
+Primary method: weighted least squares on AVAR, linear in the squared coefficients with
+non-negativity (scipy.optimize.nnls), weights 1/Var(AVAR_i) with Var = 2 model_i^2/edf_i
+(NIST SP 1065 sec. 5.3), iterated so the weights come from the fitted model, rows and
+columns scaled so coefficients spanning 1e-15..1e3 stay well conditioned. It runs on the
+octave grid (m = 2^k), where neighbouring overlapping estimates are only weakly
+correlated, so the WLS covariance gives the 68 % intervals (coverage measured in
+bench/bench_fit_accuracy.py).
+
+Model selection: backward elimination; a term stays only when its squared coefficient
+is at least Z_KEEP standard errors from zero and it dominates the model somewhere in the
+measured tau range.
+
+Second method: the classic slope read-off (IEEE Std 952 annex C, fig. C.8): N at tau = 1 s
+on the -1/2 line, K at tau = 3 s on the +1/2 line, B = min / 0.6643, Q at tau = sqrt(3) s
+on the -1 line, R at tau = sqrt(2) s on the +1 line.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import nnls
+
+from gyro_allan.core.allan import AllanResult
+from gyro_allan.core.edf import edf_allan
+from gyro_allan.core.model import (FLICKER_ADEV_FACTOR, TERM_BY_NAME, TERM_NAMES, NoiseModel,
+                                   avar_basis)
+from gyro_allan.errors import FitError
+
+#: power-law alpha of the rate PSD per term (rate ramp has none; treated as -2)
+TERM_ALPHA = {"quantization": 2, "angle_random_walk": 0, "bias_instability": -1,
+              "rate_random_walk": -2, "rate_ramp": -2}
+#: a kept term's squared coefficient is at least this many standard errors above zero
+Z_KEEP = 2.0
+#: and it carries at least this share of the model AVAR at some measured tau
+DOMINANCE_SHARE = 0.5
+_ITERATIONS = 8
+
+
+@dataclass(frozen=True)
+class TermEstimate:
+    """A kept coefficient with its 68 % interval, SI units."""
+
+    value: float
+    ci68: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """The selected model, its intervals, what was left out and the read-off values."""
+
+    model: NoiseModel
+    estimates: dict[str, TermEstimate]
+    omitted: dict[str, str]
+    readoff: dict[str, float | None]
+    readoff_points: dict[str, tuple[float, float]]
+    allan: AllanResult
+    chi2_per_dof: float
+
+    def inside_band_fraction(self, res: AllanResult | None = None) -> float:
+        """Share of tau points whose CI band contains the fitted ADEV."""
+        r = res or self.allan
+        model = self.model.adev(r.tau_s)
+        return float(np.mean((model >= r.adev_lo) & (model <= r.adev_hi)))
+
+
+def _model_edf(c2: np.ndarray, names: tuple[str, ...], res: AllanResult) -> np.ndarray:
+    parts = avar_basis(res.tau_s, names) * c2[None, :]
+    dominant = np.argmax(parts, axis=1) if parts.size else np.zeros(res.tau_s.size, int)
+    alphas = [TERM_ALPHA[names[d]] for d in dominant]
+    n_phase = res.n_samples + 1
+    return np.array([edf_allan(a, int(m), n_phase, res.overlapping) for a, m in zip(alphas, res.m)])
+
+
+def wls_fit(res: AllanResult, names: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray, float]:
+    """Iterated WLS of AVAR on the given terms: squared coefficients, their covariance, chi2/dof."""
+    avar = res.avar
+    g = avar_basis(res.tau_s, names)
+    sigma = avar.copy()             # first pass: weights from the data points
+    edf = res.edf.copy()
+    c2 = np.zeros(len(names))
+    for _ in range(_ITERATIONS):
+        row = np.sqrt(edf / 2.0) / np.maximum(sigma, np.finfo(float).tiny)
+        a = g * row[:, None]
+        col = np.linalg.norm(a, axis=0)
+        col[col == 0] = 1.0
+        x, _ = nnls(a / col, avar * row)
+        new = x / col
+        model = g @ new
+        if np.all(model > 0):
+            sigma = model
+            edf = _model_edf(new, names, res)
+        if np.allclose(new, c2, rtol=1e-9, atol=0):
+            c2 = new
+            break
+        c2 = new
+    row = np.sqrt(edf / 2.0) / np.maximum(sigma, np.finfo(float).tiny)
+    a = g * row[:, None]
+    col = np.linalg.norm(a, axis=0)
+    col[col == 0] = 1.0
+    an = a / col
+    cov_n = np.linalg.pinv(an.T @ an)
+    cov = cov_n / np.outer(col, col)
+    resid = (avar - g @ c2) * row
+    dof = max(1, avar.size - len(names))
+    return c2, cov, float(resid @ resid) / dof
+
+
+def _omit_reason(name: str, c2: float, se: float, share: float, res: AllanResult) -> str:
+    label = name.replace("_", " ")
+    if share < DOMINANCE_SHARE:
+        where = {"quantization": f"the shortest tau is {res.tau_s[0]:g} s",
+                 "angle_random_walk": f"the measured taus {res.tau_s[0]:g}..{res.tau_s[-1]:g} s",
+                 "bias_instability": f"the curve has no flat region in {res.tau_s[0]:g}..{res.tau_s[-1]:g} s",
+                 "rate_random_walk": f"the longest tau is {res.tau_s[-1]:g} s",
+                 "rate_ramp": f"the longest tau is {res.tau_s[-1]:g} s"}[name]
+        most = f"{share:.0%}" if share >= 0.01 else "under 1 %"
+        return f"{label}: not identifiable, {where}; it never carries more than {most} of the Allan variance there"
+    z = c2 / se if se > 0 else 0.0
+    return f"{label}: not supported by the data, its squared coefficient is {z:.1f} standard errors from zero (< {Z_KEEP:g})"
+
+
+def select_and_fit(res: AllanResult, candidates: tuple[str, ...] = TERM_NAMES
+                   ) -> tuple[tuple[str, ...], np.ndarray, np.ndarray, float, dict[str, str]]:
+    """Backward elimination over the candidate terms."""
+    names = tuple(candidates)
+    omitted: dict[str, str] = {}
+    while names:
+        c2, cov, chi2 = wls_fit(res, names)
+        se = np.sqrt(np.maximum(np.diag(cov), 0.0))
+        parts = avar_basis(res.tau_s, names) * c2[None, :]
+        total = parts.sum(axis=1)
+        share = np.max(parts / np.where(total > 0, total, 1.0)[:, None], axis=0)
+        z = np.where(se > 0, c2 / np.where(se > 0, se, 1.0), np.where(c2 > 0, np.inf, 0.0))
+        bad = (z < Z_KEEP) | (share < DOMINANCE_SHARE)
+        if not bad.any():
+            return names, c2, cov, chi2, omitted
+        # drop the weakest failing term first
+        score = np.where(bad, np.minimum(z / Z_KEEP, share / DOMINANCE_SHARE), np.inf)
+        i = int(np.argmin(score))
+        omitted[names[i]] = _omit_reason(names[i], float(c2[i]), float(se[i]), float(share[i]), res)
+        names = names[:i] + names[i + 1:]
+    raise FitError("no noise term is supported by this Allan curve — is the signal constant "
+                   "or the record too short?")
+
+
+def _local_slopes(res: AllanResult) -> np.ndarray:
+    lt = np.log10(res.tau_s)
+    la = np.log10(np.maximum(res.adev, np.finfo(float).tiny))
+    return np.gradient(la, lt) if lt.size > 1 else np.zeros(1)
+
+
+def readoff(res: AllanResult, tolerance: float = 0.15) -> tuple[dict[str, float | None],
+                                                               dict[str, tuple[float, float]]]:
+    """Slope read-off: a term is read where the local ADEV slope is nearest its own.
+
+    Returns None for a term whose slope the curve never comes within ``tolerance`` of.
+    """
+    slopes = _local_slopes(res)
+    values: dict[str, float | None] = {}
+    points: dict[str, tuple[float, float]] = {}
+    for term in TERM_BY_NAME.values():
+        if term.name == "bias_instability":
+            # as the classic tools do: the global minimum, even at the end of the curve
+            i = int(np.argmin(res.adev))
+            values[term.name] = float(res.adev[i] / FLICKER_ADEV_FACTOR)
+            points[term.name] = (float(res.tau_s[i]), float(res.adev[i]))
+            continue
+        i = int(np.argmin(np.abs(slopes - term.slope)))
+        if abs(slopes[i] - term.slope) > tolerance:
+            values[term.name] = None
+            continue
+        tau_i, adev_i = float(res.tau_s[i]), float(res.adev[i])
+        # line of the term's slope through the point, read at the IEEE 952 tau
+        value = adev_i / math.sqrt(float(term.basis(np.array([tau_i]))[0]))
+        values[term.name] = value
+        read_tau = {"quantization": math.sqrt(3.0), "angle_random_walk": 1.0,
+                    "rate_random_walk": 3.0, "rate_ramp": math.sqrt(2.0)}[term.name]
+        points[term.name] = (read_tau, adev_i * (read_tau / tau_i) ** term.slope)
+    return values, points
+
+
+def fit_noise_model(res: AllanResult, candidates: tuple[str, ...] = TERM_NAMES) -> FitResult:
+    """Select and fit the IEEE 952 terms the Allan curve supports, with 68 % intervals.
+
+    Args:
+        res: an Allan result (the octave grid is recommended; see the module docstring).
+        candidates: the terms that may be kept.
+    """
+    if res.tau_s.size < 3:
+        raise FitError(f"only {res.tau_s.size} tau points — a fit needs at least 3; record longer")
+    if not np.any(res.adev > 0):
+        raise FitError("the Allan deviation is zero at every tau — the signal is constant; "
+                       "check the sensor output")
+    names, c2, cov, chi2, omitted = select_and_fit(res, candidates)
+    se = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    estimates = {}
+    for n, v2, s in zip(names, c2, se):
+        lo = math.sqrt(max(v2 - s, 0.0))
+        hi = math.sqrt(v2 + s)
+        estimates[n] = TermEstimate(math.sqrt(v2), (lo, hi))
+    i_min = int(np.argmin(res.adev))
+    model = NoiseModel({n: e.value for n, e in estimates.items()},
+                       bias_instability_tau_s=float(res.tau_s[i_min]),
+                       tau_range_s=(float(res.tau_s[0]), float(res.tau_s[-1])))
+    ro, points = readoff(res)
+    return FitResult(model, estimates, omitted, ro, points, res, chi2)

@@ -1,0 +1,241 @@
+"""Simulate gyro rate samples from a noise model, with exact discretisation.
+
+Every sample is the average of the continuous rate over its interval dt, which is what
+a gyro delivers and what the Allan variance of rate samples assumes; then each term's
+Allan variance is exactly its IEEE Std 952 form (annex C):
+
+- quantization: y_k = (e_k - e_{k-1}) / dt, e ~ N(0, Q^2) -> 3 Q^2 / tau^2;
+- angle random walk: white, per-sample std N / sqrt(dt) -> N^2 / tau;
+- bias instability: a sum of interval-averaged first-order Gauss-Markov processes with
+  time constants log-spaced three decades beyond the tau range on both sides, weights by
+  non-negative least squares on their exact AVAR, flat at (2 ln2/pi) B^2 (Kasdin 1995,
+  Proc. IEEE 83(5), sec. IV-C); or the seed paper's single first-order filter;
+- rate random walk: interval average of Brownian motion with intensity K^2 -> K^2 tau / 3;
+- rate ramp: deterministic R t -> R^2 tau^2 / 2.
+
+Gauss-Markov steps use the covariance-matched discrete form (Van Loan 1978, closed form
+for this 2-state system), never Euler, with series expansions where dt/T is tiny and
+expm1 elsewhere, so dt/T from 1e-9 to 1e6 neither cancels nor overflows.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import nnls
+from scipy.signal import lfilter
+
+from gyro_allan.core.model import FLICKER_AVAR_FACTOR, NoiseModel
+from gyro_allan.errors import FitError
+
+BIAS_INSTABILITY_MODES = ("gm-sum", "first-order")
+#: GM processes per decade of time constant in the flicker approximation
+_GM_PER_DECADE = 2
+#: decades of time constant beyond the tau range, each side
+_GM_MARGIN_DECADES = 3.0
+
+
+def _g_series(a: np.ndarray) -> np.ndarray:
+    """g(a) = a - 2(1 - e^-a) + (1 - e^-2a)/2 by its series sum_{n>=3} (-a)^n (2 - 2^{n-1}) / n!."""
+    out = np.zeros_like(a)
+    term = np.ones_like(a)
+    for n in range(1, 25):
+        term = term * (-a) / n
+        if n >= 3:
+            out += term * (2.0 - 2.0 ** (n - 1))
+    return out
+
+
+def gm_g(a: np.ndarray) -> np.ndarray:
+    """g(a) = a - 2(1 - e^-a) + (1 - e^-2a)/2 without cancellation for any a >= 0."""
+    a = np.asarray(a, dtype=float)
+    direct = a + 2.0 * np.expm1(-a) - 0.5 * np.expm1(-2.0 * a)
+    return np.where(a < 0.5, _g_series(np.minimum(a, 0.5)), direct)
+
+
+def gm_avar(tau_s: np.ndarray, variance: float | np.ndarray, time_constant_s: float | np.ndarray) -> np.ndarray:
+    """Exact AVAR of a first-order Gauss-Markov rate, R(t) = s^2 exp(-|t|/T).
+
+    AVAR(tau) = 2 s^2 g(tau/T) / (tau/T)^2 (IEEE Std 952 annex C.6, eq. C.28, rewritten
+    with g(a) = a - 3/2 + 2e^-a - e^-2a/2 for numerical stability).
+    """
+    a = np.asarray(tau_s, dtype=float) / np.asarray(time_constant_s, dtype=float)
+    return 2.0 * np.asarray(variance) * gm_g(a) / a**2
+
+
+@dataclass(frozen=True)
+class GaussMarkovStep:
+    """Exact one-step law of an interval-averaged GM process with variance s^2 = 1.
+
+    x_k = phi x_{k-1} + l11 z1;  y_k = c x_{k-1} + l21 z1 + l22 z2  (z1, z2 ~ N(0, 1)),
+    where y_k is the average of x over the k-th interval.
+    """
+
+    phi: float
+    c: float
+    l11: float
+    l21: float
+    l22: float
+
+    @classmethod
+    def from_ratio(cls, a: float) -> GaussMarkovStep:
+        """Build the step for a = dt / T > 0."""
+        if not (a > 0 and math.isfinite(a)):
+            raise FitError(f"dt/T = {a!r} must be positive and finite")
+        phi = math.exp(-a)
+        one_m_phi = -math.expm1(-a)
+        v1 = -math.expm1(-2.0 * a)                      # Var(w1) = 1 - phi^2
+        g = float(gm_g(np.array(a)))
+        c = one_m_phi / a                                # mean weight of x_{k-1} in y_k
+        cov = one_m_phi**2 / a                           # Cov(w1, e)
+        v2 = 2.0 * g / a**2                              # Var(e)
+        l11 = math.sqrt(v1)
+        l21 = cov / l11
+        # Var(e) - cov^2 / v1 in a cancellation-free form for small a (~a/6)
+        if a < 1e-3:
+            rest = a / 6.0 - a * a / 8.0
+        else:
+            rest = v2 - l21 * l21
+        l22 = math.sqrt(max(rest, 0.0))
+        return cls(phi, c, l11, l21, l22)
+
+    def stationary_variance(self, a: float) -> float:
+        """Var(y) of the interval average, 2 (a - 1 + e^-a) / a^2 (for s^2 = 1)."""
+        return 2.0 * (a + math.expm1(-a)) / a**2
+
+    def lag1_covariance(self, a: float) -> float:
+        """Cov(y_k, y_{k+1}) = (1 - e^-a)^2 / a^2 (for s^2 = 1)."""
+        return (math.expm1(-a) / a) ** 2
+
+
+def flicker_gm_sum(b_rad_s: float, tau_min_s: float, tau_max_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Time constants (s) and variances ((rad/s)^2) of GM processes whose AVAR sum is flat.
+
+    The sum matches (2 ln2/pi) B^2 on [tau_min, tau_max] by non-negative least squares in
+    relative error (scipy.optimize.nnls); T spans three decades beyond on each side.
+    """
+    if not (0 < tau_min_s < tau_max_s):
+        raise FitError(f"tau range {tau_min_s}..{tau_max_s} s must be increasing and positive")
+    lo = math.log10(tau_min_s) - _GM_MARGIN_DECADES
+    hi = math.log10(tau_max_s) + _GM_MARGIN_DECADES
+    n = int(math.ceil((hi - lo) * _GM_PER_DECADE)) + 1
+    time_constants = np.logspace(lo, hi, n)
+    tau = np.logspace(math.log10(tau_min_s), math.log10(tau_max_s), 200)
+    design = gm_avar(tau[:, None], 1.0, time_constants[None, :])
+    weights, _ = nnls(design, np.ones(tau.size))
+    keep = weights > 0
+    return time_constants[keep], weights[keep] * FLICKER_AVAR_FACTOR * b_rad_s**2
+
+
+def _gm_peak() -> tuple[float, float]:
+    """argmax and max of AVAR of a unit GM process with T = 1: (tau*/T, AVAR*/s^2)."""
+    a = np.logspace(-1, 1.5, 4001)
+    v = gm_avar(a, 1.0, 1.0)
+    i = int(np.argmax(v))
+    return float(a[i]), float(v[i])
+
+
+class Simulator:
+    """Streams rate samples (rad/s) from the kept terms of a model, chunk by chunk.
+
+    The same generator state gives the same samples whatever the chunk sizes: every term
+    draws from its own child generator, a fixed number of normals per sample.
+    """
+
+    def __init__(self, model: NoiseModel, sample_rate_hz: float, rng: np.random.Generator,
+                 bias_instability: str = "gm-sum",
+                 tau_range_s: tuple[float, float] | None = None) -> None:
+        if not (sample_rate_hz > 0 and math.isfinite(sample_rate_hz)):
+            raise FitError(f"sample rate {sample_rate_hz!r} Hz must be positive")
+        if bias_instability not in BIAS_INSTABILITY_MODES:
+            raise FitError(f"bias instability mode {bias_instability!r} — use gm-sum or first-order")
+        self.model = model
+        self.dt = 1.0 / sample_rate_hz
+        self.k = 0
+        c = model.coefficients
+        self._rng = dict(zip(("quantization", "angle_random_walk", "bias_instability",
+                              "rate_random_walk", "rate_ramp"), rng.spawn(5)))
+        self._q = c.get("quantization", 0.0)
+        self._n = c.get("angle_random_walk", 0.0)
+        self._k = c.get("rate_random_walk", 0.0)
+        self._r = c.get("rate_ramp", 0.0)
+        self._e_prev: float | None = None
+        self._b = 0.0
+        b = c.get("bias_instability", 0.0)
+        self._gm: list[tuple[GaussMarkovStep, float]] = []
+        self._gm_x: np.ndarray | None = None
+        if b > 0:
+            lo, hi = tau_range_s or model.tau_range_s or (self.dt, 1e4)
+            if bias_instability == "gm-sum":
+                tcs, variances = flicker_gm_sum(b, lo, hi)
+            else:
+                a_star, v_star = _gm_peak()
+                tau_b = model.bias_instability_tau_s or math.sqrt(lo * hi)
+                tcs = np.array([tau_b / a_star])
+                variances = np.array([FLICKER_AVAR_FACTOR * b * b / v_star])
+            self._gm = [(GaussMarkovStep.from_ratio(self.dt / t), math.sqrt(v))
+                        for t, v in zip(tcs, variances)]
+
+    @property
+    def n_gauss_markov(self) -> int:
+        """How many GM processes model the bias instability."""
+        return len(self._gm)
+
+    def generate(self, n: int) -> np.ndarray:
+        """Next n rate samples, rad/s."""
+        y = np.zeros(n)
+        if n <= 0:
+            return y
+        if self._q > 0:
+            rng = self._rng["quantization"]
+            if self._e_prev is None:
+                self._e_prev = float(rng.standard_normal()) * self._q
+            e = rng.standard_normal(n) * self._q
+            y += np.diff(e, prepend=self._e_prev) / self.dt
+            self._e_prev = float(e[-1])
+        if self._n > 0:
+            y += self._rng["angle_random_walk"].standard_normal(n) * (self._n / math.sqrt(self.dt))
+        if self._gm:
+            rng = self._rng["bias_instability"]
+            if self._gm_x is None:
+                self._gm_x = rng.standard_normal(len(self._gm))
+            z = rng.standard_normal((n, len(self._gm), 2))
+            for j, (step, s) in enumerate(self._gm):
+                z1 = z[:, j, 0]
+                x_prev0 = self._gm_x[j]
+                x, _ = lfilter([step.l11], [1.0, -step.phi], z1, zi=[step.phi * x_prev0])
+                x_prev = np.concatenate(([x_prev0], x[:-1]))
+                y += s * (step.c * x_prev + step.l21 * z1 + step.l22 * z[:, j, 1])
+                self._gm_x[j] = x[-1]
+        if self._k > 0:
+            w = self._rng["rate_random_walk"].standard_normal((n, 2))
+            scale = self._k * math.sqrt(self.dt)
+            inc = scale * w[:, 0]
+            b = self._b + np.cumsum(inc)
+            b_prev = b - inc
+            y += b_prev + scale * (0.5 * w[:, 0] + w[:, 1] / (2.0 * math.sqrt(3.0)))
+            self._b = float(b[-1])
+        if self._r > 0:
+            t_mid = (self.k + np.arange(n) + 0.5) * self.dt
+            y += self._r * t_mid
+        self.k += n
+        return y
+
+
+def simulate(model: NoiseModel, duration_s: float, sample_rate_hz: float,
+             rng: np.random.Generator, bias_instability: str = "gm-sum",
+             chunk: int = 1 << 18, tau_range_s: tuple[float, float] | None = None) -> np.ndarray:
+    """Rate samples in rad/s for duration_s at sample_rate_hz from the kept terms."""
+    n = int(round(duration_s * sample_rate_hz))
+    if n < 1:
+        raise FitError(f"duration {duration_s} s at {sample_rate_hz} Hz gives no sample")
+    if tau_range_s is None and model.tau_range_s is None:
+        tau_range_s = (1.0 / sample_rate_hz, max(duration_s / 2.0, 2.0 / sample_rate_hz))
+    sim = Simulator(model, sample_rate_hz, rng, bias_instability, tau_range_s)
+    out = np.empty(n)
+    for a in range(0, n, chunk):
+        b = min(n, a + chunk)
+        out[a:b] = sim.generate(b - a)
+    return out

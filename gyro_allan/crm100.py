@@ -1,0 +1,42 @@
+"""Silicon Sensing CRM100 facts used across the package (no numerics, no rclpy).
+
+From public driver code; the datasheet was not available, so every value is configurable
+where it is used. Rate output: signed 16-bit, scale 96/48/24/8 LSB per deg/s for the
++-75/150/300/900 deg/s ranges (range command 0x38/0x30/0x28/0x20).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from gyro_allan.core.model import NoiseModel
+
+#: range (deg/s) -> (range command byte, scale LSB per deg/s)
+RANGES = {75.0: (0x38, 96.0), 150.0: (0x30, 48.0), 300.0: (0x28, 24.0), 900.0: (0x20, 8.0)}
+#: El-Sheimy-style seed values for the CRM100 (the seed paper's Table 2, raw data)
+SEED_ARW_DEG_SQRT_H = 0.2209
+SEED_BIAS_INSTABILITY_DEG_H = 24.4691
+
+
+def crm100_truth() -> NoiseModel:
+    """The seed's CRM100 noise model in SI: N = 0.2209 deg/sqrt(h), B = 24.4691 deg/h."""
+    n = math.radians(SEED_ARW_DEG_SQRT_H) / 60.0
+    b = math.radians(SEED_BIAS_INSTABILITY_DEG_H) / 3600.0
+    return NoiseModel({"angle_random_walk": n, "bias_instability": b})
+
+
+def scale_lsb_per_dps(range_dps: float) -> float:
+    """LSB per deg/s for a CRM100 range."""
+    try:
+        return RANGES[float(range_dps)][1]
+    except KeyError:
+        raise ValueError(f"{range_dps=} is not a CRM100 range; use one of {sorted(RANGES)}") from None
+
+
+def quantize_lsb(rate_rad_s: np.ndarray, range_dps: float = 300.0) -> np.ndarray:
+    """Round rates to the 16-bit output steps of the given range, saturating; rad/s in and out."""
+    scale = scale_lsb_per_dps(range_dps)
+    lsb = np.clip(np.round(np.degrees(rate_rad_s) * scale), -32768, 32767)
+    return np.radians(lsb / scale)

@@ -1,0 +1,1 @@
+"""Input and output: sample files, bags and the serial protocol (no numerics, no rclpy)."""

@@ -1,0 +1,50 @@
+"""Allan deviation plots (matplotlib, imported only here and only when a plot is made)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from gyro_allan.units import rad_s_to_deg_h
+
+if TYPE_CHECKING:
+    from gyro_allan.core.allan import AllanResult
+    from gyro_allan.core.fit import FitResult
+
+
+def plot_allan(path: Path, curves: list[tuple[str, AllanResult]], fit: FitResult | None = None,
+               title: str = "Allan deviation") -> Path:
+    """Log-log ADEV in deg/h with CI bands; the fitted total, each kept term and read-offs."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 5.5), dpi=110)
+    for label, res in curves:
+        line, = ax.loglog(res.tau_s, rad_s_to_deg_h(res.adev), marker=".", lw=1.2,
+                          label=f"{label} ({'overlapping' if res.overlapping else 'non-overlapping'})")
+        ax.fill_between(res.tau_s, rad_s_to_deg_h(res.adev_lo), rad_s_to_deg_h(res.adev_hi),
+                        color=line.get_color(), alpha=0.2, lw=0,
+                        label=f"{int(round(res.ci * 100))} % interval")
+    if fit is not None:
+        tau = np.logspace(np.log10(fit.allan.tau_s[0]), np.log10(fit.allan.tau_s[-1]), 200)
+        ax.loglog(tau, rad_s_to_deg_h(fit.model.adev(tau)), "k-", lw=1.5, label="fit: total")
+        for name in fit.model.names:
+            ax.loglog(tau, rad_s_to_deg_h(fit.model.term_adev(name, tau)), "--", lw=1,
+                      label=f"fit: {name.replace('_', ' ')}")
+        for name, (tau_r, adev_r) in fit.readoff_points.items():
+            ax.plot([tau_r], [rad_s_to_deg_h(adev_r)], "s", mfc="none", ms=8,
+                    label=f"read-off: {name.replace('_', ' ')}")
+    ax.set_xlabel("averaging time tau (s)")
+    ax.set_ylabel("Allan deviation (deg/h)")
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path)
+    plt.close(fig)
+    return path

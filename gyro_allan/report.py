@@ -1,0 +1,146 @@
+"""Write analysis results: allan.csv, model.json, imu.yaml and the terminal table.
+
+Files carry SI units; the terminal table and display fields carry datasheet units.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from gyro_allan import __version__
+from gyro_allan.core.allan import AllanResult
+from gyro_allan.core.fit import FitResult
+from gyro_allan.core.model import TERM_BY_NAME, TERM_NAMES, NoiseModel
+from gyro_allan.errors import FitError
+from gyro_allan.units import rad_s_to_deg_h
+
+MODEL_METHOD = "allan-wls"
+
+
+def write_allan_csv(path: Path, res: AllanResult) -> Path:
+    """``tau_s,adev,adev_lo,adev_hi,n_terms``; ADEV and bounds in rad/s."""
+    data = np.column_stack([res.tau_s, res.adev, res.adev_lo, res.adev_hi, res.n_terms])
+    np.savetxt(path, data, delimiter=",", header="tau_s,adev,adev_lo,adev_hi,n_terms",
+               comments="", fmt=["%.9g", "%.12e", "%.12e", "%.12e", "%d"])
+    return Path(path)
+
+
+def allan_table(res: AllanResult, max_rows: int = 24) -> str:
+    """A short table of ADEV in deg/h for the terminal."""
+    pct = int(round(res.ci * 100))
+    lines = [f"{'tau_s':>12} {'adev_deg_h':>12} {f'lo{pct}_deg_h':>12} {f'hi{pct}_deg_h':>12} {'n_terms':>10}"]
+    idx = np.unique(np.linspace(0, res.tau_s.size - 1, min(max_rows, res.tau_s.size)).astype(int))
+    for i in idx:
+        lines.append(f"{res.tau_s[i]:12.5g} {rad_s_to_deg_h(res.adev[i]):12.5g} "
+                     f"{rad_s_to_deg_h(res.adev_lo[i]):12.5g} {rad_s_to_deg_h(res.adev_hi[i]):12.5g} "
+                     f"{res.n_terms[i]:10d}")
+    return "\n".join(lines)
+
+
+def model_dict(fit: FitResult, axis: str, extra: dict | None = None) -> dict:
+    """The model.json document (SI ``value``; datasheet ``display_value``)."""
+    res = fit.allan
+    terms = {}
+    for name in TERM_NAMES:
+        if name not in fit.estimates:
+            continue
+        t = TERM_BY_NAME[name]
+        e = fit.estimates[name]
+        terms[name] = {"value": e.value, "ci68": [e.ci68[0], e.ci68[1]], "unit": t.unit,
+                       "display_value": t.to_display(e.value),
+                       "display_ci68": [t.to_display(e.ci68[0]), t.to_display(e.ci68[1])],
+                       "display_unit": t.display_unit}
+    var = fit.model.imu_rate_variance(res.sample_rate_hz)
+    doc = {"generator": f"gyro_allan {__version__}", "sample_rate_hz": res.sample_rate_hz,
+           "duration_s": res.duration_s, "n_samples": res.n_samples, "axis": axis,
+           "method": MODEL_METHOD, "terms": terms, "omitted": dict(fit.omitted),
+           "readoff": {k: v for k, v in fit.readoff.items()},
+           "readoff_unit": {n: TERM_BY_NAME[n].unit for n in TERM_NAMES},
+           "imu_angular_velocity_variance_rad2_s2": var,
+           "imu_angular_velocity_stddev_rad_s": math.sqrt(var),
+           "bias_instability_tau_s": fit.model.bias_instability_tau_s,
+           "tau_range_s": list(fit.model.tau_range_s or ()),
+           "fit_chi2_per_dof": fit.chi2_per_dof}
+    if extra:
+        doc.update(extra)
+    return doc
+
+
+def write_model_json(path: Path, doc: dict) -> Path:
+    """Write model.json; refuses NaN or infinity anywhere."""
+    Path(path).write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    return Path(path)
+
+
+def load_model_json(path: str | Path) -> NoiseModel:
+    """Read the kept terms of a model.json into a NoiseModel; one-line errors on bad files."""
+    p = Path(path)
+    try:
+        doc = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise FitError(f"model file {p} does not exist — run gyro-allan analyze --out DIR first") from None
+    except json.JSONDecodeError as exc:
+        raise FitError(f"model file {p} is not JSON ({exc.msg} at line {exc.lineno})") from None
+    terms = doc.get("terms") if isinstance(doc, dict) else None
+    if not isinstance(terms, dict) or not terms:
+        raise FitError(f"model file {p} has no 'terms' — it must come from gyro-allan analyze")
+    coeffs = {}
+    for name, entry in terms.items():
+        value = entry.get("value") if isinstance(entry, dict) else None
+        if value is None:
+            raise FitError(f"model file {p}: term {name!r} has no 'value'")
+        coeffs[name] = value
+    tau_range = doc.get("tau_range_s") or None
+    return NoiseModel(coeffs, bias_instability_tau_s=doc.get("bias_instability_tau_s"),
+                      tau_range_s=tuple(tau_range) if tau_range else None)
+
+
+def rrw_bound(res: AllanResult) -> float:
+    """Largest K the curve allows: K^2 tau/3 at the upper bound of the longest tau, rad/s^2/sqrt(Hz)."""
+    return math.sqrt(3.0 * res.adev_hi[-1] ** 2 / res.tau_s[-1])
+
+
+def write_imu_yaml(path: Path, fit: FitResult, rostopic: str) -> Path:
+    """Kalibr's imu.yaml (gyroscope fields; N and K in rad/s/sqrt(Hz), rad/s^2/sqrt(Hz))."""
+    est = fit.estimates
+    lines = ["# Kalibr IMU noise parameters written by gyro_allan (IEEE Std 952 Allan-WLS fit)",
+             f"# recording: {fit.allan.duration_s:.1f} s at {fit.allan.sample_rate_hz:g} Hz"]
+    if "angle_random_walk" in est:
+        nd = est["angle_random_walk"].value
+    else:
+        nd = math.sqrt(fit.model.imu_rate_variance(fit.allan.sample_rate_hz) / fit.allan.sample_rate_hz)
+        lines.append("# angle random walk was omitted; noise density from the per-sample variance")
+    if "rate_random_walk" in est:
+        rw = est["rate_random_walk"].value
+    else:
+        rw = rrw_bound(fit.allan)
+        lines.append(f"# rate random walk omitted ({fit.omitted.get('rate_random_walk', 'not kept')});")
+        lines.append("# gyroscope_random_walk is the conservative bound K = sqrt(3 adev_hi(tau_max)^2 / tau_max)")
+    lines += [f"rostopic: {rostopic}", f"update_rate: {fit.allan.sample_rate_hz:.6g}",
+              f"gyroscope_noise_density: {nd:.6e}  # rad/s/sqrt(Hz)",
+              f"gyroscope_random_walk: {rw:.6e}  # rad/s^2/sqrt(Hz)"]
+    Path(path).write_text("\n".join(lines) + "\n")
+    return Path(path)
+
+
+def fit_table(fit: FitResult, truth: NoiseModel | None = None) -> str:
+    """Kept terms with intervals in datasheet units, then what was omitted and why."""
+    lines = [f"{'term':<20} {'value':>12} {'ci68_lo':>12} {'ci68_hi':>12}  {'unit':<14}"
+             + (f" {'truth':>12} {'error':>8}" if truth else "") + f" {'read-off':>12}"]
+    for name, e in fit.estimates.items():
+        t = TERM_BY_NAME[name]
+        row = (f"{name:<20} {t.to_display(e.value):12.5g} {t.to_display(e.ci68[0]):12.5g} "
+               f"{t.to_display(e.ci68[1]):12.5g}  {t.display_unit:<14}")
+        if truth:
+            tv = truth.coefficients.get(name)
+            row += (f" {t.to_display(tv):12.5g} {e.value / tv - 1:+8.2%}" if tv else f" {'(none)':>12} {'':>8}")
+        ro = fit.readoff.get(name)
+        row += f" {t.to_display(ro):12.5g}" if ro is not None else f" {'n/a':>12}"
+        lines.append(row)
+    for name, why in fit.omitted.items():
+        lines.append(f"omitted  {why}")
+    return "\n".join(lines)

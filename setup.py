@@ -1,0 +1,32 @@
+"""ament_python package gyro_allan (colcon build on a robot; pip install . elsewhere)."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "gyro_allan"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "bench"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+    ],
+    python_requires=">=3.10",
+    install_requires=["numpy>=1.24", "scipy>=1.10", "numba>=0.58", "pyserial>=3.5", "rosbags>=0.10", "PyYAML>=6"],
+    extras_require={"plot": ["matplotlib>=3.6"], "arma": ["statsmodels>=0.14"]},
+    zip_safe=True,
+    maintainer="gyro_allan developers",
+    maintainer_email="gyro-allan@example.com",
+    description="Allan-deviation noise identification (IEEE Std 952) for MEMS gyros, with ROS 2 nodes.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "gyro-allan = gyro_allan.cli:main",
+        ],
+    },
+)
