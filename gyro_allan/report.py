@@ -64,7 +64,8 @@ def model_dict(fit: FitResult, axis: str, extra: dict | None = None) -> dict:
            "imu_angular_velocity_stddev_rad_s": math.sqrt(var),
            "bias_instability_tau_s": fit.model.bias_instability_tau_s,
            "tau_range_s": list(fit.model.tau_range_s or ()),
-           "fit_chi2_per_dof": fit.chi2_per_dof}
+           "fit_chi2_per_dof": fit.chi2_per_dof,
+           "fit_model_error_floor": fit.model_error_floor}
     if extra:
         doc.update(extra)
     return doc

@@ -229,7 +229,7 @@ def second_difference_sums(x: np.ndarray, ms: np.ndarray, overlapping: bool = Tr
 def identify_alphas(x: np.ndarray, ms: np.ndarray) -> np.ndarray:
     """Dominant power-law alpha at each m (lag-1 ACF of tau-averages, from the angle sums).
 
-    Where fewer than 32 averages exist the last identified alpha is carried on;
+    Where too few averages exist the last identified alpha is carried on;
     white rate noise (alpha = 0) is assumed until one is identified.
     """
     alphas = np.zeros(ms.size, dtype=np.int64)

@@ -135,15 +135,20 @@ def edf_allan(alpha: int, m: int, n_phase: int, overlapping: bool = True) -> flo
     return 1.0 / inv
 
 
+#: fewer tau-averages than this give no identification (r1 would scatter by > 0.1)
+MIN_ID_AVERAGES = 100
+
+
 def lag1_noise_id(block_means: np.ndarray) -> int | None:
     """Dominant integer power-law alpha of rate data from the lag-1 autocorrelation.
 
     Riley & Greenhall (2004), NIST SP 1065 sec. 5.6: difference until
     delta = r1 / (1 + r1) < 0.25, then alpha = -round(2 delta) - 2 d (frequency data).
-    Returns None when fewer than 32 block means are available.
+    Returns None when fewer than MIN_ID_AVERAGES block means are available (NIST SP 1065
+    asks for at least 30; 100 keeps misidentification at long taus rare).
     """
     z = np.asarray(block_means, dtype=float)
-    if z.size < 32:
+    if z.size < MIN_ID_AVERAGES:
         return None
     d = 0
     while True:

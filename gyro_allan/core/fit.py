@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import nnls
+from scipy.stats import norm
 
 from gyro_allan.core.allan import AllanResult
 from gyro_allan.core.edf import edf_allan
@@ -60,51 +61,89 @@ class FitResult:
     readoff_points: dict[str, tuple[float, float]]
     allan: AllanResult
     chi2_per_dof: float
+    #: relative AVAR model-error floor used (0 when the terms explain the scatter)
+    model_error_floor: float = 0.0
 
-    def inside_band_fraction(self, res: AllanResult | None = None) -> float:
-        """Share of tau points whose CI band contains the fitted ADEV."""
+    def inside_band_fraction(self, res: AllanResult | None = None, with_floor: bool = False) -> float:
+        """Share of tau points whose CI band contains the fitted ADEV.
+
+        with_floor widens each band by the fitted model-error floor, AVAR * (1 +- z floor)
+        with z the normal quantile of the band's level.
+        """
         r = res or self.allan
         model = self.model.adev(r.tau_s)
-        return float(np.mean((model >= r.adev_lo) & (model <= r.adev_hi)))
+        lo, hi = r.adev_lo, r.adev_hi
+        if with_floor and self.model_error_floor > 0:
+            f = self.model_error_floor * float(norm.ppf(0.5 + r.ci / 2.0))
+            lo = np.sqrt(np.maximum(lo**2 - f * r.avar, 0.0))
+            hi = np.sqrt(hi**2 + f * r.avar)
+        return float(np.mean((model >= lo) & (model <= hi)))
 
 
-def _model_edf(c2: np.ndarray, names: tuple[str, ...], res: AllanResult) -> np.ndarray:
+def _model_edf(c2: np.ndarray, names: tuple[str, ...], res: AllanResult, floor: float = 0.0) -> np.ndarray:
+    """EDF per tau for the dominant term of the model, lowered by a relative error floor:
+    Var(AVAR) = 2 m^2 / edf + (floor m)^2, i.e. 1/edf' = 1/edf + floor^2 / 2."""
     parts = avar_basis(res.tau_s, names) * c2[None, :]
     dominant = np.argmax(parts, axis=1) if parts.size else np.zeros(res.tau_s.size, int)
     alphas = [TERM_ALPHA[names[d]] for d in dominant]
     n_phase = res.n_samples + 1
-    return np.array([edf_allan(a, int(m), n_phase, res.overlapping) for a, m in zip(alphas, res.m)])
+    edf = np.array([edf_allan(a, int(m), n_phase, res.overlapping) for a, m in zip(alphas, res.m)])
+    return 1.0 / (1.0 / edf + floor * floor / 2.0)
 
 
-def wls_fit(res: AllanResult, names: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray, float]:
-    """Iterated WLS of AVAR on the given terms: squared coefficients, their covariance, chi2/dof."""
-    avar = res.avar
-    g = avar_basis(res.tau_s, names)
-    sigma = avar.copy()             # first pass: weights from the data points
-    edf = res.edf.copy()
-    c2 = np.zeros(len(names))
-    for _ in range(_ITERATIONS):
-        row = np.sqrt(edf / 2.0) / np.maximum(sigma, np.finfo(float).tiny)
-        a = g * row[:, None]
-        col = np.linalg.norm(a, axis=0)
-        col[col == 0] = 1.0
-        x, _ = nnls(a / col, avar * row)
-        new = x / col
-        model = g @ new
-        if np.all(model > 0):
-            sigma = model
-            edf = _model_edf(new, names, res)
-        if np.allclose(new, c2, rtol=1e-9, atol=0):
-            c2 = new
-            break
-        c2 = new
+def _scaled_design(res: AllanResult, names: tuple[str, ...], sigma: np.ndarray, edf: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows scaled by 1/sd(AVAR_i), columns to unit norm: (scaled G, column norms, row scale)."""
     row = np.sqrt(edf / 2.0) / np.maximum(sigma, np.finfo(float).tiny)
-    a = g * row[:, None]
+    a = avar_basis(res.tau_s, names) * row[:, None]
     col = np.linalg.norm(a, axis=0)
     col[col == 0] = 1.0
-    an = a / col
-    cov_n = np.linalg.pinv(an.T @ an)
-    cov = cov_n / np.outer(col, col)
+    return a / col, col, row
+
+
+def wls_fit(res: AllanResult, names: tuple[str, ...], floor: float = 0.0) -> tuple[np.ndarray, np.ndarray, float]:
+    """Iterated WLS of AVAR on the given terms: squared coefficients, their covariance, chi2/dof.
+
+    The fixed point of WLS with weights edf_i / (2 model_i^2) is the maximum of the
+    chi-square (gamma) likelihood of the AVAR estimates; plain re-weighting can run away
+    (a model too high somewhere weights those points down), so each step is damped:
+    it is only taken as far as it lowers that likelihood's negative, sum edf/2 (ln m + a/m).
+    """
+    avar = res.avar
+    g = avar_basis(res.tau_s, names)
+
+    def nll(c2: np.ndarray, edf: np.ndarray) -> float:
+        m = g @ c2
+        if np.any(m <= 0):
+            return math.inf
+        return float(np.sum(edf / 2.0 * (np.log(m) + avar / m)))
+
+    # first pass: weights from the data points themselves
+    edf = 1.0 / (1.0 / res.edf + floor * floor / 2.0)
+    an, col, row = _scaled_design(res, names, avar, edf)
+    x, _ = nnls(an, avar * row)
+    c2 = x / col
+    for _ in range(4 * _ITERATIONS):
+        model = g @ c2
+        if np.any(model <= 0):
+            break
+        edf = _model_edf(c2, names, res, floor)
+        an, col, row = _scaled_design(res, names, model, edf)
+        x, _ = nnls(an, avar * row)
+        proposal = x / col
+        base = nll(c2, edf)
+        step = 1.0
+        while step > 1e-3 and nll(c2 + step * (proposal - c2), edf) > base:
+            step /= 2.0
+        new = c2 + step * (proposal - c2)
+        converged = np.allclose(new, c2, rtol=1e-10, atol=0)
+        c2 = new
+        if converged:
+            break
+    model = g @ c2
+    sigma = np.where(model > 0, model, avar)
+    an, col, row = _scaled_design(res, names, sigma, edf)
+    cov = np.linalg.pinv(an.T @ an) / np.outer(col, col)
     resid = (avar - g @ c2) * row
     dof = max(1, avar.size - len(names))
     return c2, cov, float(resid @ resid) / dof
@@ -124,13 +163,34 @@ def _omit_reason(name: str, c2: float, se: float, share: float, res: AllanResult
     return f"{label}: not supported by the data, its squared coefficient is {z:.1f} standard errors from zero (< {Z_KEEP:g})"
 
 
+def model_error_floor(res: AllanResult, names: tuple[str, ...]) -> float:
+    """Relative AVAR error floor that brings chi2/dof of the full model to 1 (0 if it is <= 2).
+
+    Real sensors have structure the five IEEE terms do not describe (internal filters,
+    temperature); without a floor the short taus, with edf ~ 1e6, would force every other
+    term to bend the fit there. Scatter beyond the statistics is treated as model error.
+    """
+    _, _, chi2 = wls_fit(res, names)
+    if chi2 <= 2.0:
+        return 0.0
+    lo, hi = -6.0, 0.5
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        if wls_fit(res, names, 10.0**mid)[2] > 1.0:
+            lo = mid
+        else:
+            hi = mid
+    return 10.0**hi
+
+
 def select_and_fit(res: AllanResult, candidates: tuple[str, ...] = TERM_NAMES
-                   ) -> tuple[tuple[str, ...], np.ndarray, np.ndarray, float, dict[str, str]]:
-    """Backward elimination over the candidate terms."""
+                   ) -> tuple[tuple[str, ...], np.ndarray, np.ndarray, float, dict[str, str], float]:
+    """Backward elimination over the candidate terms, with the model-error floor of the full set."""
     names = tuple(candidates)
     omitted: dict[str, str] = {}
+    floor = model_error_floor(res, names)
     while names:
-        c2, cov, chi2 = wls_fit(res, names)
+        c2, cov, chi2 = wls_fit(res, names, floor)
         se = np.sqrt(np.maximum(np.diag(cov), 0.0))
         parts = avar_basis(res.tau_s, names) * c2[None, :]
         total = parts.sum(axis=1)
@@ -138,7 +198,7 @@ def select_and_fit(res: AllanResult, candidates: tuple[str, ...] = TERM_NAMES
         z = np.where(se > 0, c2 / np.where(se > 0, se, 1.0), np.where(c2 > 0, np.inf, 0.0))
         bad = (z < Z_KEEP) | (share < DOMINANCE_SHARE)
         if not bad.any():
-            return names, c2, cov, chi2, omitted
+            return names, c2, cov, chi2, omitted, floor
         # drop the weakest failing term first
         score = np.where(bad, np.minimum(z / Z_KEEP, share / DOMINANCE_SHARE), np.inf)
         i = int(np.argmin(score))
@@ -196,7 +256,7 @@ def fit_noise_model(res: AllanResult, candidates: tuple[str, ...] = TERM_NAMES) 
     if not np.any(res.adev > 0):
         raise FitError("the Allan deviation is zero at every tau — the signal is constant; "
                        "check the sensor output")
-    names, c2, cov, chi2, omitted = select_and_fit(res, candidates)
+    names, c2, cov, chi2, omitted, floor = select_and_fit(res, candidates)
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
     estimates = {}
     for n, v2, s in zip(names, c2, se):
@@ -208,4 +268,4 @@ def fit_noise_model(res: AllanResult, candidates: tuple[str, ...] = TERM_NAMES) 
                        bias_instability_tau_s=float(res.tau_s[i_min]),
                        tau_range_s=(float(res.tau_s[0]), float(res.tau_s[-1])))
     ro, points = readoff(res)
-    return FitResult(model, estimates, omitted, ro, points, res, chi2)
+    return FitResult(model, estimates, omitted, ro, points, res, chi2, floor)

@@ -47,4 +47,4 @@ class TestNoiseId:
         assert lag1_noise_id(w) == 0
         assert lag1_noise_id(np.cumsum(w)) == -2
         assert lag1_noise_id(np.diff(w)) == 2
-        assert lag1_noise_id(w[:20]) is None
+        assert lag1_noise_id(w[:99]) is None
