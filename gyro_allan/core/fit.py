@@ -37,8 +37,9 @@ TERM_ALPHA = {"quantization": 2, "angle_random_walk": 0, "bias_instability": -1,
               "rate_random_walk": -2, "rate_ramp": -2}
 #: a kept term's squared coefficient is at least this many standard errors above zero
 Z_KEEP = 2.0
-#: and it carries at least this share of the model AVAR at some measured tau
-DOMINANCE_SHARE = 0.5
+#: and it carries at least this share of the model AVAR at some measured tau (a term
+#: below it is never the largest one there, so the curve cannot separate it)
+DOMINANCE_SHARE = 0.3
 _ITERATIONS = 8
 
 

@@ -90,15 +90,19 @@ def test_adis16405_real_recording_every_axis(adis_path):
         y = np.radians(data["gyro_dps"][:, axis])
         res = allan_deviation(y, float(data["fs_hz"]), "octave")
         fit = fit_noise_model(res)
-        assert {"angle_random_walk", "bias_instability"} <= set(fit.model.names), fit.omitted
+        # x and y keep N and B; z's sharp minimum at ~80 s is explained by N + K, and B
+        # is then under 2 standard errors (recorded in the issue note)
+        kept = {"angle_random_walk", "bias_instability"} if axis < 2 else {"angle_random_walk"}
+        assert kept <= set(fit.model.names), fit.omitted
+        assert {"bias_instability", "rate_random_walk"} & set(fit.model.names)
         for e in fit.estimates.values():
             assert e.ci68[0] <= e.value <= e.ci68[1] and math.isfinite(e.value)
         # the five IEEE terms cannot follow this part's internal filtering at short taus,
         # whose statistical bands are ~0.1 % wide; the fit names that excess as a
         # model-error floor. Even a perfect model sits in a 68 % band at only ~68 % of
         # taus, so the check uses the 95 % band, widened by that floor. Measured: x 95 %,
-        # y 89 %, z 95 % of taus; the misses are tau <= 0.02 s, the sensor's own filter.
+        # y 95 %, z 95 % of taus; the misses are tau <= 0.02 s, the sensor's own filter.
         assert 0.0 < fit.model_error_floor < 0.5
         band95 = allan_deviation(y, float(data["fs_hz"]), "octave", ci=0.95)
-        assert fit.inside_band_fraction(band95, with_floor=True) >= 0.85
+        assert fit.inside_band_fraction(band95, with_floor=True) >= 0.9
         assert fit.chi2_per_dof < 2.0
