@@ -150,3 +150,14 @@ class TestConfidenceIntervals:
         tau, cover = _coverage(truth, 4096, 300, 10.0, 11)
         # quick check with a fixed seed; bench/bench_allan_ci.py resolves +-5 % with 2000 runs
         assert np.all(np.abs(cover - 0.68) < 0.10), dict(zip(tau.tolist(), cover.tolist()))
+
+
+def test_adis16405_real_recording_matches_allantools(adis_path):
+    allantools = pytest.importorskip("allantools")
+    data = np.load(adis_path)
+    y = data["gyro_dps"][:, 2]                     # quantised deg/s, as recorded
+    ours = allan_deviation(y, float(data["fs_hz"]), "octave")
+    _, dev, _, _ = allantools.oadev(y.astype(float), rate=float(data["fs_hz"]), data_type="freq",
+                                    taus=ours.tau_s)
+    assert_allclose(ours.adev, dev, rtol=1e-10)
+    assert np.all(ours.adev_lo < ours.adev) and np.all(ours.adev < ours.adev_hi)
