@@ -95,7 +95,7 @@ def validate_rate(rate: np.ndarray, sample_rate_hz: float) -> np.ndarray:
 
 
 def accurate_mean(y: np.ndarray) -> float:
-    """Mean with one refinement pass, so a bias of 1e9 times the noise leaves no residue."""
+    """Mean with one refinement pass (removes the rounding of the first pass's sum)."""
     mu = float(np.mean(y))
     return mu + float(np.mean(y - mu))
 
@@ -107,7 +107,8 @@ def angle_from_rate(y: np.ndarray) -> np.ndarray:
     dominate the sums). The running sum restarts in every cache-sized chunk and the
     chunk's offset is added once per point, so rounding grows with the partial sums of
     one chunk rather than with the whole record (float64 throughout; a bias of 1e6
-    times the noise matches an extended-precision reference to 1e-15, see the tests).
+    times the noise over 1e7 samples matches an extended-precision reference to 1e-12,
+    see test_allan.py).
     """
     mu = accurate_mean(y)
     x = np.empty(y.size + 1, dtype=np.float64)

@@ -10,8 +10,9 @@ Power-law exponent alpha of the *rate* (frequency) PSD S_y(f) ~ f^alpha, mapped 
 Std 952 gyro terms: +2 quantization, 0 angle random walk, -1 bias instability (flicker),
 -2 rate random walk (rate ramp has no stationary alpha; it is treated as -2).
 
-Written by hand because no maintained library exposes it apart from allantools, whose
-scalar loops are too slow for the per-tau weights the fit needs on every iteration.
+Written by hand: allantools is only a test dependency here (its values are the
+reference in test_edf.py), and for rate noises this version takes F = inf on purpose
+(see edf_allan).
 """
 
 from __future__ import annotations

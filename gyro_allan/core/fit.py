@@ -4,13 +4,12 @@ Primary method: weighted least squares on AVAR, linear in the squared coefficien
 non-negativity (scipy.optimize.nnls), weights 1/Var(AVAR_i) with Var = 2 model_i^2/edf_i
 (NIST SP 1065 sec. 5.3), iterated so the weights come from the fitted model, rows and
 columns scaled so coefficients spanning 1e-15..1e3 stay well conditioned. It runs on the
-octave grid (m = 2^k), where neighbouring overlapping estimates are only weakly
-correlated, so the WLS covariance gives the 68 % intervals (coverage measured in
-bench/bench_fit_accuracy.py).
+octave grid (m = 2^k), where neighbouring overlapping estimates are less correlated;
+the 68 % intervals come from the WLS covariance (their coverage is not yet measured).
 
 Model selection: backward elimination; a term stays only when its squared coefficient
-is at least Z_KEEP standard errors from zero and it dominates the model somewhere in the
-measured tau range.
+is at least Z_KEEP standard errors from zero and it carries at least DOMINANCE_SHARE of
+the model AVAR somewhere in the measured tau range.
 
 Second method: the classic slope read-off (IEEE Std 952 annex C, fig. C.8): N at tau = 1 s
 on the -1/2 line, K at tau = 3 s on the +1/2 line, B = min / 0.6643, Q at tau = sqrt(3) s

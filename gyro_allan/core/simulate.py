@@ -7,8 +7,8 @@ Allan variance is exactly its IEEE Std 952 form (annex C):
 - quantization: y_k = (e_k - e_{k-1}) / dt, e ~ N(0, Q^2) -> 3 Q^2 / tau^2;
 - angle random walk: white, per-sample std N / sqrt(dt) -> N^2 / tau;
 - bias instability: a sum of interval-averaged first-order Gauss-Markov processes with
-  time constants log-spaced three decades beyond the tau range on both sides, weights by
-  non-negative least squares on their exact AVAR, flat at (2 ln2/pi) B^2 (Kasdin 1995,
+  candidate time constants log-spaced three decades beyond the tau range on both sides,
+  weights by non-negative least squares on their exact AVAR (which drops those not needed), flat at (2 ln2/pi) B^2 (Kasdin 1995,
   Proc. IEEE 83(5), sec. IV-C); or the seed paper's single first-order filter;
 - rate random walk: interval average of Brownian motion with intensity K^2 -> K^2 tau / 3;
 - rate ramp: deterministic R t -> R^2 tau^2 / 2.
