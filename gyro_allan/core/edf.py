@@ -18,6 +18,7 @@ reference in test_edf.py), and for rate noises this version takes F = inf on pur
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 
@@ -74,6 +75,7 @@ def _basic_sum(j_count: int, m_count: float, stride: float, f: float, alpha: int
     return first + inner + last
 
 
+@lru_cache(maxsize=4096)
 def edf_allan(alpha: int, m: int, n_phase: int, overlapping: bool = True) -> float:
     """EDF of the (overlapping) Allan variance at averaging factor m.
 
@@ -162,3 +164,77 @@ def lag1_noise_id(block_means: np.ndarray) -> int | None:
             return int(min(2, max(-2, alpha)))
         z = np.diff(z)
         d += 1
+
+
+# --- correlation between overlapping AVAR estimates at different taus --------------------
+#: noise types with a discrete-time rate PSD shape (alpha -> S(f), f in cycles per sample)
+_PSD_SHAPES = {2: lambda s, f: 4.0 * s * s,        # quantization: y = diff(e)
+               0: lambda s, f: np.ones_like(f),     # white rate
+               -1: lambda s, f: 1.0 / f,            # flicker rate
+               -2: lambda s, f: 1.0 / (4.0 * s * s)}  # random-walk rate
+#: octave separations computed exactly; beyond, the decay per octave is extrapolated
+_RHO_OCTAVES = 6
+#: m of the smaller tau beyond which the correlation no longer depends on m
+_RHO_M_ASYMPTOTIC = 16
+
+
+def compute_rho_table(alpha: int, n_freq: int = 1 << 19) -> np.ndarray:
+    """rho[k, d - 1] for m1 = 2^k (k = 0..4) and m2 = 2^d m1 (d = 1.._RHO_OCTAVES).
+
+    The spectral formula of avar_correlation on an n_freq-point midpoint grid of
+    (0, 1/2] cycles per sample; about 1.5 s per alpha, so its values are stored in _RHO
+    and test_edf.py recomputes them.
+    """
+    f = (np.arange(n_freq) + 0.5) * (0.5 / n_freq)
+    s = np.sin(np.pi * f)
+    psd = _PSD_SHAPES[alpha](s, f)
+    n_k = int(math.log2(_RHO_M_ASYMPTOTIC)) + 1
+    table = np.ones((n_k, _RHO_OCTAVES))
+    for k in range(n_k):
+        m1 = 2**k
+        w1 = psd * 4.0 * np.sin(np.pi * f * m1) ** 4 / (m1 * m1 * s * s)
+        e1 = float(np.sum(w1 * w1))
+        for d in range(1, _RHO_OCTAVES + 1):
+            m2 = m1 * 2**d
+            w2 = psd * 4.0 * np.sin(np.pi * f * m2) ** 4 / (m2 * m2 * s * s)
+            table[k, d - 1] = float(np.sum(w1 * w2)) / math.sqrt(e1 * float(np.sum(w2 * w2)))
+    return table
+
+
+#: compute_rho_table(alpha) to 4 decimals (rows m1 = 1, 2, 4, 8, 16; columns d = 1..6)
+_RHO = {
+    2: ((0.4000, 0.5143, 0.5143, 0.5143, 0.5143, 0.5143),) * 5,
+    0: ((0.4629, 0.1806, 0.0657, 0.0234, 0.0083, 0.0029), (0.5016, 0.1823, 0.0649, 0.0230, 0.0081, 0.0029),
+        (0.5216, 0.1858, 0.0658, 0.0233, 0.0082, 0.0029), (0.5280, 0.1870, 0.0662, 0.0234, 0.0083, 0.0029),
+        (0.5298, 0.1874, 0.0663, 0.0234, 0.0083, 0.0029)),
+    -1: ((0.5976, 0.2442, 0.0913, 0.0330, 0.0118, 0.0042), (0.6602, 0.2894, 0.1120, 0.0413, 0.0149, 0.0053),
+         (0.6824, 0.3044, 0.1187, 0.0439, 0.0159, 0.0057), (0.6877, 0.3081, 0.1204, 0.0446, 0.0161, 0.0058),
+         (0.6890, 0.3091, 0.1208, 0.0448, 0.0162, 0.0058)),
+    -2: ((0.7171, 0.4891, 0.3418, 0.2410, 0.1703, 0.1204), (0.8583, 0.6392, 0.4582, 0.3251, 0.2301, 0.1627),
+         (0.8813, 0.6676, 0.4812, 0.3419, 0.2421, 0.1712), (0.8861, 0.6740, 0.4864, 0.3458, 0.2448, 0.1732),
+         (0.8873, 0.6755, 0.4876, 0.3467, 0.2455, 0.1737)),
+}
+
+
+def avar_correlation(alpha: int, m1: int, m2: int) -> float:
+    """Correlation of overlapping AVAR estimates at averaging factors m1, m2 (octave apart).
+
+    For Gaussian noise with rate PSD S(f), Isserlis' theorem and Parseval give, for many
+    averages, rho = int S^2 |H1|^2 |H2|^2 df / sqrt(int S^2 |H1|^4 df int S^2 |H2|^4 df),
+    with |H_m(f)|^2 = 4 sin^4(pi f m) / (m^2 sin^2(pi f)) the filter of ybar_{i+m} - ybar_i
+    (the same spectral route as Greenhall & Riley 2003 take for the EDF). Values come from
+    _RHO; beyond six octaves the last per-octave decay is extrapolated. m1 and m2 must be
+    powers of two (the octave grid the fit uses).
+    """
+    if alpha not in _PSD_SHAPES:
+        alpha = 2 if alpha > 0 else -2
+    lo, hi = (m1, m2) if m1 <= m2 else (m2, m1)
+    k = min(int(round(math.log2(lo))), int(math.log2(_RHO_M_ASYMPTOTIC)))
+    d = int(round(math.log2(hi / lo)))
+    if d == 0:
+        return 1.0
+    row = _RHO[alpha][k]
+    if d <= _RHO_OCTAVES:
+        return float(row[d - 1])
+    last, prev = row[-1], row[-2]
+    return float(last * (last / prev) ** (d - _RHO_OCTAVES)) if prev > 0 else 0.0

@@ -1,11 +1,14 @@
 """Identify the IEEE Std 952 terms from an Allan variance curve.
 
-Primary method: weighted least squares on AVAR, linear in the squared coefficients with
-non-negativity (scipy.optimize.nnls), weights 1/Var(AVAR_i) with Var = 2 model_i^2/edf_i
-(NIST SP 1065 sec. 5.3), iterated so the weights come from the fitted model, rows and
-columns scaled so coefficients spanning 1e-15..1e3 stay well conditioned. It runs on the
-octave grid (m = 2^k), where neighbouring overlapping estimates are less correlated;
-the 68 % intervals come from the WLS covariance (their coverage is not yet measured).
+Primary method: least squares on AVAR, linear in the squared coefficients with
+non-negativity (scipy.optimize.nnls). The AVAR estimates on the octave grid (m = 2^k) are
+correlated (0.5 to 0.9 between neighbours), so the weights are the full covariance
+(generalised least squares): variances 2 model_i^2/edf_i (NIST SP 1065 sec. 5.3) and
+correlations from the rate spectrum (edf.avar_correlation), iterated so both come from
+the fitted model. Columns are scaled so coefficients spanning 1e-15..1e3 stay
+conditioned. 68 % intervals come from the GLS covariance of the squared coefficients;
+bench/bench_fit_accuracy.py measures their coverage (independent weights, the plain WLS,
+cover only ~50 %).
 
 Model selection: backward elimination; a term stays only when its squared coefficient
 is at least Z_KEEP standard errors from zero and it carries at least DOMINANCE_SHARE of
@@ -20,13 +23,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy.optimize import nnls
 from scipy.stats import norm
 
 from gyro_allan.core.allan import AllanResult
-from gyro_allan.core.edf import edf_allan
+from gyro_allan.core.edf import avar_correlation, edf_allan
 from gyro_allan.core.model import (FLICKER_ADEV_FACTOR, TERM_BY_NAME, TERM_NAMES, NoiseModel,
                                    avar_basis)
 from gyro_allan.errors import FitError
@@ -80,60 +84,125 @@ class FitResult:
         return float(np.mean((model >= lo) & (model <= hi)))
 
 
-def _model_edf(c2: np.ndarray, names: tuple[str, ...], res: AllanResult, floor: float = 0.0) -> np.ndarray:
-    """EDF per tau for the dominant term of the model, lowered by a relative error floor:
-    Var(AVAR) = 2 m^2 / edf + (floor m)^2, i.e. 1/edf' = 1/edf + floor^2 / 2."""
+def _model_stats(c2: np.ndarray, names: tuple[str, ...], res: AllanResult) -> tuple[np.ndarray, np.ndarray]:
+    """EDF per tau for the model's dominant term, and each term's share of the model AVAR."""
     parts = avar_basis(res.tau_s, names) * c2[None, :]
+    total = parts.sum(axis=1)
+    shares = parts / np.where(total > 0, total, 1.0)[:, None]
     dominant = np.argmax(parts, axis=1) if parts.size else np.zeros(res.tau_s.size, int)
     alphas = [TERM_ALPHA[names[d]] for d in dominant]
     n_phase = res.n_samples + 1
     edf = np.array([edf_allan(a, int(m), n_phase, res.overlapping) for a, m in zip(alphas, res.m)])
-    return 1.0 / (1.0 / edf + floor * floor / 2.0)
+    return edf, shares
 
 
-def _scaled_design(res: AllanResult, names: tuple[str, ...], sigma: np.ndarray, edf: np.ndarray
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Rows scaled by 1/sd(AVAR_i), columns to unit norm: (scaled G, column norms, row scale)."""
-    row = np.sqrt(edf / 2.0) / np.maximum(sigma, np.finfo(float).tiny)
-    a = avar_basis(res.tau_s, names) * row[:, None]
-    col = np.linalg.norm(a, axis=0)
-    col[col == 0] = 1.0
-    return a / col, col, row
+@lru_cache(maxsize=64)
+def _rho_matrix(alpha: int, ms: tuple[int, ...]) -> np.ndarray:
+    return np.array([[avar_correlation(alpha, a, b) for b in ms] for a in ms])
 
 
-def wls_fit(res: AllanResult, names: tuple[str, ...], floor: float = 0.0) -> tuple[np.ndarray, np.ndarray, float]:
-    """Iterated WLS of AVAR on the given terms: squared coefficients, their covariance, chi2/dof.
+def avar_covariance(model_avar: np.ndarray, edf: np.ndarray, shares: np.ndarray,
+                    names: tuple[str, ...], res: AllanResult, floor: float = 0.0) -> np.ndarray:
+    """Covariance of the AVAR estimates on an octave grid, (rad/s)^4.
 
-    The fixed point of WLS with weights edf_i / (2 model_i^2) is the maximum of the
-    chi-square (gamma) likelihood of the AVAR estimates; plain re-weighting can run away
-    (a model too high somewhere weights those points down), so each step is damped:
-    it is only taken as far as it lowers that likelihood's negative, sum edf/2 (ln m + a/m).
+    Variances 2 model^2 / edf (NIST SP 1065 sec. 5.3); correlations between taus from
+    edf.avar_correlation per term, mixed by the terms' AVAR shares,
+    rho_ij = sum_t sqrt(p_it p_jt) rho_t(m_i, m_j); plus an independent relative model
+    error (floor * model)^2 on the diagonal.
+    """
+    n = model_avar.size
+    if not res.overlapping or not np.all(res.m & (res.m - 1) == 0):
+        rho = np.eye(n)  # correlations are tabulated for overlapping octave estimates only
+    else:
+        rho = np.zeros((n, n))
+        ms = tuple(int(m) for m in res.m)
+        for t, name in enumerate(names):
+            r_t = _rho_matrix(TERM_ALPHA[name], ms)
+            w = np.sqrt(shares[:, t])
+            rho += np.outer(w, w) * r_t
+        np.fill_diagonal(rho, 1.0)
+    sd = model_avar * np.sqrt(2.0 / edf)
+    cov = rho * np.outer(sd, sd)
+    cov[np.diag_indices(n)] += (floor * model_avar) ** 2
+    return cov
+
+
+def _whitener(cov: np.ndarray) -> np.ndarray:
+    """Lower-triangular L with cov = L L^T, after lifting eigenvalues below 1e-9 of the largest
+    (the mixed correlation matrix is only approximately positive definite)."""
+    d = np.sqrt(np.diag(cov))
+    corr = cov / np.outer(d, d)
+    try:
+        chol = np.linalg.cholesky(corr)
+    except np.linalg.LinAlgError:
+        w, v = np.linalg.eigh(corr)
+        w = np.maximum(w, 1e-9 * w.max())
+        chol = np.linalg.cholesky((v * w) @ v.T)
+    return chol * d[:, None]
+
+
+@dataclass(frozen=True)
+class GlsFit:
+    """Squared coefficients (SI^2), their covariance, chi2 per dof, and the final whitener."""
+
+    c2: np.ndarray
+    cov: np.ndarray
+    chi2_per_dof: float
+    #: lower-triangular L, L L^T = AVAR covariance at the solution
+    whitener: np.ndarray
+
+
+def gls_fit(res: AllanResult, names: tuple[str, ...], floor: float = 0.0, correlated: bool = True
+            ) -> GlsFit:
+    """Iterated generalised least squares of AVAR: squared coefficients, covariance, chi2/dof.
+
+    Each step solves min ||L^-1 (G c2 - avar)|| with c2 >= 0 (scipy.optimize.nnls, columns
+    scaled to unit norm so 1e-15..1e3 coefficients stay conditioned), L L^T the AVAR
+    covariance of the current model (avar_covariance; diagonal when correlated is False,
+    the plain WLS). Re-weighting from the model can run away (a model too high somewhere
+    weights those points down), so each step is damped: taken only as far as it lowers
+    the Gaussian negative log-likelihood r^T C^-1 r / 2 + sum ln sd at the current correlation.
     """
     avar = res.avar
     g = avar_basis(res.tau_s, names)
 
-    def nll(c2: np.ndarray, edf: np.ndarray) -> float:
-        m = g @ c2
-        if np.any(m <= 0):
-            return math.inf
-        return float(np.sum(edf / 2.0 * (np.log(m) + avar / m)))
+    def solve(sigma_avar: np.ndarray, c2_for_stats: np.ndarray | None
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if c2_for_stats is None:
+            edf, shares = res.edf, np.ones((avar.size, len(names))) / len(names)
+        else:
+            edf, shares = _model_stats(c2_for_stats, names, res)
+        cov = avar_covariance(np.maximum(sigma_avar, np.finfo(float).tiny), edf, shares, names, res, floor)
+        if not correlated:
+            cov = np.diag(np.diag(cov))
+        chol = _whitener(cov)
+        a = np.linalg.solve(chol, g)
+        b = np.linalg.solve(chol, avar)
+        col = np.linalg.norm(a, axis=0)
+        col[col == 0] = 1.0
+        x, _ = nnls(a / col, b)
+        return x / col, chol, a
 
-    # first pass: weights from the data points themselves
-    edf = 1.0 / (1.0 / res.edf + floor * floor / 2.0)
-    an, col, row = _scaled_design(res, names, avar, edf)
-    x, _ = nnls(an, avar * row)
-    c2 = x / col
+    # first pass: variances from the data points themselves, no correlation
+    c2, chol, _ = solve(avar, None)
     for _ in range(4 * _ITERATIONS):
         model = g @ c2
         if np.any(model <= 0):
             break
-        edf = _model_edf(c2, names, res, floor)
-        an, col, row = _scaled_design(res, names, model, edf)
-        x, _ = nnls(an, avar * row)
-        proposal = x / col
-        base = nll(c2, edf)
+        proposal, chol, _ = solve(model, c2)
+        scale = np.sqrt(np.sum(chol**2, axis=1)) / model  # sd / model: fixed while stepping
+
+        def objective(c: np.ndarray) -> float:
+            m = g @ c
+            if np.any(m <= 0):
+                return math.inf
+            lc = chol * (m * scale / np.sqrt(np.sum(chol**2, axis=1)))[:, None]
+            r = np.linalg.solve(lc, avar - m)
+            return 0.5 * float(r @ r) + float(np.sum(np.log(m)))
+
+        base = objective(c2)
         step = 1.0
-        while step > 1e-3 and nll(c2 + step * (proposal - c2), edf) > base:
+        while step > 1e-3 and objective(c2 + step * (proposal - c2)) > base:
             step /= 2.0
         new = c2 + step * (proposal - c2)
         converged = np.allclose(new, c2, rtol=1e-10, atol=0)
@@ -142,11 +211,14 @@ def wls_fit(res: AllanResult, names: tuple[str, ...], floor: float = 0.0) -> tup
             break
     model = g @ c2
     sigma = np.where(model > 0, model, avar)
-    an, col, row = _scaled_design(res, names, sigma, edf)
+    _, chol, a = solve(sigma, c2)
+    col = np.linalg.norm(a, axis=0)
+    col[col == 0] = 1.0
+    an = a / col
     cov = np.linalg.pinv(an.T @ an) / np.outer(col, col)
-    resid = (avar - g @ c2) * row
+    resid = np.linalg.solve(chol, avar - g @ c2)
     dof = max(1, avar.size - len(names))
-    return c2, cov, float(resid @ resid) / dof
+    return GlsFit(c2, cov, float(resid @ resid) / dof, chol)
 
 
 def _omit_reason(name: str, c2: float, se: float, share: float, res: AllanResult) -> str:
@@ -170,13 +242,13 @@ def model_error_floor(res: AllanResult, names: tuple[str, ...]) -> float:
     temperature); without a floor the short taus, with edf ~ 1e6, would force every other
     term to bend the fit there. Scatter beyond the statistics is treated as model error.
     """
-    _, _, chi2 = wls_fit(res, names)
+    chi2 = gls_fit(res, names).chi2_per_dof
     if chi2 <= 2.0:
         return 0.0
     lo, hi = -6.0, 0.5
     for _ in range(30):
         mid = 0.5 * (lo + hi)
-        if wls_fit(res, names, 10.0**mid)[2] > 1.0:
+        if gls_fit(res, names, 10.0**mid).chi2_per_dof > 1.0:
             lo = mid
         else:
             hi = mid
@@ -190,7 +262,8 @@ def select_and_fit(res: AllanResult, candidates: tuple[str, ...] = TERM_NAMES
     omitted: dict[str, str] = {}
     floor = model_error_floor(res, names)
     while names:
-        c2, cov, chi2 = wls_fit(res, names, floor)
+        fit = gls_fit(res, names, floor)
+        c2, cov, chi2 = fit.c2, fit.cov, fit.chi2_per_dof
         se = np.sqrt(np.maximum(np.diag(cov), 0.0))
         parts = avar_basis(res.tau_s, names) * c2[None, :]
         total = parts.sum(axis=1)

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from gyro_allan.core.edf import edf_allan, lag1_noise_id
+from gyro_allan.core.allan import angle_from_rate, second_difference_sums
+from gyro_allan.core.edf import _RHO, avar_correlation, compute_rho_table, edf_allan, lag1_noise_id
 
 
 class TestEdfAllan:
@@ -48,3 +51,33 @@ class TestNoiseId:
         assert lag1_noise_id(np.cumsum(w)) == -2
         assert lag1_noise_id(np.diff(w)) == 2
         assert lag1_noise_id(w[:99]) is None
+
+
+class TestAvarCorrelation:
+    def test_white_rate_m1_m2_matches_the_hand_sum(self):
+        # d1 = y1 - y0, d2 = (y2 + y3 - y0 - y1) / 2: sum_k c12(k)^2 = 1.5, sum c11^2 = 6,
+        # sum c22^2 = 1.75, so rho = 1.5 / sqrt(6 * 1.75)
+        assert avar_correlation(0, 1, 2) == pytest.approx(1.5 / math.sqrt(6 * 1.75), abs=1e-4)
+
+    @pytest.mark.parametrize("alpha", [2, 0, -1, -2])
+    def test_stored_table_is_the_spectral_formula(self, alpha):
+        np.testing.assert_allclose(np.array(_RHO[alpha]), compute_rho_table(alpha), atol=6e-5)
+
+    def test_monte_carlo_correlation_of_white_rate_estimates(self):
+        rng = np.random.default_rng(11)
+        ms = np.array([4, 8, 16, 32])
+        sums = np.array([second_difference_sums(angle_from_rate(rng.standard_normal(1 << 14)), ms)[0]
+                         for _ in range(400)])
+        c = np.corrcoef(sums.T)
+        for i in range(3):
+            assert c[i, i + 1] == pytest.approx(avar_correlation(0, int(ms[i]), int(ms[i + 1])), abs=0.1)
+        assert c[0, 3] == pytest.approx(avar_correlation(0, 4, 32), abs=0.1)
+
+    def test_far_octaves_decay_and_stay_in_range(self):
+        for alpha in (2, 0, -1, -2):
+            r = [avar_correlation(alpha, 16, 16 * 2**d) for d in range(1, 20)]
+            assert all(0.0 <= v <= 1.0 for v in r)
+            if alpha <= 0:
+                assert r[-1] < 0.05 * r[0] or alpha == -2 and r[-1] < 0.3 * r[0]
+            else:  # quantization: every pair shares the same white angle noise
+                assert r[-1] == pytest.approx(0.5143, abs=1e-3)
