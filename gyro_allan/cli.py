@@ -98,8 +98,8 @@ def analyze_samples(rate_rad_s: np.ndarray, sample_rate_hz: float, out: Path, *,
     return doc
 
 
-def cmd_analyze(args: argparse.Namespace) -> int:
-    """gyro-allan analyze INPUT --rate HZ --units U --out DIR."""
+def _load_rate(args: argparse.Namespace) -> tuple[np.ndarray, float, str]:
+    """Rate samples in rad/s, their rate in Hz and a label, from INPUT --units --rate."""
     from gyro_allan.io.series import load_series
     from gyro_allan.units import rate_unit_factor
 
@@ -111,11 +111,32 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     values = np.asarray(series.values)
     if not np.issubdtype(values.dtype, np.number):
         raise InputError(f"{series.source} is not numeric — give rate samples")
-    y = values.astype(np.float64) * factor
+    return values.astype(np.float64) * factor, float(rate), Path(series.source).name
+
+
+def cmd_analyze(args: argparse.Namespace) -> int:
+    """gyro-allan analyze INPUT --rate HZ --units U --out DIR."""
+    y, rate, label = _load_rate(args)
     out = _out_dir(args.out)
-    analyze_samples(y, float(rate), out, taus=_parse_taus(args.taus), overlapping=args.overlap,
-                    ci=args.ci, axis=args.axis, rostopic=args.rostopic, label=Path(series.source).name,
+    analyze_samples(y, rate, out, taus=_parse_taus(args.taus), overlapping=args.overlap,
+                    ci=args.ci, axis=args.axis, rostopic=args.rostopic, label=label,
                     plot=not args.no_plot)
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    """gyro-allan compare INPUT --units U [--rate HZ] --out DIR: Allan model against ARMA."""
+    from gyro_allan.compare import compare_models, comparison_markdown, write_comparison
+
+    y, rate, label = _load_rate(args)
+    out = _out_dir(args.out)
+    found, arma = compare_models(y, rate, np.random.default_rng(args.seed),
+                                 bias_instability=args.bias_instability,
+                                 arma_max_samples=args.arma_max_samples, arma_criterion=args.criterion,
+                                 simulation_factor=args.simulation_factor)
+    doc = write_comparison(out, found, arma, label, plot=not args.no_plot)
+    print(comparison_markdown(doc))
+    print(f"\nwrote {out / 'compare.md'}, {out / 'compare.json'}" + ("" if args.no_plot else f", {out / 'compare.png'}"))
     return 0
 
 
@@ -131,8 +152,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if rate_needed and args.rate < 0.999 * rate_needed and "quantization" in model.coefficients:
         raise InputError(f"--rate {args.rate} Hz cannot resolve quantization identified at "
                          f"tau {model.tau_range_s[0]:g} s — use at least {rate_needed:g} Hz")
+    if args.duration * args.rate > 5e8:
+        raise InputError(f"{args.duration:g} s at {args.rate:g} Hz is over 5e8 samples — write shorter pieces")
     y = simulate(model, args.duration, args.rate, np.random.default_rng(args.seed),
-                 bias_instability=args.bias_instability)
+                 bias_instability=args.bias_instability, rate_ramp=args.rate_ramp,
+                 ramp_omega0_rad_s=args.ramp_omega0)
     out = Path(args.out)
     if out.suffix == ".npy":
         np.save(out, y)
@@ -164,17 +188,21 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _input_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("input", help="CSV/TXT, .npy or .npz file of rate samples")
+    p.add_argument("--rate", type=float, help="sample rate, Hz (an .npz fs_hz array is used if absent)")
+    p.add_argument("--units", required=True, choices=["rad/s", "deg/s", "deg/h"], help="unit of the samples")
+    p.add_argument("--column", help="column index (0-based) or header name")
+    p.add_argument("--key", help="array name inside an .npz")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     p = argparse.ArgumentParser(prog="gyro-allan", description="Allan-deviation noise identification for gyros (IEEE Std 952).")
     sub = p.add_subparsers(dest="command", required=True)
 
     a = sub.add_parser("analyze", help="Allan curve, noise terms and Kalibr yaml from a recording")
-    a.add_argument("input", help="CSV/TXT, .npy or .npz file of rate samples")
-    a.add_argument("--rate", type=float, help="sample rate, Hz (an .npz fs_hz array is used if absent)")
-    a.add_argument("--units", required=True, choices=["rad/s", "deg/s", "deg/h"], help="unit of the samples")
-    a.add_argument("--column", help="column index (0-based) or header name")
-    a.add_argument("--key", help="array name inside an .npz")
+    _input_args(a)
     a.add_argument("--taus", default="log:10", help="octave, decade, log:K or a comma list of seconds (default log:10)")
     a.add_argument("--overlap", dest="overlap", action="store_true", default=True, help="overlapping estimator (default)")
     a.add_argument("--no-overlap", dest="overlap", action="store_false", help="non-overlapping estimator")
@@ -190,9 +218,27 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--duration", type=float, required=True, help="seconds")
     s.add_argument("--rate", type=float, required=True, help="Hz")
     s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--bias-instability", choices=["gm-sum", "first-order"], default="gm-sum")
+    s.add_argument("--bias-instability", choices=["gm-sum", "first-order"], default="gm-sum",
+                   help="flicker as a sum of Gauss-Markov processes (default) or the seed's single first-order filter")
+    s.add_argument("--rate-ramp", choices=["deterministic", "second-order"], default="deterministic",
+                   help="R t (default) or the seed's second-order filter")
+    s.add_argument("--ramp-omega0", type=float, help="corner of the second-order ramp filter, rad/s "
+                   "(default 0.1 / longest tau of the model; the seed used 0.05)")
     s.add_argument("--out", required=True, help="FILE.npy or FILE.csv")
     s.set_defaults(func=cmd_simulate)
+
+    c = sub.add_parser("compare", help="Allan-coefficient model against an ARMA model (the seed's Table 2)")
+    _input_args(c)
+    c.add_argument("--seed", type=int, default=0, help="seed of both simulations")
+    c.add_argument("--bias-instability", choices=["gm-sum", "first-order"], default="gm-sum")
+    c.add_argument("--criterion", choices=["bic", "aic"], default="bic", help="ARMA order criterion")
+    c.add_argument("--arma-max-samples", type=int, default=40_000,
+                   help="block-average longer records to this many samples before the ARMA fit")
+    c.add_argument("--simulation-factor", type=float, default=1.0,
+                   help="each simulation lasts this many times the recording (default 1, as the seed)")
+    c.add_argument("--no-plot", action="store_true")
+    c.add_argument("--out", required=True, help="output directory")
+    c.set_defaults(func=cmd_compare)
 
     d = sub.add_parser("demo", help="analyse a generated CRM100-like recording (no hardware)")
     d.add_argument("--out", default="gyro_allan_demo", help="output directory")

@@ -15,8 +15,9 @@ if TYPE_CHECKING:
 
 
 def plot_allan(path: Path, curves: list[tuple[str, AllanResult]], fit: FitResult | None = None,
-               title: str = "Allan deviation") -> Path:
-    """Log-log ADEV in deg/h with CI bands; the fitted total, each kept term and read-offs."""
+               title: str = "Allan deviation", show_terms: bool = True) -> Path:
+    """Log-log ADEV in deg/h with CI bands; the fitted total and, with show_terms, each kept
+    term and the read-off points."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -32,10 +33,10 @@ def plot_allan(path: Path, curves: list[tuple[str, AllanResult]], fit: FitResult
     if fit is not None:
         tau = np.logspace(np.log10(fit.allan.tau_s[0]), np.log10(fit.allan.tau_s[-1]), 200)
         ax.loglog(tau, rad_s_to_deg_h(fit.model.adev(tau)), "k-", lw=1.5, label="fit: total")
-        for name in fit.model.names:
+        for name in fit.model.names if show_terms else ():
             ax.loglog(tau, rad_s_to_deg_h(fit.model.term_adev(name, tau)), "--", lw=1,
                       label=f"fit: {name.replace('_', ' ')}")
-        for name, (tau_r, adev_r) in fit.readoff_points.items():
+        for name, (tau_r, adev_r) in (fit.readoff_points if show_terms else {}).items():
             ax.plot([tau_r], [rad_s_to_deg_h(adev_r)], "s", mfc="none", ms=8,
                     label=f"read-off: {name.replace('_', ' ')}")
     ax.set_xlabel("averaging time tau (s)")

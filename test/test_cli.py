@@ -62,3 +62,54 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, csv_deg_s, args, message):
     assert message in r.stderr
     assert "Traceback" not in r.stderr
     assert len([ln for ln in r.stderr.splitlines() if "error:" in ln]) == 1
+
+
+def _model_file(tmp_path, terms, **extra):
+    doc = {"terms": {k: {"value": v} for k, v in terms.items()}, **extra}
+    p = tmp_path / "model.json"
+    p.write_text(json.dumps(doc))
+    return p
+
+
+@pytest.mark.parametrize("terms, extra, rate, message", [
+    ({"angle_random_walk": -1e-4}, {}, 100, "must be a finite number >= 0"),
+    ({"angle_random_wobble": 1e-4}, {}, 100, "unknown noise term 'angle_random_wobble'"),
+    ({"angle_random_walk": None}, {}, 100, "has no 'value'"),
+    ({"quantization": 1e-6, "angle_random_walk": 1e-4}, {"tau_range_s": [0.01, 100]}, 10,
+     "cannot resolve quantization"),
+])
+def test_simulate_rejects_bad_models_in_one_line(tmp_path, terms, extra, rate, message):
+    model = _model_file(tmp_path, terms, **extra)
+    r = run("simulate", "--model", model, "--duration", 10, "--rate", rate, "--out", tmp_path / "y.npy")
+    assert r.returncode == 2, r.stdout
+    assert message in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_simulate_writes_rad_s_with_the_selected_options(tmp_path):
+    model = _model_file(tmp_path, {"angle_random_walk": 1e-4, "bias_instability": 1e-5, "rate_ramp": 1e-7},
+                        tau_range_s=[0.01, 300.0])
+    for opts in ([], ["--bias-instability", "first-order", "--rate-ramp", "second-order", "--ramp-omega0", "0.05"]):
+        r = run("simulate", "--model", model, "--duration", 600, "--rate", 100, "--seed", 3,
+                "--out", tmp_path / "y.npy", *opts)
+        assert r.returncode == 0, r.stderr
+        y = np.load(tmp_path / "y.npy")
+        assert y.shape == (60_000,) and np.all(np.isfinite(y))
+        # white part: per-sample std N sqrt(fs) = 1e-3 rad/s dominates the first difference
+        assert np.std(np.diff(y)) / math.sqrt(2) == pytest.approx(1e-3, rel=0.05)
+
+
+def test_compare_writes_the_table_json_and_plot(tmp_path):
+    from gyro_allan.core.simulate import simulate
+    from gyro_allan.crm100 import crm100_truth
+    y = simulate(crm100_truth(), 900.0, 100.0, np.random.default_rng(1))
+    np.save(tmp_path / "rec.npy", y)
+    r = run("compare", tmp_path / "rec.npy", "--rate", 100, "--units", "rad/s",
+            "--arma-max-samples", 6000, "--out", tmp_path / "cmp")
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((tmp_path / "cmp" / "compare.json").read_text())
+    assert set(doc["terms"]) == {"angle_random_walk", "bias_instability"}
+    assert doc["arma"]["decimation"] == 15 and doc["timing_s"]["arma"]["model_fit"] > 0
+    md = (tmp_path / "cmp" / "compare.md").read_text()
+    assert "| bias instability | deg/h |" in md and "block-averaging by 15" in md
+    assert (tmp_path / "cmp" / "compare.png").stat().st_size > 10_000

@@ -27,6 +27,7 @@ from functools import lru_cache
 
 import numpy as np
 from scipy.optimize import nnls
+from scipy.stats import chi2 as chi2_dist
 from scipy.stats import norm
 
 from gyro_allan.core.allan import AllanResult
@@ -342,3 +343,30 @@ def fit_noise_model(res: AllanResult, candidates: tuple[str, ...] = TERM_NAMES) 
                        tau_range_s=(float(res.tau_s[0]), float(res.tau_s[-1])))
     ro, points = readoff(res)
     return FitResult(model, estimates, omitted, ro, points, res, chi2, floor)
+
+
+def expected_band(model: NoiseModel, res: AllanResult, ci: float = 0.95,
+                  simultaneous: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Where the ADEV of a recording drawn from ``model`` falls: (lo, hi) in rad/s.
+
+    Chi-square interval around the model AVAR with the EDF of the model's dominant term at
+    each tau of ``res`` (NIST SP 1065 eq. 43 read the other way). With simultaneous, the
+    level per tau is 1 - (1 - ci) / n_taus (Bonferroni), so a whole curve from the model
+    lies inside with probability >= ci although neighbouring taus are correlated.
+    """
+    if simultaneous:
+        ci = 1.0 - (1.0 - ci) / max(1, res.tau_s.size)
+    names = model.names
+    c2 = np.array([model.coefficients[n] ** 2 for n in names])
+    edf, _ = _model_stats(c2, names, res)
+    avar = model.avar(res.tau_s)
+    lo = avar * chi2_dist.ppf(0.5 - ci / 2.0, edf) / edf
+    hi = avar * chi2_dist.ppf(0.5 + ci / 2.0, edf) / edf
+    return np.sqrt(lo), np.sqrt(hi)
+
+
+def closed_loop_fraction(model: NoiseModel, res: AllanResult, ci: float = 0.95) -> float:
+    """Share of taus of ``res`` (e.g. a simulation's Allan curve) inside the simultaneous
+    expected_band at level ci."""
+    lo, hi = expected_band(model, res, ci)
+    return float(np.mean((res.adev >= lo) & (res.adev <= hi)))

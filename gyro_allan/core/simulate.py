@@ -11,7 +11,9 @@ Allan variance is exactly its IEEE Std 952 form (annex C):
   weights by non-negative least squares on their exact AVAR (which drops those not needed), flat at (2 ln2/pi) B^2 (Kasdin 1995,
   Proc. IEEE 83(5), sec. IV-C); or the seed paper's single first-order filter;
 - rate random walk: interval average of Brownian motion with intensity K^2 -> K^2 tau / 3;
-- rate ramp: deterministic R t -> R^2 tau^2 / 2.
+- rate ramp: deterministic R t -> R^2 tau^2 / 2; or, as the seed, white noise through a
+  second-order low-pass filter (corner w0, damping 1/sqrt(2)) whose rate derivative has
+  variance R^2, so AVAR -> R^2 tau^2 / 2 for tau << 1/w0 (SecondOrderStep).
 
 Gauss-Markov steps use the covariance-matched discrete form (Van Loan 1978, closed form
 for this 2-state system), never Euler, with series expansions where dt/T is tiny and
@@ -23,7 +25,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
+from scipy.linalg import expm
 from scipy.optimize import nnls
 from scipy.signal import lfilter
 
@@ -33,8 +37,12 @@ from gyro_allan.errors import FitError
 BIAS_INSTABILITY_MODES = ("gm-sum", "first-order")
 #: GM processes per decade of time constant in the flicker approximation
 _GM_PER_DECADE = 2
-#: decades of time constant beyond the tau range, each side
+#: decades beyond the tau range, each side, over which the GM sum is flat (so the kept
+#: time constants reach that far); candidates extend one decade further
 _GM_MARGIN_DECADES = 3.0
+#: damping ratio of the seed's second-order rate-ramp filter (Butterworth)
+RAMP_ZETA = 1.0 / math.sqrt(2.0)
+RATE_RAMP_MODES = ("deterministic", "second-order")
 
 
 def _g_series(a: np.ndarray) -> np.ndarray:
@@ -110,19 +118,101 @@ class GaussMarkovStep:
         return (math.expm1(-a) / a) ** 2
 
 
+@dataclass(frozen=True)
+class SecondOrderStep:
+    """Exact one-step law of the interval average of a second-order Gauss-Markov rate.
+
+    x'' + 2 zeta w0 x' + w0^2 x = q w(t), white w of unit intensity; state scaled as
+    s = (x, x' dt_sub, I / dt_sub) with I the integral of x since the interval start and
+    dt_sub = dt / n_sub. Then s_k = phi @ (x, v, 0)_{k-1} + chol @ z (z ~ N(0, I_3)) and
+    the sample is y_k = s_k[2] / n_sub. phi and the noise covariance come from Van Loan's
+    matrix exponential (Van Loan 1978, IEEE TAC 23(3)) on substeps with w0 dt_sub <= 0.5,
+    composed by doubling (Phi <- Phi^2, Q <- Phi Q Phi^T + Q), so neither a tiny nor a
+    huge w0 dt overflows, cancels or goes through an unstable exp(+A dt).
+    """
+
+    phi: np.ndarray
+    chol: np.ndarray
+    n_sub: int
+    dt_sub: float
+
+    @classmethod
+    def build(cls, omega0_rad_s: float, dt_s: float, q: float, zeta: float = RAMP_ZETA) -> SecondOrderStep:
+        h = omega0_rad_s * dt_s
+        if not (h > 0 and math.isfinite(h)):
+            raise FitError(f"w0 dt = {h!r} must be positive and finite")
+        doublings = max(0, math.ceil(math.log2(h / 0.5))) if h > 0.5 else 0
+        n_sub = 2**doublings
+        hs = h / n_sub
+        dt_sub = dt_s / n_sub
+        a = np.array([[0.0, 1.0, 0.0], [-hs * hs, -2.0 * zeta * hs, 0.0], [1.0, 0.0, 0.0]])
+        bb = np.zeros((3, 3))
+        bb[1, 1] = 1.0                                  # times q^2 dt_sub^3, applied below
+        m = np.zeros((6, 6))
+        m[:3, :3], m[:3, 3:], m[3:, 3:] = -a, bb, a.T
+        e = expm(m)
+        phi = e[3:, 3:].T
+        cov = phi @ e[:3, 3:]
+        for _ in range(doublings):
+            cov = phi @ cov @ phi.T + cov
+            phi = phi @ phi
+        cov = 0.5 * (cov + cov.T) * (q * q * dt_sub**3)
+        d = np.sqrt(np.maximum(np.diag(cov), 0.0))
+        d[d == 0] = 1.0
+        corr = cov / np.outer(d, d)
+        w, v = np.linalg.eigh(corr)
+        chol = (v * np.sqrt(np.maximum(w, 0.0))) * d[:, None]
+        return cls(phi, chol, n_sub, dt_sub)
+
+    def stationary_state(self, omega0_rad_s: float, q: float, zeta: float = RAMP_ZETA) -> np.ndarray:
+        """Standard deviations of (x, x' dt_sub) in the stationary law (they are uncorrelated)."""
+        var_x = q * q / (4.0 * zeta * omega0_rad_s**3)
+        var_v = q * q / (4.0 * zeta * omega0_rad_s)
+        return np.array([math.sqrt(var_x), math.sqrt(var_v) * self.dt_sub])
+
+
+@numba.njit(cache=True, nogil=True)
+def _second_order_run(phi: np.ndarray, chol: np.ndarray, state: np.ndarray, z: np.ndarray,
+                      n_sub: int) -> np.ndarray:  # pragma: no cover - compiled
+    # Written by hand (numba): a 2-state vector recursion has no vectorised numpy form, and a
+    # Python loop would take minutes for 10 h at 1 kHz.
+    n = z.shape[0]
+    y = np.empty(n)
+    x, v = state[0], state[1]
+    for k in range(n):
+        w0 = chol[0, 0] * z[k, 0] + chol[0, 1] * z[k, 1] + chol[0, 2] * z[k, 2]
+        w1 = chol[1, 0] * z[k, 0] + chol[1, 1] * z[k, 1] + chol[1, 2] * z[k, 2]
+        w2 = chol[2, 0] * z[k, 0] + chol[2, 1] * z[k, 1] + chol[2, 2] * z[k, 2]
+        nx = phi[0, 0] * x + phi[0, 1] * v + w0
+        nv = phi[1, 0] * x + phi[1, 1] * v + w1
+        y[k] = (phi[2, 0] * x + phi[2, 1] * v + w2) / n_sub
+        x, v = nx, nv
+    state[0], state[1] = x, v
+    return y
+
+
+def ramp_omega0_auto(tau_max_s: float) -> float:
+    """Default corner of the second-order ramp filter: a decade below 1 / tau_max, rad/s, so
+    the filtered ramp's AVAR is R^2 tau^2 / 2 over the whole tau range (the seed's fixed
+    0.05 rad/s only holds that up to tau of a few seconds)."""
+    return 0.1 / tau_max_s
+
+
 def flicker_gm_sum(b_rad_s: float, tau_min_s: float, tau_max_s: float) -> tuple[np.ndarray, np.ndarray]:
     """Time constants (s) and variances ((rad/s)^2) of GM processes whose AVAR sum is flat.
 
-    The sum matches (2 ln2/pi) B^2 on [tau_min, tau_max] by non-negative least squares in
-    relative error (scipy.optimize.nnls); T spans three decades beyond on each side.
+    The sum matches (2 ln2/pi) B^2 on [tau_min, tau_max] widened by three decades each
+    side, by non-negative least squares in relative error (scipy.optimize.nnls), so the
+    kept time constants span at least three decades beyond the tau range on both sides.
     """
     if not (0 < tau_min_s < tau_max_s):
         raise FitError(f"tau range {tau_min_s}..{tau_max_s} s must be increasing and positive")
-    lo = math.log10(tau_min_s) - _GM_MARGIN_DECADES
-    hi = math.log10(tau_max_s) + _GM_MARGIN_DECADES
+    t_lo = math.log10(tau_min_s) - _GM_MARGIN_DECADES
+    t_hi = math.log10(tau_max_s) + _GM_MARGIN_DECADES
+    lo, hi = t_lo - 1.0, t_hi + 1.0
     n = int(math.ceil((hi - lo) * _GM_PER_DECADE)) + 1
     time_constants = np.logspace(lo, hi, n)
-    tau = np.logspace(math.log10(tau_min_s), math.log10(tau_max_s), 200)
+    tau = np.logspace(t_lo, t_hi, int(40 * (t_hi - t_lo)) + 1)
     design = gm_avar(tau[:, None], 1.0, time_constants[None, :])
     weights, _ = nnls(design, np.ones(tau.size))
     keep = weights > 0
@@ -146,11 +236,14 @@ class Simulator:
 
     def __init__(self, model: NoiseModel, sample_rate_hz: float, rng: np.random.Generator,
                  bias_instability: str = "gm-sum",
-                 tau_range_s: tuple[float, float] | None = None) -> None:
+                 tau_range_s: tuple[float, float] | None = None,
+                 rate_ramp: str = "deterministic", ramp_omega0_rad_s: float | None = None) -> None:
         if not (sample_rate_hz > 0 and math.isfinite(sample_rate_hz)):
             raise FitError(f"sample rate {sample_rate_hz!r} Hz must be positive")
         if bias_instability not in BIAS_INSTABILITY_MODES:
             raise FitError(f"bias instability mode {bias_instability!r} — use gm-sum or first-order")
+        if rate_ramp not in RATE_RAMP_MODES:
+            raise FitError(f"rate ramp mode {rate_ramp!r} — use deterministic or second-order")
         self.model = model
         self.dt = 1.0 / sample_rate_hz
         self.k = 0
@@ -164,10 +257,20 @@ class Simulator:
         self._e_prev: float | None = None
         self._b = 0.0
         b = c.get("bias_instability", 0.0)
+        self._ramp: SecondOrderStep | None = None
+        self._ramp_state: np.ndarray | None = None
+        lo, hi = tau_range_s or model.tau_range_s or (self.dt, 1e4)
+        if self._r > 0 and rate_ramp == "second-order":
+            w0 = ramp_omega0_rad_s if ramp_omega0_rad_s is not None else ramp_omega0_auto(hi)
+            if not (w0 > 0 and math.isfinite(w0)):
+                raise FitError(f"rate-ramp corner {w0!r} rad/s must be positive")
+            q = self._r * math.sqrt(4.0 * RAMP_ZETA * w0)
+            self._ramp = SecondOrderStep.build(w0, self.dt, q)
+            sd = self._ramp.stationary_state(w0, q)
+            self._ramp_state = self._rng["rate_ramp"].standard_normal(2) * sd
         self._gm: list[tuple[GaussMarkovStep, float]] = []
         self._gm_x: np.ndarray | None = None
         if b > 0:
-            lo, hi = tau_range_s or model.tau_range_s or (self.dt, 1e4)
             if bias_instability == "gm-sum":
                 tcs, variances = flicker_gm_sum(b, lo, hi)
             else:
@@ -217,7 +320,10 @@ class Simulator:
             b_prev = b - inc
             y += b_prev + scale * (0.5 * w[:, 0] + w[:, 1] / (2.0 * math.sqrt(3.0)))
             self._b = float(b[-1])
-        if self._r > 0:
+        if self._ramp is not None:
+            z = self._rng["rate_ramp"].standard_normal((n, 3))
+            y += _second_order_run(self._ramp.phi, self._ramp.chol, self._ramp_state, z, self._ramp.n_sub)
+        elif self._r > 0:
             t_mid = (self.k + np.arange(n) + 0.5) * self.dt
             y += self._r * t_mid
         self.k += n
@@ -226,14 +332,15 @@ class Simulator:
 
 def simulate(model: NoiseModel, duration_s: float, sample_rate_hz: float,
              rng: np.random.Generator, bias_instability: str = "gm-sum",
-             chunk: int = 1 << 18, tau_range_s: tuple[float, float] | None = None) -> np.ndarray:
+             chunk: int = 1 << 18, tau_range_s: tuple[float, float] | None = None,
+             rate_ramp: str = "deterministic", ramp_omega0_rad_s: float | None = None) -> np.ndarray:
     """Rate samples in rad/s for duration_s at sample_rate_hz from the kept terms."""
     n = int(round(duration_s * sample_rate_hz))
     if n < 1:
         raise FitError(f"duration {duration_s} s at {sample_rate_hz} Hz gives no sample")
     if tau_range_s is None and model.tau_range_s is None:
         tau_range_s = (1.0 / sample_rate_hz, max(duration_s / 2.0, 2.0 / sample_rate_hz))
-    sim = Simulator(model, sample_rate_hz, rng, bias_instability, tau_range_s)
+    sim = Simulator(model, sample_rate_hz, rng, bias_instability, tau_range_s, rate_ramp, ramp_omega0_rad_s)
     out = np.empty(n)
     for a in range(0, n, chunk):
         b = min(n, a + chunk)
