@@ -35,7 +35,8 @@ class Identified:
     simulation_time_s: float
 
 
-def _identify(y: np.ndarray, sample_rate_hz: float) -> tuple[AllanResult, FitResult, float]:
+def identify(y: np.ndarray, sample_rate_hz: float) -> tuple[AllanResult, FitResult, float]:
+    """Allan curve (log:10 plus octaves), fit on its octave taus, and the seconds both took."""
     t0 = time.perf_counter()
     res = allan_deviation(y, sample_rate_hz, "log:10", with_octaves=True)
     fit = fit_noise_model(res.octave())
@@ -53,20 +54,20 @@ def compare_models(rate_rad_s: np.ndarray, sample_rate_hz: float, rng: np.random
     """
     y = np.asarray(rate_rad_s, dtype=np.float64)
     duration = simulation_factor * y.size / sample_rate_hz
-    res, fit, t_fit = _identify(y, sample_rate_hz)
+    res, fit, t_fit = identify(y, sample_rate_hz)
     out = {"raw": Identified(res, fit, t_fit, 0.0)}
 
     t0 = time.perf_counter()
     sim = simulate(fit.model, duration, sample_rate_hz, rng, bias_instability=bias_instability)
     t_sim = time.perf_counter() - t0
-    r, f, _ = _identify(sim, sample_rate_hz)
+    r, f, _ = identify(sim, sample_rate_hz)
     out["allan-model"] = Identified(r, f, t_fit, t_sim)
 
     arma = fit_arma(y, sample_rate_hz, criterion=arma_criterion, max_samples=arma_max_samples)
     t0 = time.perf_counter()
     sim = simulate_arma(arma, duration, rng)
     t_sim = time.perf_counter() - t0
-    r, f, _ = _identify(sim, arma.sample_rate_hz)
+    r, f, _ = identify(sim, arma.sample_rate_hz)
     out["arma"] = Identified(r, f, arma.fit_time_s, t_sim)
     return out, arma
 
