@@ -27,6 +27,8 @@ setup(
     entry_points={
         "console_scripts": [
             "gyro-allan = gyro_allan.cli:main",
+            "crm100_driver = gyro_allan.nodes.crm100_driver:main",
+            "crm100_emulator = gyro_allan.emulator:main",
         ],
     },
 )

@@ -202,10 +202,14 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=100)
     ap.add_argument("--jobs", type=int, default=mp.cpu_count())
     ap.add_argument("--quick", action="store_true", help="crm100 at 1 h only (a smoke run)")
+    ap.add_argument("--only", help="one case and length, e.g. crm100:3 (for a tighter coverage estimate)")
     ap.add_argument("--out", default="bench/results")
     args = ap.parse_args()
     tasks = [(case, h, s) for case, (_, _, hours) in CASES.items() for h in hours
              for s in range(args.seeds) if not args.quick or (case == "crm100" and h == 1.0)]
+    if args.only:
+        name, hours = args.only.split(":")
+        tasks = [t for t in tasks if t[0] == name and t[1] == float(hours)]
     t0 = time.perf_counter()
     with mp.get_context("spawn").Pool(args.jobs) as pool:
         runs = pool.map(one_run, sorted(tasks, key=lambda t: -t[1]), chunksize=1)

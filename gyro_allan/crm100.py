@@ -40,3 +40,20 @@ def quantize_lsb(rate_rad_s: np.ndarray, range_dps: float = 300.0) -> np.ndarray
     scale = scale_lsb_per_dps(range_dps)
     lsb = np.clip(np.round(np.degrees(rate_rad_s) * scale), -32768, 32767)
     return np.radians(lsb / scale)
+
+
+#: temperature: (raw - 531) / 2.75 degC (public driver code)
+TEMPERATURE_OFFSET_RAW = 531.0
+TEMPERATURE_LSB_PER_DEGC = 2.75
+#: range command byte -> range, deg/s
+RANGE_BY_COMMAND = {cmd: rng for rng, (cmd, _) in RANGES.items()}
+
+
+def temperature_degc(raw: int) -> float:
+    """CRM100 temperature word to degC."""
+    return (raw - TEMPERATURE_OFFSET_RAW) / TEMPERATURE_LSB_PER_DEGC
+
+
+def temperature_raw(degc: float) -> int:
+    """degC to the CRM100 temperature word."""
+    return int(round(degc * TEMPERATURE_LSB_PER_DEGC + TEMPERATURE_OFFSET_RAW))

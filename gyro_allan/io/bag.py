@@ -1,0 +1,232 @@
+"""Read sensor_msgs/Imu from ROS 1 bags and rosbag2 (sqlite3, mcap) with rosbags, fast.
+
+Every format goes through rosbags' AnyReader, which yields each message's raw bytes.
+The fast path does not deserialise: messages of one topic share one layout once the
+frame_id length is known (io.imu_cdr), so their bytes are stacked into an (n, size)
+array and the stamps, angular velocities and accelerations are numpy views of it.
+Messages whose size differs (a frame_id that changes) are decoded by their own layout;
+a message no layout explains falls back to rosbags' deserialiser. test_bag.py checks the
+fast path against rosbags' deserialisation on all three formats.
+
+Stamps: ``header`` (the sensor's) or ``receive`` (the bag's log time). The series is
+checked for duplicates, out-of-order stamps and gaps; it is sorted and de-duplicated,
+and every finding is reported with counts and positions, never dropped silently.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from gyro_allan.errors import InputError
+from gyro_allan.io import imu_cdr
+
+IMU_TYPES = {"sensor_msgs/msg/Imu", "sensor_msgs/Imu"}
+BAG_SUFFIXES = (".bag", ".mcap", ".db3")
+
+
+def is_bag(path: str | Path) -> bool:
+    """A ROS 1 bag, a rosbag2 directory or a single .mcap/.db3 file."""
+    p = Path(path)
+    return p.suffix in BAG_SUFFIXES or (p.is_dir() and (p / "metadata.yaml").exists())
+
+
+@dataclass(frozen=True)
+class ImuSeries:
+    """Samples of one Imu topic, sorted by the chosen stamps (SI units)."""
+
+    topic: str
+    frame_id: str
+    stamp_ns: np.ndarray
+    gyro_rad_s: np.ndarray
+    accel_m_s2: np.ndarray
+    sample_rate_hz: float
+    stamps: str
+    #: what the timing check found: counts and the first positions (sample indices)
+    timing: dict = field(default_factory=dict)
+    read_s: float = 0.0
+    decoded_fast: int = 0
+    decoded_slow: int = 0
+
+
+def _open(path: Path):
+    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag1 import ReaderError as Reader1Error
+    from rosbags.rosbag2 import ReaderError as Reader2Error
+
+    if not path.exists():
+        raise InputError(f"bag {path} does not exist — check the path")
+    target = path
+    if path.suffix in (".mcap", ".db3") and path.is_file():
+        target = path.parent if (path.parent / "metadata.yaml").exists() else path
+    try:
+        reader = AnyReader([target])
+        reader.open()
+    except (Reader1Error, Reader2Error, OSError, ValueError, KeyError) as exc:
+        raise InputError(f"cannot read bag {path} ({type(exc).__name__}: {exc}) — is it a complete "
+                         f"ROS 1 bag or rosbag2 (sqlite3/mcap)? try 'ros2 bag reindex'") from None
+    except Exception as exc:  # noqa: BLE001 - rosbags raises plain errors on corrupt files
+        raise InputError(f"cannot read bag {path} ({type(exc).__name__}: {exc}) — the file looks corrupt") from None
+    return reader
+
+
+def list_topics(path: str | Path) -> dict[str, str]:
+    """topic -> message type of a bag."""
+    reader = _open(Path(path))
+    try:
+        return {c.topic: c.msgtype for c in reader.connections}
+    finally:
+        reader.close()
+
+
+def read_imu(path: str | Path, topic: str, stamps: str = "header") -> ImuSeries:
+    """All sensor_msgs/Imu messages of ``topic`` in the bag at ``path``."""
+    import time
+
+    if stamps not in ("header", "receive"):
+        raise InputError(f"--stamps {stamps!r} must be header or receive")
+    path = Path(path)
+    t0 = time.perf_counter()
+    reader = _open(path)
+    try:
+        conns = [c for c in reader.connections if c.topic == topic]
+        if not conns:
+            have = ", ".join(f"{c.topic} [{c.msgtype}]" for c in reader.connections) or "none"
+            raise InputError(f"topic {topic} is not in {path}; topics in the bag: {have} — pass --topic")
+        wrong = {c.msgtype for c in conns} - IMU_TYPES
+        if wrong:
+            raise InputError(f"topic {topic} in {path} carries {', '.join(sorted(wrong))}, not sensor_msgs/Imu "
+                             f"— pick an Imu topic")
+        ros1 = conns[0].msgtype == "sensor_msgs/Imu"
+        raws: list[bytes] = []
+        log_ns: list[int] = []
+        try:
+            for _, ts, raw in reader.messages(connections=conns):
+                raws.append(raw)
+                log_ns.append(ts)
+        except Exception as exc:  # noqa: BLE001 - a truncated chunk surfaces as any error
+            raise InputError(f"bag {path} is corrupt after {len(raws)} messages of {topic} "
+                             f"({type(exc).__name__}: {exc}) — re-record or reindex it") from None
+        if not raws:
+            raise InputError(f"topic {topic} in {path} has no messages")
+        header_ns, gyro, accel, frame_id, n_fast, n_slow = _decode(raws, ros1, reader, conns[0])
+    finally:
+        reader.close()
+    receive = np.asarray(log_ns, dtype=np.int64)
+    stamp = header_ns if stamps == "header" else receive
+    stamp, gyro, accel, timing = check_timing(stamp, gyro, accel)
+    rate = 1e9 / timing["median_step_ns"] if timing["median_step_ns"] > 0 else 0.0
+    return ImuSeries(topic, frame_id, stamp, gyro, accel, rate, stamps, timing,
+                     time.perf_counter() - t0, n_fast, n_slow)
+
+
+def _decode(raws: list[bytes], ros1: bool, reader, conn):
+    n = len(raws)
+    sizes = np.fromiter((len(r) for r in raws), dtype=np.int64, count=n)
+    header_ns = np.empty(n, np.int64)
+    gyro = np.empty((n, 3))
+    accel = np.empty((n, 3))
+    frame_id = ""
+    n_fast = n_slow = 0
+    for size in np.unique(sizes):
+        idx = np.flatnonzero(sizes == size)
+        first = raws[idx[0]]
+        flen = imu_cdr.frame_id_len(first, ros1)
+        lay = imu_cdr.ros1_layout(flen) if ros1 else imu_cdr.cdr_layout(flen)
+        if lay.size == size and (ros1 or first[:4] == imu_cdr.CDR_LE):
+            buf = np.frombuffer(b"".join(raws[i] for i in idx), np.uint8).reshape(idx.size, size)
+            lens = np.ascontiguousarray(buf[:, 12:16]).view("<u4").ravel()
+            ok = lens == (flen if ros1 else flen + 1)
+            s, g, a, _ = imu_cdr.decode_block(buf[ok], lay)
+            header_ns[idx[ok]], gyro[idx[ok]], accel[idx[ok]] = s, g, a
+            n_fast += int(ok.sum())
+            if not frame_id:
+                frame_id = bytes(first[16:16 + flen]).decode(errors="replace")
+            rest = idx[~ok]
+        else:
+            rest = idx
+        for i in rest:
+            # fallback: a layout the fast path does not know (big-endian CDR, odd sizes)
+            msg = reader.deserialize(raws[i], conn.msgtype)
+            header_ns[i] = msg.header.stamp.sec * 1_000_000_000 + (
+                msg.header.stamp.nanosec if hasattr(msg.header.stamp, "nanosec") else msg.header.stamp.nsec)
+            gyro[i] = (msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z)
+            accel[i] = (msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z)
+            frame_id = frame_id or msg.header.frame_id
+            n_slow += 1
+    return header_ns, gyro, accel, frame_id, n_fast, n_slow
+
+
+def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, gap_factor: float = 1.5, show: int = 5):
+    """Sort by stamp, drop exact duplicate stamps, and report gaps, duplicates and disorder.
+
+    Returns (stamp_ns, *channels, report) with report counts and the first ``show``
+    positions (indices into the recording as stored) of each finding.
+    """
+    n = stamp_ns.size
+    step = np.diff(stamp_ns)
+    back = np.flatnonzero(step < 0)
+    order = np.argsort(stamp_ns, kind="stable")
+    s = stamp_ns[order]
+    dup = np.flatnonzero(np.diff(s) == 0) + 1
+    keep = np.ones(n, bool)
+    keep[dup] = False
+    s = s[keep]
+    chans = [c[order][keep] for c in channels]
+    d = np.diff(s)
+    median = float(np.median(d)) if d.size else 0.0
+    gaps = np.flatnonzero(d > gap_factor * median) if median > 0 else np.zeros(0, int)
+    jitter = float(np.std(d) / median) if median > 0 else 0.0
+    report = {
+        "messages": int(n), "used": int(s.size), "median_step_ns": median,
+        "out_of_order": int(back.size), "out_of_order_at": (back + 1)[:show].tolist(),
+        "duplicates_dropped": int(dup.size), "duplicates_at": order[dup][:show].tolist(),
+        "gaps": int(gaps.size), "gaps_at": gaps[:show].tolist(),
+        "gap_seconds": float(np.sum(d[gaps] - median) * 1e-9) if gaps.size else 0.0,
+        "step_jitter_relative": jitter, "non_uniform": bool(jitter > 0.05),
+    }
+    return (s, *chans, report)
+
+
+def longest_uniform_segment(report: dict, n: int, stamp_ns: np.ndarray) -> slice:
+    """The longest run of samples between gaps (the Allan estimator needs uniform sampling)."""
+    d = np.diff(stamp_ns)
+    median = report["median_step_ns"]
+    cuts = np.flatnonzero(d > 1.5 * median) + 1 if median > 0 else np.zeros(0, int)
+    edges = np.concatenate(([0], cuts, [n]))
+    k = int(np.argmax(np.diff(edges)))
+    return slice(int(edges[k]), int(edges[k + 1]))
+
+
+def write_imu_bag(path: str | Path, topic: str, stamp_ns: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
+                  frame_id: str = "imu_link", storage: str = "sqlite3", chunk: int = 100_000) -> Path:
+    """Write sensor_msgs/Imu messages as a rosbag2 (storage sqlite3 or mcap) or, for a
+    ``.bag`` path, a ROS 1 bag; log time = header stamp. For tests, benchmarks and demos."""
+    from rosbags.typesys import Stores, get_typestore
+
+    path = Path(path)
+    n = int(stamp_ns.size)
+    if path.suffix == ".bag":
+        from rosbags.rosbag1 import Writer as Writer1
+        store = get_typestore(Stores.ROS1_NOETIC)
+        with Writer1(path) as w:
+            conn = w.add_connection(topic, "sensor_msgs/msg/Imu", typestore=store)
+            for a in range(0, n, chunk):
+                b = min(n, a + chunk)
+                raw = imu_cdr.encode_ros1(stamp_ns[a:b], gyro[a:b], accel[a:b], frame_id)
+                for i in range(b - a):
+                    w.write(conn, int(stamp_ns[a + i]), raw[i].tobytes())
+        return path
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    plugin = {"sqlite3": StoragePlugin.SQLITE3, "mcap": StoragePlugin.MCAP}[storage]
+    store = get_typestore(Stores.ROS2_KILTED)
+    with Writer(path, version=9, storage_plugin=plugin) as w:
+        conn = w.add_connection(topic, "sensor_msgs/msg/Imu", typestore=store)
+        for a in range(0, n, chunk):
+            b = min(n, a + chunk)
+            cdr = imu_cdr.encode_cdr(stamp_ns[a:b], gyro[a:b], accel[a:b], frame_id)
+            for i in range(b - a):
+                w.write(conn, int(stamp_ns[a + i]), cdr[i].data)
+    return path

@@ -1,0 +1,161 @@
+"""Raw message bytes straight from rosbag2 storage, in blocks, for the Imu fast path.
+
+sqlite3: the stdlib sqlite3 module fetches (timestamp, data) rows in batches.
+MCAP: the file's records are walked (MCAP spec, mcap.dev/spec: opcode u8, length u64);
+inside a chunk, messages of one fixed size sit at a fixed stride, so a whole chunk is one
+numpy view; any other record mix is walked record by record. Chunks compressed with lz4
+use lz4.frame (rosbags' own dependency); zstd needs the stdlib's compression.zstd.
+
+Written by hand (no well-kept library reads MCAP without per-message Python objects);
+each yields blocks of (log_time_ns int64 array, list of payloads or an (n, size) uint8 array).
+"""
+
+from __future__ import annotations
+
+import sqlite3
+import struct
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+from gyro_allan.errors import InputError
+
+Block = tuple[np.ndarray, "list[bytes] | np.ndarray"]
+_MAGIC = b"\x89MCAP0\r\n"
+_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x03, 0x04, 0x05, 0x06
+_MSG_HEAD = 1 + 8 + 2 + 4 + 8 + 8      # opcode, length, channel, sequence, log_time, publish_time
+
+
+def storage_files(path: Path) -> tuple[str, list[Path]]:
+    """('sqlite3' | 'mcap', files) of a rosbag2 directory or a single .db3/.mcap file."""
+    if path.is_file():
+        kind = {".db3": "sqlite3", ".mcap": "mcap"}.get(path.suffix)
+        if kind is None:
+            raise InputError(f"{path} is not a .db3 or .mcap file")
+        return kind, [path]
+    files = sorted(path.glob("*.db3")) or sorted(path.glob("*.mcap"))
+    if not files:
+        raise InputError(f"{path} holds no .db3 or .mcap file — is it a rosbag2 directory?")
+    return ("sqlite3" if files[0].suffix == ".db3" else "mcap"), files
+
+
+def sqlite_blocks(files: list[Path], topic: str, batch: int = 200_000) -> Iterator[Block]:
+    for f in files:
+        con = sqlite3.connect(f"file:{f}?mode=ro", uri=True)
+        try:
+            row = con.execute("SELECT id FROM topics WHERE name = ?", (topic,)).fetchone()
+            if row is None:
+                continue
+            cur = con.execute("SELECT timestamp, data FROM messages WHERE topic_id = ? ORDER BY id", (row[0],))
+            while True:
+                rows = cur.fetchmany(batch)
+                if not rows:
+                    break
+                ts, data = zip(*rows)
+                yield np.fromiter(ts, np.int64, len(ts)), list(data)
+        except sqlite3.DatabaseError as exc:
+            raise InputError(f"{f} is not a readable rosbag2 sqlite3 file ({exc}) — re-record or repair it") from None
+        finally:
+            con.close()
+
+
+def _decompress(kind: str, data: bytes, size: int) -> bytes:
+    if kind == "":
+        return data
+    if kind == "lz4":
+        from lz4.frame import decompress
+        return decompress(data)
+    if kind == "zstd":
+        try:
+            from compression import zstd  # type: ignore[import-not-found]
+        except ImportError:
+            raise InputError("this MCAP uses zstd chunks and no zstd module is installed — "
+                             "pip install backports.zstd or re-record with lz4") from None
+        return zstd.decompress(data)
+    raise InputError(f"MCAP chunk compression {kind!r} is not supported")
+
+
+def _string(buf: bytes, pos: int) -> tuple[str, int]:
+    (n,) = struct.unpack_from("<I", buf, pos)
+    return buf[pos + 4:pos + 4 + n].decode(), pos + 4 + n
+
+
+def _note_channel(buf: bytes, body: int, channels: dict[int, str], wanted: set[int], topic: str) -> None:
+    (cid,) = struct.unpack_from("<H", buf, body)
+    name, _ = _string(buf, body + 4)
+    channels[cid] = name
+    if name == topic:
+        wanted.add(cid)
+
+
+def _records(buf: bytes, start: int, end: int) -> Iterator[tuple[int, int, int]]:
+    """(opcode, body start, body length) of each record in buf[start:end]."""
+    pos = start
+    while pos + 9 <= end:
+        op = buf[pos]
+        (ln,) = struct.unpack_from("<Q", buf, pos + 1)
+        body = pos + 9
+        if body + ln > end:
+            raise InputError("an MCAP record runs past its end — the bag is truncated; re-record or recover it")
+        yield op, body, ln
+        pos = body + ln
+
+
+def _chunk_messages(chunk: bytes, channels: dict[int, str], wanted: set[int], topic: str) -> Block | None:
+    """Messages of the wanted channels in one decompressed chunk."""
+    n = len(chunk)
+    pos = 0
+    while pos + 9 <= n and chunk[pos] != _OP_MESSAGE:      # schema/channel records first
+        (ln,) = struct.unpack_from("<Q", chunk, pos + 1)
+        if chunk[pos] == _OP_CHANNEL:
+            _note_channel(chunk, pos + 9, channels, wanted, topic)
+        pos += 9 + ln
+    if pos + 9 > n:
+        return None
+    (ln,) = struct.unpack_from("<Q", chunk, pos + 1)
+    stride = 9 + ln
+    m = (n - pos) // stride
+    if m * stride == n - pos:
+        rows = np.frombuffer(chunk, np.uint8)[pos:].reshape(m, stride)
+        lens = np.ascontiguousarray(rows[:, 1:9]).view("<u8").ravel()
+        if np.all(rows[:, 0] == _OP_MESSAGE) and np.all(lens == ln):
+            cid = np.ascontiguousarray(rows[:, 9:11]).view("<u2").ravel()
+            keep = np.isin(cid, list(wanted))
+            log = np.ascontiguousarray(rows[keep, 15:23]).view("<u8").ravel().astype(np.int64)
+            return log, rows[keep, _MSG_HEAD:]
+    logs, datas = [], []                                    # mixed records: walk them
+    for op, body, ln in _records(chunk, pos, n):
+        if op == _OP_CHANNEL:
+            _note_channel(chunk, body, channels, wanted, topic)
+        elif op == _OP_MESSAGE:
+            cid, _, log, _ = struct.unpack_from("<HIQQ", chunk, body)
+            if cid in wanted:
+                logs.append(log)
+                datas.append(chunk[body + 22:body + ln])
+    return np.array(logs, np.int64), datas
+
+
+def mcap_blocks(files: list[Path], topic: str) -> Iterator[Block]:
+    for f in files:
+        data = f.read_bytes()
+        if not data.startswith(_MAGIC):
+            raise InputError(f"{f} is not an MCAP file (bad magic) — the bag is corrupt")
+        channels: dict[int, str] = {}
+        wanted: set[int] = set()
+        for op, body, ln in _records(data, len(_MAGIC), len(data) - len(_MAGIC)):
+            buf = data
+            if op == _OP_CHANNEL:
+                _note_channel(data, body, channels, wanted, topic)
+            elif op == _OP_CHUNK:
+                _, _, size, _ = struct.unpack_from("<QQQI", data, body)
+                kind, p = _string(data, body + 28)
+                (rec_len,) = struct.unpack_from("<Q", data, p)
+                chunk = _decompress(kind, data[p + 8:p + 8 + rec_len], size)
+                block = _chunk_messages(chunk, channels, wanted, topic)
+                if block is not None and len(block[0]):
+                    yield block
+            elif op == _OP_MESSAGE:
+                cid, _, log, _ = struct.unpack_from("<HIQQ", buf, body)
+                if cid in wanted:
+                    yield np.array([log], np.int64), [buf[body + 22:body + ln]]

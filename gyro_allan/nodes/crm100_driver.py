@@ -1,0 +1,235 @@
+"""ROS 2 driver for the CRM100 behind its serial bridge: imu/data_raw, imu/temperature, /diagnostics.
+
+A thin adapter: io.serial_link reads bytes, io.bridge parses frames, io.clock stamps
+them; this node converts to messages and publishes. Never exits on a missing or lost
+port: it closes, retries every second, logs once per outage and resumes by itself.
+
+Messages (REP 145): angular_velocity in rad/s on the sensitive ``axis``; the two other
+axes are not measured, read 0 and carry ``insensitive_axis_variance_rad2_s2`` on their
+diagonal so estimators ignore them; orientation_covariance[0] = -1 and
+linear_acceleration_covariance[0] = -1 (not provided). The sensitive-axis variance is
+``noise_stddev_rad_s``^2, or the per-sample variance of a ``noise_model_path`` model.json
+at ``rate_hz``, or 0 (unknown) when neither is given.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
+from sensor_msgs.msg import Imu, Temperature
+
+from gyro_allan.crm100 import RANGE_BY_COMMAND, scale_lsb_per_dps, temperature_degc
+from gyro_allan.errors import GyroAllanError
+from gyro_allan.io.bridge import BridgeParser, Frame
+from gyro_allan.io.clock import DeviceClock
+from gyro_allan.io.serial_link import SerialLink
+
+AXES = ("x", "y", "z")
+#: every parameter this node declares, with its default (config/crm100.yaml documents them)
+PARAMETERS = {
+    "port": "/dev/ttyUSB0",
+    "baud": 460800,
+    "frame_id": "imu_link",
+    "axis": "z",
+    "range_dps": 300.0,
+    "scale_lsb_per_dps": 0.0,
+    "timestamp_source": "device",
+    "rate_hz": 100.0,
+    "noise_stddev_rad_s": 0.0,
+    "noise_model_path": "",
+    "insensitive_axis_variance_rad2_s2": 1.0e6,
+    "reconnect_period_s": 1.0,
+    "stale_timeout_s": 1.0,
+    "publisher_depth": 1000,
+}
+
+
+class Crm100Driver(Node):
+    """Reads bridge frames on a thread and publishes them; diagnostics on a 1 Hz timer."""
+
+    def __init__(self) -> None:
+        super().__init__("crm100_driver")
+        for name, default in PARAMETERS.items():
+            self.declare_parameter(name, default)
+        p = {n: self.get_parameter(n).value for n in PARAMETERS}
+        if p["axis"] not in AXES:
+            raise GyroAllanError(f"axis {p['axis']!r} must be x, y or z")
+        if p["timestamp_source"] not in ("device", "host"):
+            raise GyroAllanError(f"timestamp_source {p['timestamp_source']!r} must be device or host")
+        self.p = p
+        self.axis = AXES.index(p["axis"])
+        self.variance = self._sensitive_variance()
+        qos = QoSProfile(depth=int(p["publisher_depth"]), reliability=ReliabilityPolicy.RELIABLE)
+        self.pub_imu = self.create_publisher(Imu, "imu/data_raw", qos)
+        self.pub_temp = self.create_publisher(Temperature, "imu/temperature", 10)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.parser = BridgeParser()
+        self.clock_anchor = DeviceClock()
+        self.link = SerialLink(p["port"], int(p["baud"]), self._log, float(p["reconnect_period_s"]))
+        self._warned_range: int | None = None
+        self._last_frame_wall = 0.0
+        self._frames_at_last_diag = 0
+        self._junk_at_last_diag = 0
+        self._last_diag_wall = time.monotonic()
+        self._no_frame_since = time.monotonic()
+        self._baud_warned = False
+        self._running = True
+        self._was_open = False
+        self._thread = threading.Thread(target=self._read_loop, name="crm100_reader", daemon=True)
+        self._thread.start()
+        self.create_timer(1.0, self._publish_diagnostics)
+
+    # --- parameters ---------------------------------------------------------------
+    def _sensitive_variance(self) -> float:
+        path = self.p["noise_model_path"]
+        if path:
+            from gyro_allan.report import load_model_json
+            model = load_model_json(path)
+            return model.imu_rate_variance(float(self.p["rate_hz"]))
+        sd = float(self.p["noise_stddev_rad_s"])
+        return sd * sd
+
+    def _log(self, level: str, text: str) -> None:
+        # one call site per severity: rclpy refuses a severity change at a call site
+        logger = self.get_logger()
+        if level == "error":
+            logger.error(text)
+        elif level == "warn":
+            logger.warning(text)
+        else:
+            logger.info(text)
+
+    # --- data path ----------------------------------------------------------------
+    def _read_loop(self) -> None:
+        while self._running:
+            try:
+                self._read_once()
+            except Exception as exc:  # noqa: BLE001 - the reader must outlive any bad frame
+                self._log("error", f"reader error ({type(exc).__name__}: {exc}) — continuing")
+                time.sleep(0.1)
+
+    def _read_once(self) -> None:
+        """One read from the port: parse, stamp and publish what it completes."""
+        data = self.link.read()
+        if self.link.is_open and not self._was_open:
+            # a (re)opened port: the bridge may have restarted, its counter and clock too
+            self.parser.reset_sequence()
+            self.clock_anchor.reset()
+            self._no_frame_since = time.monotonic()
+        self._was_open = self.link.is_open
+        if not data:
+            return
+        host_s = self.get_clock().now().nanoseconds * 1e-9
+        frames = self.parser.feed(data)
+        for i, f in enumerate(frames):
+            self._publish(f, host_s - (len(frames) - 1 - i) / float(self.p["rate_hz"]))
+        now = time.monotonic()
+        if frames:
+            self._last_frame_wall = now
+            self._no_frame_since = now
+            self._baud_warned = False
+        elif now - self._no_frame_since > 2.0 and not self._baud_warned and self.parser.stats.junk_bytes > 200:
+            self._baud_warned = True
+            self._log("warn", f"receiving bytes on {self.p['port']} but no valid bridge frame for 2 s "
+                              f"({self.parser.stats.junk_bytes} junk bytes) — check baud (configured "
+                              f"{self.p['baud']}) and that the bridge speaks frame version 1")
+
+    def _scale(self, f: Frame) -> float:
+        if self.p["scale_lsb_per_dps"] > 0:
+            return float(self.p["scale_lsb_per_dps"])
+        rng = RANGE_BY_COMMAND.get(f.range_command)
+        if rng is None:
+            rng = float(self.p["range_dps"])
+        elif rng != float(self.p["range_dps"]) and self._warned_range != f.range_command:
+            self._warned_range = f.range_command
+            self._log("warn", f"bridge reports range +-{rng:g} deg/s, parameter range_dps is "
+                              f"{self.p['range_dps']:g}; using the bridge's")
+        return scale_lsb_per_dps(rng)
+
+    def _publish(self, f: Frame, host_s: float) -> None:
+        if self.p["timestamp_source"] == "device":
+            t = self.clock_anchor.stamp(f.timestamp_us, host_s)
+        else:
+            t = host_s
+        stamp = Time(nanoseconds=int(round(t * 1e9))).to_msg()
+        msg = Imu()
+        msg.header.stamp = stamp
+        msg.header.frame_id = self.p["frame_id"]
+        msg.orientation_covariance[0] = -1.0
+        msg.linear_acceleration_covariance[0] = -1.0
+        rate = math.radians(f.rate_lsb / self._scale(f))
+        setattr(msg.angular_velocity, AXES[self.axis], rate)
+        big = float(self.p["insensitive_axis_variance_rad2_s2"])
+        for k in range(3):
+            msg.angular_velocity_covariance[4 * k] = self.variance if k == self.axis else big
+        self.pub_imu.publish(msg)
+        if f.counter % max(1, int(self.p["rate_hz"])) == 0:   # temperature at about 1 Hz
+            t_msg = Temperature()
+            t_msg.header = msg.header
+            t_msg.temperature = temperature_degc(f.temperature_raw)
+            self.pub_temp.publish(t_msg)
+
+    # --- diagnostics --------------------------------------------------------------
+    def _publish_diagnostics(self) -> None:
+        st = self.parser.stats
+        now = time.monotonic()
+        dt = max(1e-6, now - self._last_diag_wall)
+        rate = (st.frames - self._frames_at_last_diag) / dt
+        self._frames_at_last_diag, self._last_diag_wall = st.frames, now
+        status = DiagnosticStatus()
+        status.name = "gyro_allan: crm100_driver"
+        status.hardware_id = self.p["port"]
+        if not self.link.is_open:
+            status.level, status.message = DiagnosticStatus.ERROR, f"port closed: {self.link.last_error or 'not opened yet'}"
+        elif now - self._last_frame_wall > float(self.p["stale_timeout_s"]):
+            status.level, status.message = DiagnosticStatus.STALE, "no valid frame"
+        elif st.crm_status_faults or st.crm_checksum_errors:
+            status.level, status.message = DiagnosticStatus.WARN, "sensor status faults"
+        else:
+            status.level, status.message = DiagnosticStatus.OK, "streaming"
+        values = {"frame_rate_hz": f"{rate:.2f}", "frames": st.frames, "bad_checksums": st.bad_checksums,
+                  "junk_bytes": st.junk_bytes, "counter_gaps": st.counter_gaps, "missed_frames": st.missed_frames,
+                  "duplicate_counters": st.duplicate_counters, "crm_status_faults": st.crm_status_faults,
+                  "crm_checksum_errors": st.crm_checksum_errors, "unknown_frames": st.unknown_frames,
+                  "reconnects": self.link.reconnects,
+                  "last_status_byte": "none" if st.last_status is None else f"0x{st.last_status:02x}",
+                  "port_open": str(self.link.is_open).lower()}
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        arr.status = [status]
+        self.pub_diag.publish(arr)
+
+    def destroy_node(self) -> None:
+        self._running = False
+        self._thread.join(timeout=2.0)
+        self.link.close()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = Crm100Driver()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except GyroAllanError as exc:
+        print(f"error: {exc}", flush=True)
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

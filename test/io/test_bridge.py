@@ -1,0 +1,109 @@
+"""Bridge frames: layout, checksums, and an incremental parser that survives any bytes."""
+
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from gyro_allan.io.bridge import (FRAME_LEN_V1, BridgeParser, crm_checksum, crm_response, encode_frame,
+                                  fletcher16)
+
+
+def frames(n: int, start: int = 0) -> list[bytes]:
+    return [encode_frame(start + k, 1000 * (start + k), crm_response(0, (k * 37) % 6000 - 3000, 600))
+            for k in range(n)]
+
+
+def test_frame_layout_is_the_documented_one():
+    f = encode_frame(0x1234, 0xDEADBEEF, crm_response(0x01, -2, 0x0265), 0x04, 0x28)
+    assert len(f) == FRAME_LEN_V1 == 20
+    assert f[:2] == b"\xa5\x5a" and f[2] == 0x11 and f[3] == 14
+    assert struct.unpack_from("<HI", f, 4) == (0x1234, 0xDEADBEEF)
+    assert f[10:16] == bytes([0x01, 0xFF, 0xFE, 0x02, 0x65, crm_checksum(bytes([0x01, 0xFF, 0xFE, 0x02, 0x65]))])
+    assert f[16] == 0x04 and f[17] == 0x28
+    assert struct.unpack_from("<H", f, 18)[0] == fletcher16(f[2:18])
+
+
+def test_fletcher16_reference_values():
+    # RFC 1146 / Wikipedia test vectors
+    assert fletcher16(b"abcde") == 0xC8F0
+    assert fletcher16(b"abcdef") == 0x2057
+    assert fletcher16(b"abcdefgh") == 0x0627
+
+
+def test_crm_checksum_is_not_of_the_sum():
+    assert crm_checksum(bytes([0x01, 0x02, 0x03])) == 0xF9
+
+
+def test_decodes_values_and_counts_nothing_wrong():
+    p = BridgeParser()
+    out = p.feed(b"".join(frames(100)))
+    assert [f.counter for f in out] == list(range(100))
+    assert out[5].rate_lsb == (5 * 37) % 6000 - 3000 and out[5].timestamp_us == 5000
+    assert all(f.crm_checksum_ok for f in out)
+    s = p.stats
+    assert (s.frames, s.junk_bytes, s.bad_checksums, s.counter_gaps) == (100, 0, 0, 0)
+
+
+def test_any_chunking_gives_the_same_frames():
+    data = b"".join(frames(50))
+    rng = np.random.default_rng(1)
+    p = BridgeParser()
+    got = []
+    i = 0
+    while i < len(data):
+        n = int(rng.integers(1, 30))
+        got += p.feed(data[i:i + n])
+        i += n
+    assert [f.counter for f in got] == list(range(50))
+
+
+def test_gaps_duplicates_and_wrap_are_counted():
+    p = BridgeParser()
+    seq = [65534, 65535, 0, 1, 1, 5]
+    p.feed(b"".join(encode_frame(c, 0, crm_response(0, 0, 600)) for c in seq))
+    assert p.stats.counter_gaps == 1 and p.stats.missed_frames == 3 and p.stats.duplicate_counters == 1
+
+
+def test_bad_crm_checksum_and_status_are_counted_not_dropped():
+    resp = bytearray(crm_response(0x40, 10, 600))
+    resp[5] ^= 0xFF
+    p = BridgeParser()
+    out = p.feed(encode_frame(0, 0, bytes(resp)))
+    assert len(out) == 1 and not out[0].crm_checksum_ok
+    assert p.stats.crm_checksum_errors == 1 and p.stats.crm_status_faults == 1 and p.stats.last_status == 0x40
+
+
+def test_a_flipped_bit_loses_only_that_frame():
+    data = bytearray(b"".join(frames(10)))
+    data[5 * FRAME_LEN_V1 + 12] ^= 0x10
+    p = BridgeParser()
+    out = p.feed(bytes(data))
+    assert [f.counter for f in out] == [0, 1, 2, 3, 4, 6, 7, 8, 9]
+    assert p.stats.bad_checksums >= 1 and p.stats.counter_gaps == 1
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=4000))
+def test_arbitrary_bytes_never_raise(data):
+    p = BridgeParser()
+    p.feed(data)
+    p.feed(data[::-1])
+    assert p.stats.junk_bytes <= 2 * len(data)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.binary(max_size=300), min_size=1, max_size=20), st.integers(1, 64))
+def test_valid_frames_between_garbage_are_all_recovered(garbage, chunk):
+    fr = frames(len(garbage))
+    stream = b"".join(g + f for g, f in zip(garbage, fr))
+    p = BridgeParser()
+    got = []
+    for i in range(0, len(stream), chunk):
+        got += p.feed(stream[i:i + chunk])
+    assert [f.counter for f in got] == list(range(len(fr)))
+    # garbage is counted as junk (a false sync inside it is junk too)
+    assert p.stats.junk_bytes == sum(len(g) for g in garbage)

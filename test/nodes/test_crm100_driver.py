@@ -1,0 +1,137 @@
+"""The CRM100 driver against the emulator on a real pty, each in its own process."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+
+def collect(listener, depth: int = 50_000):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from sensor_msgs.msg import Imu, Temperature
+
+    got = {"imu": [], "arrival": [], "temp": [], "diag": []}
+    qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
+    listener.create_subscription(Imu, "imu/data_raw", lambda m: (got["imu"].append(m),
+                                                                  got["arrival"].append(time.time())), qos)
+    listener.create_subscription(Temperature, "imu/temperature", got["temp"].append, 10)
+    listener.create_subscription(DiagnosticArray, "/diagnostics",
+                                 lambda m: got["diag"].append({kv.key: kv.value for kv in m.status[0].values}
+                                                              | {"_level": m.status[0].level}), 10)
+    return got
+
+
+def start_driver(spawn, listener, port, *params: str):
+    drv = spawn("driver", "gyro_allan.nodes.crm100_driver", "--ros-args", "-p", f"port:={port}", *params)
+    listener.spin_for(15.0, until=lambda: listener.count_publishers("imu/data_raw") > 0)
+    assert listener.count_publishers("imu/data_raw") > 0, drv.text()
+    listener.spin_for(0.5)
+    return drv
+
+
+def test_1_khz_for_10_s_with_zero_loss_and_the_specified_fields(spawn, listener, tmp_path):
+    got = collect(listener)
+    port = tmp_path / "ttyCRM"
+    drv = start_driver(spawn, listener, port, "-p", "rate_hz:=1000.0", "-p", "noise_stddev_rad_s:=0.01",
+                       "-p", "frame_id:=gyro_link")
+    emu = spawn("emulator", "gyro_allan.emulator", "--link", str(port), "--rate-hz", "1000", "--speed", "1",
+                "--duration-s", "10", "--record", str(tmp_path / "sent.npz"), "--range-dps", "300")
+    done = None
+    deadline = time.monotonic() + 40
+    while time.monotonic() < deadline and done is None:
+        listener.spin_for(0.2)
+        ev = emu.events("done")
+        done = ev[0] if ev else None
+    assert done is not None, emu.text()
+    listener.spin_for(10.0, until=lambda: len(got["imu"]) >= done["frames_sent"])
+    listener.spin_for(1.5)
+    assert done["frames_sent"] == 10_000 - done["frames_unattached"] >= 9_000
+    assert len(got["imu"]) == done["frames_sent"], f"frames lost: {got['diag'][-1]}"
+    sent = np.load(tmp_path / "sent.npz")
+    rates = np.array([m.angular_velocity.z for m in got["imu"]])
+    np.testing.assert_allclose(rates, sent["rate_rad_s"][-rates.size:], rtol=0, atol=1e-12)
+    m = got["imu"][0]
+    assert m.header.frame_id == "gyro_link"
+    assert m.angular_velocity.x == 0.0 and m.angular_velocity.y == 0.0
+    assert m.orientation_covariance[0] == -1.0 and m.linear_acceleration_covariance[0] == -1.0
+    cov = np.array(m.angular_velocity_covariance).reshape(3, 3)
+    np.testing.assert_allclose(np.diag(cov), [1e6, 1e6, 1e-4])
+    assert np.count_nonzero(cov - np.diag(np.diag(cov))) == 0
+    stamps = np.array([x.header.stamp.sec + x.header.stamp.nanosec * 1e-9 for x in got["imu"]])
+    steps = np.diff(stamps)
+    assert np.all(steps > 0) and abs(np.median(steps) - 1e-3) < 1e-5     # device clock, 1 kHz
+    # 0.35 deg/s bias by default, in rad/s: the mean proves the unit
+    assert np.mean(rates) == pytest.approx(math.radians(0.35), abs=2e-4)
+    assert got["temp"] and got["temp"][0].temperature == pytest.approx(25.0, abs=0.2)
+    last = got["diag"][-1]
+    assert int(last["frames"]) == done["frames_sent"] and int(last["counter_gaps"]) == 0
+    assert drv.alive()
+
+
+def test_a_megabyte_of_garbage_loses_no_frame_and_is_counted(spawn, listener, tmp_path):
+    got = collect(listener)
+    port = tmp_path / "ttyCRM"
+    drv = start_driver(spawn, listener, port, "-p", "rate_hz:=1000.0")
+    # speed 1.5: the emulator waits for the reader (no pty overrun), so any loss is the driver's
+    emu = spawn("emulator", "gyro_allan.emulator", "--link", str(port), "--rate-hz", "1000", "--speed", "1.5",
+                "--duration-s", "12", "--garbage-bytes", "1000000")
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not emu.events("done"):
+        listener.spin_for(0.2)
+    done = emu.wait_event("done", 1)
+    assert done["garbage_bytes"] == 1_000_000
+    listener.spin_for(20.0, until=lambda: len(got["imu"]) >= done["frames_sent"])
+    listener.spin_for(1.5)
+    assert len(got["imu"]) == done["frames_sent"], got["diag"][-1]
+    last = got["diag"][-1]
+    assert 1_000_000 <= int(last["junk_bytes"]) <= 1_000_000 + 100
+    assert int(last["frames"]) == done["frames_sent"]
+    assert drv.alive()
+
+
+def test_ten_unplug_replug_cycles_resume_within_2_s_each(spawn, listener, tmp_path):
+    got = collect(listener)
+    port = tmp_path / "ttyCRM"
+    drv = start_driver(spawn, listener, port)
+    emu = spawn("emulator", "gyro_allan.emulator", "--link", str(port), "--rate-hz", "100", "--speed", "1",
+                "--duration-s", "32", "--disconnects", "10", "--disconnect-every-s", "2.5",
+                "--disconnect-for-s", "0.5")
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not emu.events("done"):
+        listener.spin_for(0.2)
+    listener.spin_for(1.0)
+    reconnects = emu.events("reconnect")
+    assert len(reconnects) == 10, emu.text()
+    arrival = np.array(got["arrival"])
+    for ev in reconnects:
+        after = arrival[arrival > ev["wall_s"]]
+        assert after.size and after[0] - ev["wall_s"] < 2.0, f"no data within 2 s of reconnect {ev['n']}"
+    assert drv.alive()
+    assert int(got["diag"][-1]["reconnects"]) == 10
+    # one log line per outage, not one per retry: ten cycles and the emulator's exit
+    assert drv.text().count("lost") == 11
+
+
+def test_missing_port_and_wrong_baud_give_a_clear_line_and_no_crash(spawn, listener, tmp_path):
+    got = collect(listener)
+    drv = start_driver(spawn, listener, tmp_path / "nothing_here")
+    listener.spin_for(3.5)
+    assert drv.alive()
+    assert drv.text().count("cannot open serial port") == 1
+    from diagnostic_msgs.msg import DiagnosticStatus
+    assert got["diag"] and got["diag"][-1]["_level"] == DiagnosticStatus.ERROR
+    assert got["diag"][-1]["port_open"] == "false"
+    drv.stop()
+
+    port = tmp_path / "ttyCRM"
+    drv = spawn("driver_115200", "gyro_allan.nodes.crm100_driver", "--ros-args", "-p", f"port:={port}",
+                "-p", "baud:=115200")
+    emu = spawn("emulator", "gyro_allan.emulator", "--link", str(port), "--rate-hz", "100", "--duration-s", "6")
+    emu.wait_event("done", 30)
+    assert drv.alive()
+    assert "check baud (configured 115200)" in drv.text()
+    assert emu.events("done")[0]["scrambled_bytes"] > 0
