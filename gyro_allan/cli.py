@@ -115,12 +115,58 @@ def _load_rate(args: argparse.Namespace) -> tuple[np.ndarray, float, str]:
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:
-    """gyro-allan analyze INPUT --rate HZ --units U --out DIR."""
+    """gyro-allan analyze INPUT --rate HZ --units U --out DIR, or analyze BAG [BAG ...] --topic T."""
+    from gyro_allan.io.bag import is_bag
+
+    if any(is_bag(p) for p in args.input):
+        return _analyze_bags(args)
+    if len(args.input) != 1:
+        raise InputError(f"{len(args.input)} inputs given — several inputs must all be bags")
+    args.input = args.input[0]
+    if args.units is None:
+        raise InputError(f"{args.input} is a sample file — say its unit with --units rad/s|deg/s|deg/h")
     y, rate, label = _load_rate(args)
     out = _out_dir(args.out)
     analyze_samples(y, rate, out, taus=_parse_taus(args.taus), overlapping=args.overlap,
                     ci=args.ci, axis=args.axis, rostopic=args.rostopic, label=label,
                     plot=not args.no_plot)
+    return 0
+
+
+def _analyze_bags(args: argparse.Namespace) -> int:
+    from gyro_allan.analysis import analyze_bag, summary_table
+    from gyro_allan.io.bag import is_bag
+
+    not_bags = [p for p in args.input if not is_bag(p)]
+    if not_bags:
+        raise InputError(f"{not_bags[0]} is not a bag — give only bags (.bag, rosbag2 directories, .mcap/.db3)")
+    out = _out_dir(args.out)
+    fleet = []
+    for path in args.input:
+        where = out if len(args.input) == 1 else out / Path(path).name.replace(".", "_")
+        t0 = time.perf_counter()
+        summary = analyze_bag(path, args.topic, args.axes, args.stamps, where, plot=not args.no_plot)
+        tm = summary["timing_check"]
+        print(f"{path}: {summary['topic']} [{summary['frame_id']}], {tm['messages']} messages, "
+              f"{summary['sample_rate_hz']:.6g} Hz ({args.stamps} stamps); read {summary['read_s']:.2f} s, "
+              f"axes {summary['axes_s']:.2f} s, total {time.perf_counter() - t0:.2f} s")
+        print(f"timing: {tm['out_of_order']} out of order (first at {tm['out_of_order_at']}), "
+              f"{tm['duplicates_dropped']} duplicates dropped (at {tm['duplicates_at']}), {tm['gaps']} gaps "
+              f"({tm['gap_seconds']:.3f} s, first at {tm['gaps_at']}), step jitter {tm['step_jitter_relative']:.2%}"
+              + ("; NON-UNIFORM sampling" if tm["non_uniform"] else "")
+              + f"; analysed: {summary['segment']['note']}, {summary['segment']['duration_s']:.1f} s")
+        print(summary_table(summary))
+        print(f"wrote {where}/summary.json, imu.yaml" + ("" if args.no_plot else ", allan.png")
+              + " and one model.json per axis")
+        fleet.append((path, summary))
+    if len(fleet) > 1:
+        lines = ["| recording | axis | term | value | unit |", "|---|---|---|---|---|"]
+        for path, summary in fleet:
+            for key, doc in summary["axes"].items():
+                for name, t in doc["terms"].items():
+                    lines.append(f"| {Path(path).name} | {key} | {name} | {t['display_value']:.4g} | {t['display_unit']} |")
+        (out / "fleet_summary.md").write_text("\n".join(lines) + "\n")
+        print(f"wrote {out / 'fleet_summary.md'} ({len(fleet)} recordings)")
     return 0
 
 
@@ -201,8 +247,16 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="gyro-allan", description="Allan-deviation noise identification for gyros (IEEE Std 952).")
     sub = p.add_subparsers(dest="command", required=True)
 
-    a = sub.add_parser("analyze", help="Allan curve, noise terms and Kalibr yaml from a recording")
-    _input_args(a)
+    a = sub.add_parser("analyze", help="Allan curve, noise terms and Kalibr yaml from a recording or bags")
+    a.add_argument("input", nargs="+", help="CSV/TXT, .npy or .npz file of rate samples; or one or more bags "
+                   "(ROS 1 .bag, rosbag2 directory, .mcap, .db3)")
+    a.add_argument("--rate", type=float, help="sample rate, Hz (an .npz fs_hz array is used if absent)")
+    a.add_argument("--units", choices=["rad/s", "deg/s", "deg/h"], help="unit of the samples (sample files)")
+    a.add_argument("--column", help="column index (0-based) or header name")
+    a.add_argument("--key", help="array name inside an .npz")
+    a.add_argument("--topic", default="/imu/data_raw", help="bags: the sensor_msgs/Imu topic")
+    a.add_argument("--axes", default="gyro", help="bags: gyro, accel, all or a list such as x,z or accel:z")
+    a.add_argument("--stamps", default="header", choices=["header", "receive"], help="bags: which time stamps")
     a.add_argument("--taus", default="log:10", help="octave, decade, log:K or a comma list of seconds (default log:10)")
     a.add_argument("--overlap", dest="overlap", action="store_true", default=True, help="overlapping estimator (default)")
     a.add_argument("--no-overlap", dest="overlap", action="store_false", help="non-overlapping estimator")

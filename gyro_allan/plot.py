@@ -49,3 +49,32 @@ def plot_allan(path: Path, curves: list[tuple[str, AllanResult]], fit: FitResult
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+def plot_axes(path: Path, curves: list[tuple[str, str, AllanResult]], title: str) -> Path:
+    """Every axis of a recording: gyro ADEV in deg/h on the left, accelerometer ADEV in ug
+    on the right (only the panels that have curves)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    quantities = [q for q in ("gyro", "accel") if any(c[1] == q for c in curves)]
+    fig, axes = plt.subplots(1, len(quantities), figsize=(7 * len(quantities), 5), dpi=110, squeeze=False)
+    for ax, q in zip(axes[0], quantities):
+        scale = rad_s_to_deg_h if q == "gyro" else (lambda v: np.asarray(v) / 9.80665 * 1e6)
+        for label, quantity, res in curves:
+            if quantity != q:
+                continue
+            line, = ax.loglog(res.tau_s, scale(res.adev), marker=".", lw=1.2, label=label)
+            ax.fill_between(res.tau_s, scale(res.adev_lo), scale(res.adev_hi), color=line.get_color(),
+                            alpha=0.2, lw=0)
+        ax.set_xlabel("averaging time tau (s)")
+        ax.set_ylabel("Allan deviation (deg/h)" if q == "gyro" else "Allan deviation (ug)")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return Path(path)

@@ -14,7 +14,7 @@ import numpy as np
 from gyro_allan import __version__
 from gyro_allan.core.allan import AllanResult
 from gyro_allan.core.fit import FitResult
-from gyro_allan.core.model import TERM_BY_NAME, TERM_NAMES, NoiseModel
+from gyro_allan.core.model import ACCEL_TERMS, TERM_BY_NAME, TERM_NAMES, NoiseModel
 from gyro_allan.errors import FitError
 from gyro_allan.units import rad_s_to_deg_h
 
@@ -41,27 +41,49 @@ def allan_table(res: AllanResult, max_rows: int = 24) -> str:
     return "\n".join(lines)
 
 
-def model_dict(fit: FitResult, axis: str, extra: dict | None = None) -> dict:
-    """The model.json document (SI ``value``; datasheet ``display_value``)."""
+def _term_names(quantity: str) -> dict[str, tuple[str, str, str, object]]:
+    """gyro term name -> (output name, SI unit, display unit, to_display) for the quantity."""
+    if quantity == "accel":
+        return {n: (a.name, a.unit, a.display_unit, a.to_display) for n, a in ACCEL_TERMS.items()}
+    return {n: (n, t.unit, t.display_unit, t.to_display) for n, t in TERM_BY_NAME.items()}
+
+
+def model_dict(fit: FitResult, axis: str, extra: dict | None = None, quantity: str = "gyro") -> dict:
+    """The model.json document (SI ``value``; datasheet ``display_value``).
+
+    quantity ``accel`` names the terms as an accelerometer's (velocity random walk in
+    m/s/sqrt(Hz), bias instability in m/s^2, acceleration random walk in m/s^3/sqrt(Hz)).
+    """
     res = fit.allan
+    names = _term_names(quantity)
     terms = {}
     for name in TERM_NAMES:
         if name not in fit.estimates:
             continue
+        out_name, unit, display_unit, to_display = names[name]
         t = TERM_BY_NAME[name]
         e = fit.estimates[name]
+        if quantity == "accel":
+            terms[out_name] = {"value": e.value, "ci68": [e.ci68[0], e.ci68[1]], "unit": unit,
+                               "display_value": to_display(e.value),
+                               "display_ci68": [to_display(e.ci68[0]), to_display(e.ci68[1])],
+                               "display_unit": display_unit}
+            continue
         terms[name] = {"value": e.value, "ci68": [e.ci68[0], e.ci68[1]], "unit": t.unit,
                        "display_value": t.to_display(e.value),
                        "display_ci68": [t.to_display(e.ci68[0]), t.to_display(e.ci68[1])],
                        "display_unit": t.display_unit}
     var = fit.model.imu_rate_variance(res.sample_rate_hz)
+    per_sample = ({"imu_angular_velocity_variance_rad2_s2": var, "imu_angular_velocity_stddev_rad_s": math.sqrt(var)}
+                  if quantity == "gyro" else
+                  {"imu_linear_acceleration_variance_m2_s4": var, "imu_linear_acceleration_stddev_m_s2": math.sqrt(var)})
+    omitted = {names[k][0]: v for k, v in fit.omitted.items()}
     doc = {"generator": f"gyro_allan {__version__}", "sample_rate_hz": res.sample_rate_hz,
-           "duration_s": res.duration_s, "n_samples": res.n_samples, "axis": axis,
-           "method": MODEL_METHOD, "terms": terms, "omitted": dict(fit.omitted),
-           "readoff": {k: v for k, v in fit.readoff.items()},
-           "readoff_unit": {n: TERM_BY_NAME[n].unit for n in TERM_NAMES},
-           "imu_angular_velocity_variance_rad2_s2": var,
-           "imu_angular_velocity_stddev_rad_s": math.sqrt(var),
+           "duration_s": res.duration_s, "n_samples": res.n_samples, "axis": axis, "quantity": quantity,
+           "method": MODEL_METHOD, "terms": terms, "omitted": omitted,
+           "readoff": {names[k][0]: v for k, v in fit.readoff.items()},
+           "readoff_unit": {names[n][0]: names[n][1] for n in TERM_NAMES},
+           **per_sample,
            "bias_instability_tau_s": fit.model.bias_instability_tau_s,
            "tau_range_s": list(fit.model.tau_range_s or ()),
            "fit_chi2_per_dof": fit.chi2_per_dof,
@@ -90,11 +112,12 @@ def load_model_json(path: str | Path) -> NoiseModel:
     if not isinstance(terms, dict) or not terms:
         raise FitError(f"model file {p} has no 'terms' — it must come from gyro-allan analyze")
     coeffs = {}
+    accel_names = {a.name: n for n, a in ACCEL_TERMS.items()}
     for name, entry in terms.items():
         value = entry.get("value") if isinstance(entry, dict) else None
         if value is None:
             raise FitError(f"model file {p}: term {name!r} has no 'value'")
-        coeffs[name] = value
+        coeffs[accel_names.get(name, name) if doc.get("quantity") == "accel" else name] = value
     tau_range = doc.get("tau_range_s") or None
     return NoiseModel(coeffs, bias_instability_tau_s=doc.get("bias_instability_tau_s"),
                       tau_range_s=tuple(tau_range) if tau_range else None)

@@ -107,3 +107,25 @@ class NoiseModel:
         n = self.coefficients.get("angle_random_walk", 0.0)
         q = self.coefficients.get("quantization", 0.0)
         return n * n * sample_rate_hz + 2.0 * q * q * sample_rate_hz**2
+
+
+@dataclass(frozen=True)
+class AccelTerm:
+    """The same IEEE 952 term read for an accelerometer (IEEE Std 1293 uses the same model)."""
+
+    name: str
+    unit: str
+    display_unit: str
+    to_display: Callable[[float], float]
+
+
+_G = 9.80665
+#: gyro term name -> its accelerometer counterpart (names, SI units, datasheet units)
+ACCEL_TERMS: dict[str, AccelTerm] = {
+    "quantization": AccelTerm("velocity_quantization", "m/s", "mm/s", lambda v: v * 1e3),
+    "angle_random_walk": AccelTerm("velocity_random_walk", "m/s/sqrt(Hz)", "m/s/sqrt(h)", lambda v: v * 60.0),
+    "bias_instability": AccelTerm("bias_instability", "m/s^2", "ug", lambda v: v / _G * 1e6),
+    "rate_random_walk": AccelTerm("acceleration_random_walk", "m/s^3/sqrt(Hz)", "m/s^2/sqrt(h)",
+                                  lambda v: v * 60.0),
+    "rate_ramp": AccelTerm("acceleration_ramp", "m/s^3", "m/s^2/h", lambda v: v * 3600.0),
+}

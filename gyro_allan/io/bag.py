@@ -99,22 +99,33 @@ def read_imu(path: str | Path, topic: str, stamps: str = "header") -> ImuSeries:
         if wrong:
             raise InputError(f"topic {topic} in {path} carries {', '.join(sorted(wrong))}, not sensor_msgs/Imu "
                              f"— pick an Imu topic")
-        ros1 = conns[0].msgtype == "sensor_msgs/Imu"
-        raws: list[bytes] = []
-        log_ns: list[int] = []
+        ros1 = path.suffix == ".bag"          # rosbags names ROS 1 types the ROS 2 way
+        parts: list[tuple[np.ndarray, ...]] = []
+        frame_id = ""
+        n_fast = n_slow = 0
+        count = 0
         try:
-            for _, ts, raw in reader.messages(connections=conns):
-                raws.append(raw)
-                log_ns.append(ts)
+            for log, payload in _blocks(path, topic, reader, conns):
+                h, g, a, fid, nf, ns = _decode(payload, ros1, reader, conns[0])
+                parts.append((log, h, g, a))
+                frame_id = frame_id or fid
+                n_fast += nf
+                n_slow += ns
+                count += len(log)
+        except InputError:
+            raise
         except Exception as exc:  # noqa: BLE001 - a truncated chunk surfaces as any error
-            raise InputError(f"bag {path} is corrupt after {len(raws)} messages of {topic} "
+            raise InputError(f"bag {path} is corrupt after {count} messages of {topic} "
                              f"({type(exc).__name__}: {exc}) — re-record or reindex it") from None
-        if not raws:
+        if not count:
             raise InputError(f"topic {topic} in {path} has no messages")
-        header_ns, gyro, accel, frame_id, n_fast, n_slow = _decode(raws, ros1, reader, conns[0])
     finally:
         reader.close()
-    receive = np.asarray(log_ns, dtype=np.int64)
+    receive = np.concatenate([p[0] for p in parts])
+    header_ns = np.concatenate([p[1] for p in parts])
+    gyro = np.concatenate([p[2] for p in parts])
+    accel = np.concatenate([p[3] for p in parts])
+    parts.clear()
     stamp = header_ns if stamps == "header" else receive
     stamp, gyro, accel, timing = check_timing(stamp, gyro, accel)
     rate = 1e9 / timing["median_step_ns"] if timing["median_step_ns"] > 0 else 0.0
@@ -122,36 +133,74 @@ def read_imu(path: str | Path, topic: str, stamps: str = "header") -> ImuSeries:
                      time.perf_counter() - t0, n_fast, n_slow)
 
 
-def _decode(raws: list[bytes], ros1: bool, reader, conn):
-    n = len(raws)
-    sizes = np.fromiter((len(r) for r in raws), dtype=np.int64, count=n)
+def _blocks(path: Path, topic: str, reader, conns):
+    """(log_ns, payload) blocks: rosbag2 storage read directly, ROS 1 through rosbags."""
+    from gyro_allan.io import bag_raw
+
+    if path.suffix != ".bag":
+        kind, files = bag_raw.storage_files(path)
+        yield from (bag_raw.sqlite_blocks(files, topic) if kind == "sqlite3" else bag_raw.mcap_blocks(files, topic))
+        return
+    logs: list[int] = []
+    raws: list[bytes] = []
+    for _, ts, raw in reader.messages(connections=conns):
+        logs.append(ts)
+        raws.append(raw)
+        if len(raws) >= 200_000:
+            yield np.array(logs, np.int64), raws
+            logs, raws = [], []
+    if raws:
+        yield np.array(logs, np.int64), raws
+
+
+def _decode(payload, ros1: bool, reader, conn):
+    """Decode one block: an (n, size) uint8 array of equal-size messages, or a list of bytes."""
+    if not isinstance(payload, np.ndarray) and payload:
+        # the common case: every message the same size, one join and one view
+        joined = b"".join(payload)
+        size = len(payload[0])
+        if len(joined) == size * len(payload):
+            candidate = np.frombuffer(joined, np.uint8).reshape(len(payload), size)
+            expect = imu_cdr.frame_id_len(payload[0], ros1) + (0 if ros1 else 1)
+            if np.all(np.ascontiguousarray(candidate[:, 12:16]).view("<u4") == expect):
+                payload = candidate
+    if isinstance(payload, np.ndarray):
+        n, size = payload.shape
+        rows = {size: np.arange(n)}
+        first = {size: bytes(payload[0, :32])} if n else {}
+    else:
+        n = len(payload)
+        sizes = np.fromiter((len(r) for r in payload), dtype=np.int64, count=n)
+        rows = {int(sz): np.flatnonzero(sizes == sz) for sz in np.unique(sizes)}
+        first = {sz: payload[idx[0]] for sz, idx in rows.items()}
     header_ns = np.empty(n, np.int64)
     gyro = np.empty((n, 3))
     accel = np.empty((n, 3))
     frame_id = ""
     n_fast = n_slow = 0
-    for size in np.unique(sizes):
-        idx = np.flatnonzero(sizes == size)
-        first = raws[idx[0]]
-        flen = imu_cdr.frame_id_len(first, ros1)
+    for size, idx in rows.items():
+        head = first[size]
+        flen = imu_cdr.frame_id_len(head, ros1)
         lay = imu_cdr.ros1_layout(flen) if ros1 else imu_cdr.cdr_layout(flen)
-        if lay.size == size and (ros1 or first[:4] == imu_cdr.CDR_LE):
-            buf = np.frombuffer(b"".join(raws[i] for i in idx), np.uint8).reshape(idx.size, size)
+        rest = idx
+        if lay.size == size and (ros1 or bytes(head[:4]) == imu_cdr.CDR_LE):
+            if isinstance(payload, np.ndarray):
+                buf = payload
+            else:
+                buf = np.frombuffer(b"".join(payload[i] for i in idx), np.uint8).reshape(idx.size, size)
             lens = np.ascontiguousarray(buf[:, 12:16]).view("<u4").ravel()
             ok = lens == (flen if ros1 else flen + 1)
             s, g, a, _ = imu_cdr.decode_block(buf[ok], lay)
             header_ns[idx[ok]], gyro[idx[ok]], accel[idx[ok]] = s, g, a
             n_fast += int(ok.sum())
-            if not frame_id:
-                frame_id = bytes(first[16:16 + flen]).decode(errors="replace")
+            frame_id = frame_id or bytes(head[16:16 + flen]).decode(errors="replace")
             rest = idx[~ok]
-        else:
-            rest = idx
         for i in rest:
             # fallback: a layout the fast path does not know (big-endian CDR, odd sizes)
-            msg = reader.deserialize(raws[i], conn.msgtype)
-            header_ns[i] = msg.header.stamp.sec * 1_000_000_000 + (
-                msg.header.stamp.nanosec if hasattr(msg.header.stamp, "nanosec") else msg.header.stamp.nsec)
+            raw = bytes(payload[i]) if isinstance(payload, np.ndarray) else payload[i]
+            msg = reader.deserialize(raw, conn.msgtype)
+            stamp = msg.header.stamp
+            header_ns[i] = stamp.sec * 1_000_000_000 + getattr(stamp, "nanosec", getattr(stamp, "nsec", 0))
             gyro[i] = (msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z)
             accel[i] = (msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z)
             frame_id = frame_id or msg.header.frame_id

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import sqlite3
 import struct
+from operator import itemgetter
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -52,8 +53,9 @@ def sqlite_blocks(files: list[Path], topic: str, batch: int = 200_000) -> Iterat
                 rows = cur.fetchmany(batch)
                 if not rows:
                     break
-                ts, data = zip(*rows)
-                yield np.fromiter(ts, np.int64, len(ts)), list(data)
+                # map/itemgetter keep the per-row work in C
+                yield (np.fromiter(map(itemgetter(0), rows), np.int64, len(rows)),
+                       list(map(itemgetter(1), rows)))
         except sqlite3.DatabaseError as exc:
             raise InputError(f"{f} is not a readable rosbag2 sqlite3 file ({exc}) — re-record or repair it") from None
         finally:
@@ -137,14 +139,16 @@ def _chunk_messages(chunk: bytes, channels: dict[int, str], wanted: set[int], to
 
 
 def mcap_blocks(files: list[Path], topic: str) -> Iterator[Block]:
+    import mmap
+
     for f in files:
-        data = f.read_bytes()
-        if not data.startswith(_MAGIC):
+        with open(f, "rb") as fh:
+            data = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
+        if data[:len(_MAGIC)] != _MAGIC:
             raise InputError(f"{f} is not an MCAP file (bad magic) — the bag is corrupt")
         channels: dict[int, str] = {}
         wanted: set[int] = set()
         for op, body, ln in _records(data, len(_MAGIC), len(data) - len(_MAGIC)):
-            buf = data
             if op == _OP_CHANNEL:
                 _note_channel(data, body, channels, wanted, topic)
             elif op == _OP_CHUNK:
@@ -156,6 +160,6 @@ def mcap_blocks(files: list[Path], topic: str) -> Iterator[Block]:
                 if block is not None and len(block[0]):
                     yield block
             elif op == _OP_MESSAGE:
-                cid, _, log, _ = struct.unpack_from("<HIQQ", buf, body)
+                cid, _, log, _ = struct.unpack_from("<HIQQ", data, body)
                 if cid in wanted:
-                    yield np.array([log], np.int64), [buf[body + 22:body + ln]]
+                    yield np.array([log], np.int64), [data[body + 22:body + ln]]

@@ -1,0 +1,156 @@
+"""From a bag to noise parameters: every selected IMU axis, in parallel, with one summary.
+
+The orchestration the CLI (``gyro-allan analyze BAG``) and the analysis node share: read
+the Imu topic (io.bag), take the longest gap-free stretch, run the Allan curve and the
+fit on each axis on a thread pool (the Allan kernel releases the GIL), and write per axis
+``<quantity>_<axis>/model.json``, ``allan.csv``; for the recording ``summary.json``,
+``imu.yaml`` (Kalibr, all four noise fields, the worst axis) and ``allan.png`` (all axes).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from gyro_allan import report
+from gyro_allan.core.allan import allan_deviation
+from gyro_allan.core.fit import FitResult, fit_noise_model
+from gyro_allan.errors import GyroAllanError, InputError
+from gyro_allan.io.bag import ImuSeries, longest_uniform_segment, read_imu
+
+AXES = {"x": 0, "y": 1, "z": 2}
+
+
+def parse_axes(spec: str) -> list[tuple[str, str]]:
+    """'gyro', 'accel', 'all' or 'x,y,z' (gyro axes) -> [(quantity, axis)]."""
+    if spec == "gyro":
+        return [("gyro", a) for a in AXES]
+    if spec == "accel":
+        return [("accel", a) for a in AXES]
+    if spec == "all":
+        return [("gyro", a) for a in AXES] + [("accel", a) for a in AXES]
+    out = []
+    for part in spec.split(","):
+        q, _, a = part.strip().rpartition(":")
+        q = q or "gyro"
+        if a not in AXES or q not in ("gyro", "accel"):
+            raise InputError(f"--axes {spec!r}: use gyro, accel, all or a list like x,z or accel:z")
+        out.append((q, a))
+    return out
+
+
+def _one_axis(series: ImuSeries, seg: slice, quantity: str, axis: str, out: Path) -> tuple[dict, FitResult]:
+    data = series.gyro_rad_s if quantity == "gyro" else series.accel_m_s2
+    y = np.ascontiguousarray(data[seg, AXES[axis]])
+    t0 = time.perf_counter()
+    res = allan_deviation(y, series.sample_rate_hz, "log:10", with_octaves=True)
+    t_allan = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    fit = fit_noise_model(res.octave())
+    t_fit = time.perf_counter() - t1
+    d = out / f"{quantity}_{axis}"
+    d.mkdir(parents=True, exist_ok=True)
+    report.write_allan_csv(d / "allan.csv", res)
+    doc = report.model_dict(fit, axis, {"timing_s": {"allan": t_allan, "fit": t_fit}, "topic": series.topic},
+                            quantity=quantity)
+    report.write_model_json(d / "model.json", doc)
+    return doc, fit
+
+
+def analyze_series(series: ImuSeries, axes: list[tuple[str, str]], out: Path, *, plot: bool = True,
+                   workers: int | None = None, label: str = "") -> dict:
+    """Fit every axis of an Imu series; write the per-axis and summary files into out."""
+    if series.sample_rate_hz <= 0:
+        raise InputError(f"{series.topic}: stamps do not advance — cannot estimate a sample rate")
+    seg = longest_uniform_segment(series.timing, series.stamp_ns.size, series.stamp_ns)
+    n_used = seg.stop - seg.start
+    if n_used < 100:
+        raise InputError(f"{series.topic}: the longest gap-free stretch has only {n_used} samples — record longer")
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    with ThreadPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
+        jobs = {(q, a): pool.submit(_one_axis, series, seg, q, a, out) for q, a in axes}
+        results = {}
+        errors = {}
+        for key, job in jobs.items():
+            try:
+                results[key] = job.result()
+            except GyroAllanError as exc:
+                errors[f"{key[0]}_{key[1]}"] = str(exc)
+    t_axes = time.perf_counter() - t0
+    summary = {"recording": label or series.topic, "topic": series.topic, "frame_id": series.frame_id,
+               "stamps": series.stamps, "sample_rate_hz": series.sample_rate_hz, "timing_check": series.timing,
+               "segment": {"first": seg.start, "samples": n_used,
+                           "duration_s": n_used / series.sample_rate_hz,
+                           "note": "longest gap-free stretch" if series.timing["gaps"] else "whole recording"},
+               "read_s": series.read_s, "axes_s": t_axes, "decoded_fast": series.decoded_fast,
+               "decoded_slow": series.decoded_slow, "axes": {f"{q}_{a}": doc for (q, a), (doc, _) in results.items()},
+               "errors": errors}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+    write_kalibr_yaml(out / "imu.yaml", results, series)
+    if plot and results:
+        from gyro_allan.plot import plot_axes
+        plot_axes(out / "allan.png", [(f"{q} {a}", q, fit.allan) for (q, a), (_, fit) in results.items()],
+                  title=f"{label or series.topic}: {n_used / series.sample_rate_hz / 3600:.2f} h at "
+                        f"{series.sample_rate_hz:.4g} Hz")
+    return summary
+
+
+def write_kalibr_yaml(path: Path, results: dict, series: ImuSeries) -> None:
+    """Kalibr imu.yaml: the worst (largest) axis of each field, every axis in comments."""
+    fields = {("gyro", "angle_random_walk"): "gyroscope_noise_density",
+              ("gyro", "rate_random_walk"): "gyroscope_random_walk",
+              ("accel", "angle_random_walk"): "accelerometer_noise_density",
+              ("accel", "rate_random_walk"): "accelerometer_random_walk"}
+    units = {"gyroscope_noise_density": "rad/s/sqrt(Hz)", "gyroscope_random_walk": "rad/s^2/sqrt(Hz)",
+             "accelerometer_noise_density": "m/s^2/sqrt(Hz)", "accelerometer_random_walk": "m/s^3/sqrt(Hz)"}
+    lines = ["# Kalibr IMU noise parameters written by gyro_allan from a bag; each field is the worst",
+             "# (largest) axis; omitted rate random walk is replaced by its conservative bound",
+             f"# recording: {series.topic}, {series.sample_rate_hz:.6g} Hz, frame {series.frame_id}"]
+    values = {}
+    for (quantity, term), key in fields.items():
+        per_axis = {}
+        for (q, a), (_, fit) in results.items():
+            if q != quantity:
+                continue
+            e = fit.estimates.get(term)
+            if e is not None:
+                per_axis[a] = (e.value, "fit")
+            elif term == "rate_random_walk":
+                per_axis[a] = (report.rrw_bound(fit.allan), "bound")
+            else:
+                per_axis[a] = (math.sqrt(fit.model.imu_rate_variance(fit.allan.sample_rate_hz)
+                                         / fit.allan.sample_rate_hz), "from per-sample variance")
+        if per_axis:
+            worst = max(per_axis, key=lambda k: per_axis[k][0])
+            values[key] = per_axis[worst][0]
+            lines.append(f"# {key} per axis ({units[key]}): "
+                         + ", ".join(f"{a} {v:.4e} ({how})" for a, (v, how) in per_axis.items()))
+    lines += [f"rostopic: {series.topic}", f"update_rate: {series.sample_rate_hz:.6g}"]
+    for key, v in values.items():
+        lines.append(f"{key}: {v:.6e}  # {units[key]}")
+    path.write_text("\n".join(lines) + "\n")
+
+
+def summary_table(summary: dict) -> str:
+    """One line per axis, datasheet units."""
+    rows = [f"{'axis':<9} {'term':<26} {'value':>11} {'ci68_lo':>11} {'ci68_hi':>11}  unit"]
+    for key, doc in summary["axes"].items():
+        for name, t in doc["terms"].items():
+            lo, hi = t["display_ci68"]
+            rows.append(f"{key:<9} {name:<26} {t['display_value']:11.4g} {lo:11.4g} {hi:11.4g}  {t['display_unit']}")
+    for key, why in summary["errors"].items():
+        rows.append(f"{key:<9} error: {why}")
+    return "\n".join(rows)
+
+
+def analyze_bag(path: str | Path, topic: str, axes: str, stamps: str, out: Path, plot: bool = True) -> dict:
+    """read_imu + analyze_series for one bag."""
+    series = read_imu(path, topic, stamps)
+    return analyze_series(series, parse_axes(axes), out, plot=plot, label=Path(path).name)

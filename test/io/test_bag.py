@@ -1,0 +1,137 @@
+"""Bags: the numpy fast path against rosbags' deserialiser, timing checks, bad bags."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gyro_allan.errors import InputError
+from gyro_allan.io import imu_cdr
+from gyro_allan.io.bag import read_imu, write_imu_bag
+
+N = 4000
+T0 = 1_700_000_000_000_000_000
+
+
+def data(n=N, seed=0):
+    rng = np.random.default_rng(seed)
+    st = T0 + np.arange(n, dtype=np.int64) * 10_000_000
+    return st, rng.standard_normal((n, 3)) * 1e-3, rng.standard_normal((n, 3)) * 1e-2 + [0, 0, 9.81]
+
+
+def rosbags_reference(path: Path, topic: str):
+    from rosbags.highlevel import AnyReader
+    with AnyReader([path]) as r:
+        conns = [c for c in r.connections if c.topic == topic]
+        msgs = [r.deserialize(raw, c.msgtype) for c, _, raw in r.messages(connections=conns)]
+    st = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in msgs])
+    g = np.array([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z] for m in msgs])
+    a = np.array([[m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z] for m in msgs])
+    return st, g, a
+
+
+@pytest.mark.parametrize("kind", ["sqlite3", "mcap", "ros1"])
+def test_fast_path_equals_rosbags_deserialisation(tmp_path, kind):
+    st, g, a = data()
+    path = tmp_path / ("imu.bag" if kind == "ros1" else f"imu_{kind}")
+    write_imu_bag(path, "/imu/data_raw", st, g, a, frame_id="base_imu", storage="mcap" if kind == "mcap" else "sqlite3")
+    s = read_imu(path, "/imu/data_raw")
+    ref_st, ref_g, ref_a = rosbags_reference(path, "/imu/data_raw")
+    assert s.decoded_fast == N and s.decoded_slow == 0
+    np.testing.assert_array_equal(s.stamp_ns, ref_st)
+    np.testing.assert_array_equal(s.gyro_rad_s, ref_g)
+    np.testing.assert_array_equal(s.accel_m_s2, ref_a)
+    assert s.frame_id == "base_imu" and s.sample_rate_hz == pytest.approx(100.0)
+
+
+def test_single_mcap_file_and_frame_id_that_changes_within_the_topic(tmp_path):
+    st, g, a = data()
+    d = tmp_path / "two_ids"
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+    store = get_typestore(Stores.ROS2_KILTED)
+    with Writer(d, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        c = w.add_connection("/imu", "sensor_msgs/msg/Imu", typestore=store)
+        for i in range(N):
+            fid = "imu" if i % 3 else "imu_link_long_name"
+            w.write(c, int(st[i]), imu_cdr.encode_cdr(st[i:i + 1], g[i:i + 1], a[i:i + 1], fid)[0].tobytes())
+    s = read_imu(next(d.glob("*.mcap")), "/imu")
+    np.testing.assert_array_equal(s.gyro_rad_s, g)
+    ref = rosbags_reference(d, "/imu")
+    np.testing.assert_array_equal(s.stamp_ns, ref[0])
+
+
+def test_disorder_duplicates_and_gaps_are_reported_with_positions(tmp_path):
+    st, g, a = data()
+    st = st.copy()
+    st[[100, 101]] = st[[101, 100]]                 # out of order
+    st[200] = st[199]                               # duplicate
+    st[3000:] += 5_000_000_000                      # a 5 s gap
+    path = tmp_path / "messy"
+    write_imu_bag(path, "/imu/data_raw", st, g, a)
+    s = read_imu(path, "/imu/data_raw")
+    tm = s.timing
+    assert tm["out_of_order"] == 1 and tm["out_of_order_at"] == [101]
+    assert tm["duplicates_dropped"] == 1 and tm["used"] == N - 1
+    # the duplicate took sample 200's place, so 199 -> 201 is a one-sample gap too
+    assert tm["gaps"] == 2 and tm["gaps_at"] == [199, 2998]   # indices after de-duplication
+    assert tm["gap_seconds"] == pytest.approx(5.01, abs=1e-6)
+    assert np.all(np.diff(s.stamp_ns) > 0)
+
+
+def test_missing_topic_lists_what_is_there_and_wrong_type_is_refused(tmp_path):
+    st, g, a = data(100)
+    path = tmp_path / "b"
+    write_imu_bag(path, "/imu/data_raw", st, g, a)
+    with pytest.raises(InputError, match=r"topics in the bag: /imu/data_raw \[sensor_msgs/msg/Imu\]"):
+        read_imu(path, "/gyro")
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+    store = get_typestore(Stores.ROS2_KILTED)
+    other = tmp_path / "str"
+    with Writer(other, version=9) as w:
+        c = w.add_connection("/imu/data_raw", "std_msgs/msg/String", typestore=store)
+        w.write(c, 1, store.serialize_cdr(store.types["std_msgs/msg/String"](data="x"), "std_msgs/msg/String"))
+    with pytest.raises(InputError, match="not sensor_msgs/Imu"):
+        read_imu(other, "/imu/data_raw")
+
+
+@pytest.mark.parametrize("kind", ["mcap", "ros1"])
+def test_a_corrupt_bag_is_one_line_error(tmp_path, kind):
+    st, g, a = data()
+    path = tmp_path / ("c.bag" if kind == "ros1" else "c")
+    write_imu_bag(path, "/imu/data_raw", st, g, a, storage="mcap")
+    f = path if kind == "ros1" else next(path.glob("*.mcap"))
+    raw = f.read_bytes()
+    f.write_bytes(raw[: len(raw) // 2])
+    with pytest.raises(InputError) as exc:
+        read_imu(path, "/imu/data_raw")
+    assert "\n" not in str(exc.value)
+
+
+def test_cli_analyzes_every_axis_of_several_bags(tmp_path):
+    paths = []
+    for k in range(2):
+        st, g, a = data(20_000, seed=k)
+        p = tmp_path / f"rec{k}.bag" if k else tmp_path / "rec0"
+        write_imu_bag(p, "/imu/data_raw", st, g, a, storage="mcap")
+        paths.append(p)
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "gyro_allan.cli", "analyze", *map(str, paths), "--axes", "all",
+                        "--no-plot", "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    sub = out / "rec0"
+    doc = json.loads((sub / "gyro_z" / "model.json").read_text())
+    assert doc["terms"]["angle_random_walk"]["value"] == pytest.approx(1e-3 / 10, rel=0.05)
+    acc = json.loads((sub / "accel_x" / "model.json").read_text())
+    assert acc["quantity"] == "accel" and acc["terms"]["velocity_random_walk"]["unit"] == "m/s/sqrt(Hz)"
+    yaml = (sub / "imu.yaml").read_text()
+    for key in ("gyroscope_noise_density", "gyroscope_random_walk", "accelerometer_noise_density",
+                "accelerometer_random_walk"):
+        assert f"\n{key}: " in yaml
+    assert "| rec1.bag | accel_z | velocity_random_walk |" in (out / "fleet_summary.md").read_text()
