@@ -89,29 +89,42 @@ def read_imu(path: str | Path, topic: str, stamps: str = "header") -> ImuSeries:
         raise InputError(f"--stamps {stamps!r} must be header or receive")
     path = Path(path)
     t0 = time.perf_counter()
-    reader = _open(path)
+    topics, reader = _bag_info(path)
     try:
-        conns = [c for c in reader.connections if c.topic == topic]
-        if not conns:
-            have = ", ".join(f"{c.topic} [{c.msgtype}]" for c in reader.connections) or "none"
+        if topic not in topics:
+            have = ", ".join(f"{t} [{m}]" for t, (m, _) in topics.items()) or "none"
             raise InputError(f"topic {topic} is not in {path}; topics in the bag: {have} — pass --topic")
-        wrong = {c.msgtype for c in conns} - IMU_TYPES
-        if wrong:
-            raise InputError(f"topic {topic} in {path} carries {', '.join(sorted(wrong))}, not sensor_msgs/Imu "
-                             f"— pick an Imu topic")
+        msgtype, expected = topics[topic]
+        if msgtype not in IMU_TYPES:
+            raise InputError(f"topic {topic} in {path} carries {msgtype}, not sensor_msgs/Imu — pick an Imu topic")
         ros1 = path.suffix == ".bag"          # rosbags names ROS 1 types the ROS 2 way
-        parts: list[tuple[np.ndarray, ...]] = []
+        conns = [c for c in reader.connections if c.topic == topic] if reader is not None else []
+        deserialize = _deserializer(reader, ros1)
+        # preallocated from the bag's message count, so a 36 M-message bag is not held twice
+        cap = expected if expected > 0 else 1 << 16
+        receive = np.empty(cap, np.int64)
+        header_ns = np.empty(cap, np.int64)
+        gyro = np.empty((cap, 3))
+        accel = np.empty((cap, 3))
         frame_id = ""
         n_fast = n_slow = 0
         count = 0
         try:
-            for log, payload in _blocks(path, topic, reader, conns):
-                h, g, a, fid, nf, ns = _decode(payload, ros1, reader, conns[0])
-                parts.append((log, h, g, a))
+            for log, payload in _blocks(path, topic, reader, conns, stamps == "receive"):
+                h, g, a, fid, nf, ns = _decode(payload, ros1, deserialize, msgtype)
+                k = len(h)
+                if count + k > cap:
+                    cap = max(2 * cap, count + k)
+                    receive, header_ns = np.resize(receive, cap), np.resize(header_ns, cap)
+                    gyro, accel = np.resize(gyro, (cap, 3)), np.resize(accel, (cap, 3))
+                if log is not None:
+                    receive[count:count + k] = log
+                header_ns[count:count + k] = h
+                gyro[count:count + k], accel[count:count + k] = g, a
                 frame_id = frame_id or fid
                 n_fast += nf
                 n_slow += ns
-                count += len(log)
+                count += k
         except InputError:
             raise
         except Exception as exc:  # noqa: BLE001 - a truncated chunk surfaces as any error
@@ -120,26 +133,99 @@ def read_imu(path: str | Path, topic: str, stamps: str = "header") -> ImuSeries:
         if not count:
             raise InputError(f"topic {topic} in {path} has no messages")
     finally:
-        reader.close()
-    receive = np.concatenate([p[0] for p in parts])
-    header_ns = np.concatenate([p[1] for p in parts])
-    gyro = np.concatenate([p[2] for p in parts])
-    accel = np.concatenate([p[3] for p in parts])
-    parts.clear()
+        if reader is not None:
+            reader.close()
+    receive, header_ns, gyro, accel = receive[:count], header_ns[:count], gyro[:count], accel[:count]
     stamp = header_ns if stamps == "header" else receive
+    del receive, header_ns
     stamp, gyro, accel, timing = check_timing(stamp, gyro, accel)
     rate = 1e9 / timing["median_step_ns"] if timing["median_step_ns"] > 0 else 0.0
     return ImuSeries(topic, frame_id, stamp, gyro, accel, rate, stamps, timing,
                      time.perf_counter() - t0, n_fast, n_slow)
 
 
-def _blocks(path: Path, topic: str, reader, conns):
-    """(log_ns, payload) blocks: rosbag2 storage read directly, ROS 1 through rosbags."""
+def _bag_info(path: Path):
+    """{topic: (msgtype, message count)} and, where rosbags is needed to read, its open reader.
+
+    rosbag2 directories answer from metadata.yaml and single .db3 files from their topics
+    table, without opening rosbags' reader (a third of a second per bag); a single .mcap
+    and ROS 1 bags go through AnyReader.
+    """
+    import sqlite3
+
+    import yaml
+
+    if not path.exists():
+        raise InputError(f"bag {path} does not exist — check the path")
+    meta = path / "metadata.yaml" if path.is_dir() else None
+    if meta is not None and meta.exists():
+        try:
+            info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
+            topics = {t["topic_metadata"]["name"]: (t["topic_metadata"]["type"], int(t.get("message_count", 0)))
+                      for t in info["topics_with_message_count"]}
+        except (yaml.YAMLError, KeyError, TypeError) as exc:
+            raise InputError(f"{meta} is not a rosbag2 metadata file ({type(exc).__name__}) — "
+                             f"repair it with 'ros2 bag reindex'") from None
+        return topics, None
+    if path.suffix == ".db3" and path.is_file():
+        try:
+            con = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+            rows = con.execute("SELECT t.name, t.type, COUNT(m.id) FROM topics t LEFT JOIN messages m "
+                               "ON m.topic_id = t.id GROUP BY t.id").fetchall()
+            con.close()
+        except sqlite3.DatabaseError as exc:
+            raise InputError(f"{path} is not a readable rosbag2 sqlite3 file ({exc}) — re-record or repair it") from None
+        return {name: (typ, int(cnt)) for name, typ, cnt in rows}, None
+    reader = _open(path)
+    topics: dict[str, tuple[str, int]] = {}
+    for c in reader.connections:
+        typ, cnt = topics.get(c.topic, (c.msgtype, 0))
+        topics[c.topic] = (typ, cnt + int(getattr(c, "msgcount", 0) or 0))
+    return topics, reader
+
+
+def _prefetch(blocks, depth: int = 2):
+    """Run an iterator on a thread, ``depth`` items ahead; re-raise its error here."""
+    import queue
+    import threading
+
+    q: queue.Queue = queue.Queue(maxsize=depth)
+    done = object()
+
+    def work() -> None:
+        try:
+            for item in blocks:
+                q.put(item)
+        except BaseException as exc:  # noqa: BLE001 - handed to the consumer
+            q.put(exc)
+        q.put(done)
+
+    threading.Thread(target=work, daemon=True).start()
+    while (item := q.get()) is not done:
+        if isinstance(item, BaseException):
+            raise item
+        yield item
+
+
+def _deserializer(reader, ros1: bool):
+    if reader is not None:
+        return reader.deserialize
+    from rosbags.typesys import Stores, get_typestore
+    store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_KILTED)
+    return store.deserialize_ros1 if ros1 else store.deserialize_cdr
+
+
+def _blocks(path: Path, topic: str, reader, conns, with_log: bool):
+    """(log_ns or None, payload) blocks: rosbag2 storage read directly, others through rosbags."""
     from gyro_allan.io import bag_raw
 
-    if path.suffix != ".bag":
+    if reader is None or path.suffix == ".mcap":
         kind, files = bag_raw.storage_files(path)
-        yield from (bag_raw.sqlite_blocks(files, topic) if kind == "sqlite3" else bag_raw.mcap_blocks(files, topic))
+        if kind == "sqlite3":
+            # SQLite works with the GIL released: fetch the next block while this one decodes
+            yield from _prefetch(bag_raw.sqlite_blocks(files, topic, with_log))
+        else:
+            yield from bag_raw.mcap_blocks(files, topic)
         return
     logs: list[int] = []
     raws: list[bytes] = []
@@ -153,7 +239,7 @@ def _blocks(path: Path, topic: str, reader, conns):
         yield np.array(logs, np.int64), raws
 
 
-def _decode(payload, ros1: bool, reader, conn):
+def _decode(payload, ros1: bool, deserialize, msgtype: str):
     """Decode one block: an (n, size) uint8 array of equal-size messages, or a list of bytes."""
     if not isinstance(payload, np.ndarray) and payload:
         # the common case: every message the same size, one join and one view
@@ -190,15 +276,22 @@ def _decode(payload, ros1: bool, reader, conn):
                 buf = np.frombuffer(b"".join(payload[i] for i in idx), np.uint8).reshape(idx.size, size)
             lens = np.ascontiguousarray(buf[:, 12:16]).view("<u4").ravel()
             ok = lens == (flen if ros1 else flen + 1)
-            s, g, a, _ = imu_cdr.decode_block(buf[ok], lay)
-            header_ns[idx[ok]], gyro[idx[ok]], accel[idx[ok]] = s, g, a
+            if ok.all():                       # the usual case: no copy of the block
+                s, g, a, _ = imu_cdr.decode_block(buf, lay)
+                if idx.size == n and idx[0] == 0 and idx[-1] == n - 1:
+                    header_ns, gyro, accel = s, g, a
+                else:
+                    header_ns[idx], gyro[idx], accel[idx] = s, g, a
+            else:
+                s, g, a, _ = imu_cdr.decode_block(buf[ok], lay)
+                header_ns[idx[ok]], gyro[idx[ok]], accel[idx[ok]] = s, g, a
             n_fast += int(ok.sum())
             frame_id = frame_id or bytes(head[16:16 + flen]).decode(errors="replace")
             rest = idx[~ok]
         for i in rest:
             # fallback: a layout the fast path does not know (big-endian CDR, odd sizes)
             raw = bytes(payload[i]) if isinstance(payload, np.ndarray) else payload[i]
-            msg = reader.deserialize(raw, conn.msgtype)
+            msg = deserialize(raw, msgtype)
             stamp = msg.header.stamp
             header_ns[i] = stamp.sec * 1_000_000_000 + getattr(stamp, "nanosec", getattr(stamp, "nsec", 0))
             gyro[i] = (msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z)
@@ -217,21 +310,27 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, gap_factor: float 
     n = stamp_ns.size
     step = np.diff(stamp_ns)
     back = np.flatnonzero(step < 0)
-    order = np.argsort(stamp_ns, kind="stable")
-    s = stamp_ns[order]
-    dup = np.flatnonzero(np.diff(s) == 0) + 1
-    keep = np.ones(n, bool)
-    keep[dup] = False
-    s = s[keep]
-    chans = [c[order][keep] for c in channels]
-    d = np.diff(s)
+    if back.size == 0 and not np.any(step == 0):
+        # already in order and unique (the usual case): no copies of big arrays
+        order = np.arange(0)
+        s, chans, dup = stamp_ns, list(channels), np.zeros(0, int)
+        d = step
+    else:
+        order = np.argsort(stamp_ns, kind="stable")
+        s = stamp_ns[order]
+        dup = np.flatnonzero(np.diff(s) == 0) + 1
+        keep = np.ones(n, bool)
+        keep[dup] = False
+        s = s[keep]
+        chans = [c[order][keep] for c in channels]
+        d = np.diff(s)
     median = float(np.median(d)) if d.size else 0.0
     gaps = np.flatnonzero(d > gap_factor * median) if median > 0 else np.zeros(0, int)
     jitter = float(np.std(d) / median) if median > 0 else 0.0
     report = {
         "messages": int(n), "used": int(s.size), "median_step_ns": median,
         "out_of_order": int(back.size), "out_of_order_at": (back + 1)[:show].tolist(),
-        "duplicates_dropped": int(dup.size), "duplicates_at": order[dup][:show].tolist(),
+        "duplicates_dropped": int(dup.size), "duplicates_at": (order[dup][:show].tolist() if dup.size else []),
         "gaps": int(gaps.size), "gaps_at": gaps[:show].tolist(),
         "gap_seconds": float(np.sum(d[gaps] - median) * 1e-9) if gaps.size else 0.0,
         "step_jitter_relative": jitter, "non_uniform": bool(jitter > 0.05),

@@ -41,21 +41,38 @@ def storage_files(path: Path) -> tuple[str, list[Path]]:
     return ("sqlite3" if files[0].suffix == ".db3" else "mcap"), files
 
 
-def sqlite_blocks(files: list[Path], topic: str, batch: int = 200_000) -> Iterator[Block]:
+def sqlite_blocks(files: list[Path], topic: str, with_log: bool = True, batch: int = 100_000) -> Iterator[Block]:
+    """Blocks of (log_ns or None, payload) in insertion order.
+
+    One query per block concatenates its payloads inside SQLite (group_concat over an
+    ordered subquery, cast to BLOB), which costs half of fetching a row object per
+    message; when the block's sizes differ the rows are fetched one by one instead.
+    """
+    concat = ("SELECT max(id), count(*), min(length(data)), max(length(data)), "
+              "CAST(group_concat(data, x'') AS BLOB) FROM "
+              "(SELECT id, data FROM messages WHERE topic_id = ? AND id > ? ORDER BY id LIMIT ?)")
+    rows_q = "SELECT {} FROM messages WHERE topic_id = ? AND id > ? AND id <= ? ORDER BY id"
     for f in files:
         con = sqlite3.connect(f"file:{f}?mode=ro", uri=True)
         try:
             row = con.execute("SELECT id FROM topics WHERE name = ?", (topic,)).fetchone()
             if row is None:
                 continue
-            cur = con.execute("SELECT timestamp, data FROM messages WHERE topic_id = ? ORDER BY id", (row[0],))
+            tid, last = row[0], -1
             while True:
-                rows = cur.fetchmany(batch)
-                if not rows:
+                top, count, lo, hi, blob = con.execute(concat, (tid, last, batch)).fetchone()
+                if not count:
                     break
-                # map/itemgetter keep the per-row work in C
-                yield (np.fromiter(map(itemgetter(0), rows), np.int64, len(rows)),
-                       list(map(itemgetter(1), rows)))
+                if lo == hi and blob is not None and len(blob) == count * lo:
+                    payload: list[bytes] | np.ndarray = np.frombuffer(blob, np.uint8).reshape(count, lo)
+                else:
+                    payload = list(map(itemgetter(0), con.execute(rows_q.format("data"), (tid, last, top))))
+                log = None
+                if with_log:
+                    log = np.fromiter(map(itemgetter(0), con.execute(rows_q.format("timestamp"), (tid, last, top))),
+                                      np.int64, count)
+                yield log, payload
+                last = top
         except sqlite3.DatabaseError as exc:
             raise InputError(f"{f} is not a readable rosbag2 sqlite3 file ({exc}) — re-record or repair it") from None
         finally:

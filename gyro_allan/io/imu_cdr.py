@@ -57,18 +57,27 @@ def frame_id_len(raw: bytes | memoryview, ros1: bool) -> int:
 
 
 def decode_block(buf: np.ndarray, layout: Layout) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(stamp_ns int64, gyro (n,3), accel (n,3), av_cov_diag (n,3)) from an (n, size) uint8 array."""
+    """(stamp_ns int64, gyro (n,3), accel (n,3), av_cov_diag (n,3)) from an (n, size) uint8 array.
+
+    Strided views into buf (no copy of the 37 floats), copied once into the results.
+    """
     n = buf.shape[0]
-    st = np.ascontiguousarray(buf[:, layout.stamp:layout.stamp + 8]).view("<u4").reshape(n, 2)
-    sec = st[:, 0].astype(np.int64)
-    if not layout.ros1:
-        sec = st[:, 0].view("<i4").astype(np.int64)
-    stamp_ns = sec * 1_000_000_000 + st[:, 1].astype(np.int64)
-    f8 = np.ascontiguousarray(buf[:, layout.f8:layout.f8 + 8 * N_F8]).view("<f8").reshape(n, N_F8)
-    gyro = f8[:, ANGULAR_VELOCITY:ANGULAR_VELOCITY + 3]
-    accel = f8[:, LINEAR_ACCELERATION:LINEAR_ACCELERATION + 3]
-    cov = f8[:, ANGULAR_VELOCITY_COV:ANGULAR_VELOCITY_COV + 9:4]
-    return stamp_ns, gyro, accel, cov
+    if n == 0:
+        z = np.zeros((0, 3))
+        return np.zeros(0, np.int64), z, z.copy(), z.copy()
+    buf = np.ascontiguousarray(buf)          # a no-op for the blocks the readers make
+    row = buf.shape[1]
+
+    def view(offset: int, dtype: str, width: int, step: int) -> np.ndarray:
+        return np.ndarray((n, width), dtype, buffer=buf, offset=offset, strides=(row, step))
+
+    sec = view(layout.stamp, "<u4" if layout.ros1 else "<i4", 1, 4)[:, 0].astype(np.int64)
+    nsec = view(layout.stamp + 4, "<u4", 1, 4)[:, 0].astype(np.int64)
+    f8 = layout.f8
+    gyro = np.array(view(f8 + 8 * ANGULAR_VELOCITY, "<f8", 3, 8))
+    accel = np.array(view(f8 + 8 * LINEAR_ACCELERATION, "<f8", 3, 8))
+    cov = np.array(view(f8 + 8 * ANGULAR_VELOCITY_COV, "<f8", 3, 32))
+    return sec * 1_000_000_000 + nsec, gyro, accel, cov
 
 
 def encode_cdr(stamp_ns: np.ndarray, gyro: np.ndarray, accel: np.ndarray, frame_id: str,
