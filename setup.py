@@ -29,6 +29,9 @@ setup(
             "gyro-allan = gyro_allan.cli:main",
             "crm100_driver = gyro_allan.nodes.crm100_driver:main",
             "crm100_emulator = gyro_allan.emulator:main",
+            "imu_recorder = gyro_allan.nodes.recorder:main",
+            "noise_analysis = gyro_allan.nodes.analysis:main",
+            "crm100_demo = gyro_allan.graph:main",
         ],
     },
 )

@@ -8,7 +8,8 @@ crm100_driver:
     axis: z                             # the CRM100's sensitive axis in frame_id: x, y or z
     range_dps: 300.0                    # deg/s; 75, 150, 300 or 900 (the bridge's range byte wins if it differs)
     scale_lsb_per_dps: 0.0              # LSB per deg/s; > 0 overrides the range's 96/48/24/8
-    timestamp_source: device            # device: bridge clock anchored to host time (offset + drift); host: receive time
+    timestamp_source: device            # device: bridge clock anchored to host time (offset + drift); host: receive time;
+                                        # device_unanchored: bridge clock from the first frame on (emulator faster than real time)
     rate_hz: 100.0                      # Hz, nominal sample rate (covariance from a model, host stamps)
     noise_stddev_rad_s: 0.0             # rad/s per sample for angular_velocity_covariance; 0 = unknown
     noise_model_path: ""                # model.json from gyro-allan analyze; overrides noise_stddev_rad_s
@@ -16,3 +17,33 @@ crm100_driver:
     reconnect_period_s: 1.0             # s between attempts to reopen a missing port
     stale_timeout_s: 1.0                # s without a valid frame before diagnostics say STALE
     publisher_depth: 1000               # messages kept for slow reliable subscribers (1 s at 1 kHz)
+
+imu_recorder:
+  ros__parameters:
+    output_dir: gyro_allan_recording    # directory of rosbag2 segments (segment_NNNN_<time>/) and quality.json
+    target_duration_s: 3600.0           # s of sensor time to record; then recording/done is published
+    topic: imu/data_raw                 # sensor_msgs/Imu to record
+    axis: z                             # sensitive axis used for the static (motion) check
+    flush_period_s: 1.0                 # s between commits: the most a SIGKILL can lose
+    auto_start: true                    # start at launch; else call ~/start (std_srvs/Trigger)
+    motion_threshold_sigma: 10.0        # rate beyond this many per-sample sigma of the static reference = motion
+    gap_factor: 1.5                     # a stamp step above this many nominal periods is a gap
+    subscriber_depth: 5000              # messages queued for the recorder (50 s at 100 Hz)
+
+noise_analysis:
+  ros__parameters:
+    bag_path: ""                        # offline: analyse this bag (ROS 1, rosbag2 sqlite3/mcap) at start
+    recording_dir: ""                   # offline: analyse this recorder output directory at start
+    model_path: ""                      # simulation only: publish imu/simulated from this model.json
+    output_dir: gyro_allan_analysis     # model.json, imu.yaml, allan.png, summary.json
+    imu_topic: imu/data_raw             # topic inside the recording or bag, and the one republished as imu/data
+    axis: z                             # sensitive axis: x, y or z
+    republish_covariance: true          # publish imu/data = imu/data_raw with the fitted angular-velocity variance
+    publish_simulated: true             # publish imu/simulated from the fitted model's kept terms
+    simulated_rate_hz: 0.0              # Hz; 0 = the recording's rate
+    simulation_seed: 0                  # seed of imu/simulated (the same seed gives the same samples)
+    simulated_frame_id: imu_link        # header.frame_id of imu/simulated and hardware_id of noise/parameters
+    ekf_targets: [""]                   # node names to push parameters to by SetParameters; "" = none
+    ekf_parameter_map: ["angle_random_walk:gyro_noise_density:rad/s/sqrt(Hz)"]   # "term:parameter:unit"; term imu_variance = per-sample (rad/s)^2
+    push_retry_period_s: 2.0            # s between push attempts
+    push_max_attempts: 10               # attempts per target before giving up (reported, not fatal)

@@ -154,3 +154,39 @@ def analyze_bag(path: str | Path, topic: str, axes: str, stamps: str, out: Path,
     """read_imu + analyze_series for one bag."""
     series = read_imu(path, topic, stamps)
     return analyze_series(series, parse_axes(axes), out, plot=plot, label=Path(path).name)
+
+
+def load_recording(output_dir: str | Path, topic: str) -> tuple[ImuSeries, dict]:
+    """Every segment of a recorder output directory as one series, motion intervals removed.
+
+    Returns the series and what was excluded (from quality.json): the analysis then takes
+    the longest stretch free of gaps, which the removed intervals now are.
+    """
+    from gyro_allan.io.bag import check_timing
+    from gyro_allan.recording import segments
+
+    out = Path(output_dir)
+    segs = segments(out)
+    if not segs:
+        raise InputError(f"no recording segments in {out} — record first (imu_recorder) or pass a bag")
+    parts = [read_imu(s, "/" + topic.lstrip("/")) for s in segs]
+    stamp = np.concatenate([p.stamp_ns for p in parts])
+    gyro = np.concatenate([p.gyro_rad_s for p in parts])
+    accel = np.concatenate([p.accel_m_s2 for p in parts])
+    quality = {}
+    qpath = out / "quality.json"
+    if qpath.exists():
+        quality = json.loads(qpath.read_text())
+    keep = np.ones(stamp.size, bool)
+    for a, b in quality.get("motion_intervals_ns", []):
+        keep &= ~((stamp >= a) & (stamp < b))
+    excluded = int((~keep).sum())
+    stamp, gyro, accel, timing = check_timing(stamp[keep], gyro[keep], accel[keep])
+    timing["motion_samples_excluded"] = excluded
+    timing["segments"] = len(segs)
+    rate = 1e9 / timing["median_step_ns"] if timing["median_step_ns"] > 0 else 0.0
+    series = ImuSeries(parts[0].topic, parts[0].frame_id, stamp, gyro, accel, rate, "header", timing,
+                       sum(p.read_s for p in parts), sum(p.decoded_fast for p in parts),
+                       sum(p.decoded_slow for p in parts))
+    return series, {"motion_samples_excluded": excluded, "segments": [str(s) for s in segs],
+                    "quality": quality}

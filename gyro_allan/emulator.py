@@ -41,7 +41,7 @@ from gyro_allan.core.model import NoiseModel
 from gyro_allan.core.simulate import Simulator
 from gyro_allan.crm100 import RANGES, crm100_truth, scale_lsb_per_dps, temperature_raw
 from gyro_allan.errors import GyroAllanError, InputError
-from gyro_allan.io.bridge import FLAG_OVERRUN, crm_response, encode_frame
+from gyro_allan.io.bridge import FLAG_OVERRUN, crm_response, encode_frame, encode_frames
 
 _IDLE_SPEED = termios.B50
 _BAUD_CONST = {b: getattr(termios, f"B{b}") for b in (9600, 19200, 38400, 57600, 115200, 230400, 460800,
@@ -156,9 +156,14 @@ class Crm100Emulator:
         return np.clip(np.round(np.degrees(rate) * self.scale), -32768, 32767).astype(np.int64)
 
     def _frames(self, lsb: np.ndarray) -> bytes:
-        out = bytearray()
         f = self.cfg.faults
         us_per = 1e6 / self.cfg.rate_hz
+        if not (f.drop_probability or f.bit_flip_probability or self._garbage_left > 0 or self._overrun):
+            k = self.k + np.arange(lsb.size)
+            self.stats["frames_sent"] += lsb.size
+            return encode_frames(k, np.round(k * us_per).astype(np.int64), lsb, self.temp_raw,
+                                 range_command=self.range_command)
+        out = bytearray()
         for j, v in enumerate(lsb):
             k = self.k + j
             if f.drop_probability and self._fault_rng.random() < f.drop_probability:
@@ -229,8 +234,10 @@ class Crm100Emulator:
                     next_unplug = (time.monotonic() + cfg.faults.disconnect_every_s
                                    if self.stats["disconnects"] < cfg.faults.disconnects else math.inf)
                 speed = self._reader_speed()
-                if speed is None and cfg.speed == 0:
-                    time.sleep(0.005)          # as fast as possible, but only with a reader
+                if speed is None and cfg.speed != 1.0:
+                    # faster than real time: wait for a reader, so the recording is complete
+                    time.sleep(0.005)
+                    t_wall0, t_dev0 = time.monotonic(), self.k / cfg.rate_hz
                     continue
                 n = block if n_total is None else min(block, n_total - self.k)
                 if cfg.speed > 0:

@@ -102,7 +102,8 @@ def read_imu(path: str | Path, topic: str, stamps: str = "header") -> ImuSeries:
         deserialize = _deserializer(reader, ros1)
         # preallocated from the bag's message count, so a 36 M-message bag is not held twice
         cap = expected if expected > 0 else 1 << 16
-        receive = np.empty(cap, np.int64)
+        want_log = stamps == "receive"
+        receive = np.empty(cap if want_log else 0, np.int64)
         header_ns = np.empty(cap, np.int64)
         gyro = np.empty((cap, 3))
         accel = np.empty((cap, 3))
@@ -115,9 +116,10 @@ def read_imu(path: str | Path, topic: str, stamps: str = "header") -> ImuSeries:
                 k = len(h)
                 if count + k > cap:
                     cap = max(2 * cap, count + k)
-                    receive, header_ns = np.resize(receive, cap), np.resize(header_ns, cap)
+                    receive = np.resize(receive, cap if want_log else 0)
+                    header_ns = np.resize(header_ns, cap)
                     gyro, accel = np.resize(gyro, (cap, 3)), np.resize(accel, (cap, 3))
-                if log is not None:
+                if want_log:
                     receive[count:count + k] = log
                 header_ns[count:count + k] = h
                 gyro[count:count + k], accel[count:count + k] = g, a
@@ -136,6 +138,8 @@ def read_imu(path: str | Path, topic: str, stamps: str = "header") -> ImuSeries:
         if reader is not None:
             reader.close()
     receive, header_ns, gyro, accel = receive[:count], header_ns[:count], gyro[:count], accel[:count]
+    if want_log and receive.size != count:
+        raise InputError(f"{path}: the storage gave no receive times — use --stamps header")
     stamp = header_ns if stamps == "header" else receive
     del receive, header_ns
     stamp, gyro, accel, timing = check_timing(stamp, gyro, accel)
@@ -167,14 +171,21 @@ def _bag_info(path: Path):
             raise InputError(f"{meta} is not a rosbag2 metadata file ({type(exc).__name__}) — "
                              f"repair it with 'ros2 bag reindex'") from None
         return topics, None
-    if path.suffix == ".db3" and path.is_file():
+    db3 = path if path.suffix == ".db3" and path.is_file() else None
+    if db3 is None and path.is_dir() and not (path / "metadata.yaml").exists():
+        # a segment whose writer was killed: no metadata.yaml, the .db3 holds every commit
+        found = sorted(path.glob("*.db3"))
+        db3 = found[0] if found else None
+    if db3 is not None:
         try:
-            con = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+            # a hot journal after a crash needs a writable open to be rolled back
+            mode = "rw" if db3.with_name(db3.name + "-journal").exists() else "ro"
+            con = sqlite3.connect(f"file:{db3}?mode={mode}", uri=True)
             rows = con.execute("SELECT t.name, t.type, COUNT(m.id) FROM topics t LEFT JOIN messages m "
                                "ON m.topic_id = t.id GROUP BY t.id").fetchall()
             con.close()
         except sqlite3.DatabaseError as exc:
-            raise InputError(f"{path} is not a readable rosbag2 sqlite3 file ({exc}) — re-record or repair it") from None
+            raise InputError(f"{db3} is not a readable rosbag2 sqlite3 file ({exc}) — re-record or repair it") from None
         return {name: (typ, int(cnt)) for name, typ, cnt in rows}, None
     reader = _open(path)
     topics: dict[str, tuple[str, int]] = {}

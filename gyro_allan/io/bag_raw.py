@@ -53,7 +53,8 @@ def sqlite_blocks(files: list[Path], topic: str, with_log: bool = True, batch: i
               "(SELECT id, data FROM messages WHERE topic_id = ? AND id > ? ORDER BY id LIMIT ?)")
     rows_q = "SELECT {} FROM messages WHERE topic_id = ? AND id > ? AND id <= ? ORDER BY id"
     for f in files:
-        con = sqlite3.connect(f"file:{f}?mode=ro", uri=True)
+        mode = "rw" if f.with_name(f.name + "-journal").exists() else "ro"
+        con = sqlite3.connect(f"file:{f}?mode={mode}", uri=True)
         try:
             row = con.execute("SELECT id FROM topics WHERE name = ?", (topic,)).fetchone()
             if row is None:
@@ -156,27 +157,43 @@ def _chunk_messages(chunk: bytes, channels: dict[int, str], wanted: set[int], to
 
 
 def mcap_blocks(files: list[Path], topic: str) -> Iterator[Block]:
-    import mmap
+    """Blocks per chunk (or per loose message) of the wanted topic's messages.
 
+    Plain reads record by record, not mmap: mapped pages of a 13 GB bag would count as
+    the process' own memory; read pages stay in the page cache instead.
+    """
     for f in files:
         with open(f, "rb") as fh:
-            data = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
-        if data[:len(_MAGIC)] != _MAGIC:
-            raise InputError(f"{f} is not an MCAP file (bad magic) — the bag is corrupt")
-        channels: dict[int, str] = {}
-        wanted: set[int] = set()
-        for op, body, ln in _records(data, len(_MAGIC), len(data) - len(_MAGIC)):
-            if op == _OP_CHANNEL:
-                _note_channel(data, body, channels, wanted, topic)
-            elif op == _OP_CHUNK:
-                _, _, size, _ = struct.unpack_from("<QQQI", data, body)
-                kind, p = _string(data, body + 28)
-                (rec_len,) = struct.unpack_from("<Q", data, p)
-                chunk = _decompress(kind, data[p + 8:p + 8 + rec_len], size)
-                block = _chunk_messages(chunk, channels, wanted, topic)
-                if block is not None and len(block[0]):
-                    yield block
-            elif op == _OP_MESSAGE:
-                cid, _, log, _ = struct.unpack_from("<HIQQ", data, body)
-                if cid in wanted:
-                    yield np.array([log], np.int64), [data[body + 22:body + ln]]
+            if fh.read(len(_MAGIC)) != _MAGIC:
+                raise InputError(f"{f} is not an MCAP file (bad magic) — the bag is corrupt")
+            size = f.stat().st_size
+            channels: dict[int, str] = {}
+            wanted: set[int] = set()
+            pos = len(_MAGIC)
+            while pos + 9 <= size - len(_MAGIC):
+                head = fh.read(9)
+                if len(head) < 9:
+                    raise InputError(f"{f} ends inside a record — the bag is truncated; re-record or recover it")
+                op = head[0]
+                (ln,) = struct.unpack_from("<Q", head, 1)
+                if pos + 9 + ln > size:
+                    raise InputError(f"{f}: a record runs past the end of the file — the bag is truncated")
+                if op in (_OP_CHANNEL, _OP_CHUNK, _OP_MESSAGE):
+                    body = fh.read(ln)
+                    if op == _OP_CHANNEL:
+                        _note_channel(body, 0, channels, wanted, topic)
+                    elif op == _OP_CHUNK:
+                        _, _, usize, _ = struct.unpack_from("<QQQI", body, 0)
+                        kind, p = _string(body, 28)
+                        (rec_len,) = struct.unpack_from("<Q", body, p)
+                        chunk = _decompress(kind, body[p + 8:p + 8 + rec_len], usize)
+                        block = _chunk_messages(chunk, channels, wanted, topic)
+                        if block is not None and len(block[0]):
+                            yield block
+                    else:
+                        cid, _, log, _ = struct.unpack_from("<HIQQ", body, 0)
+                        if cid in wanted:
+                            yield np.array([log], np.int64), [body[22:]]
+                else:
+                    fh.seek(ln, 1)
+                pos += 9 + ln

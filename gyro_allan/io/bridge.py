@@ -28,6 +28,8 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass, field
 
+import numpy as np
+
 SYNC = b"\xa5\x5a"
 VERSION = 1
 TYPE_CRM100 = 1
@@ -184,3 +186,25 @@ class BridgeParser:
         """Forget the last counter (after a reconnect the bridge may have restarted)."""
         self._last_counter = None
         self._buf.clear()
+
+
+def encode_frames(counter: np.ndarray, timestamp_us: np.ndarray, rate_lsb: np.ndarray, temperature_raw: int,
+                  status: int = 0, flags: int = 0, range_command: int = 0x28) -> bytes:
+    """Many version-1 frames at once (numpy), byte-identical to encode_frame per sample."""
+    n = int(counter.size)
+    f = np.zeros((n, FRAME_LEN_V1), np.uint8)
+    f[:, 0], f[:, 1] = 0xA5, 0x5A
+    f[:, 2], f[:, 3] = (VERSION << 4) | TYPE_CRM100, BODY_LEN_V1
+    f[:, 4:6] = (counter & 0xFFFF).astype("<u2").view(np.uint8).reshape(n, 2)
+    f[:, 6:10] = (timestamp_us & 0xFFFFFFFF).astype("<u4").view(np.uint8).reshape(n, 4)
+    f[:, 10] = status & 0xFF
+    f[:, 11:13] = rate_lsb.astype(">i2").view(np.uint8).reshape(n, 2)
+    f[:, 13:15] = np.frombuffer(struct.pack(">H", temperature_raw & 0xFFFF), np.uint8)
+    f[:, 15] = (~f[:, 10:15].sum(axis=1, dtype=np.int64)) & 0xFF
+    f[:, 16], f[:, 17] = flags & 0xFF, range_command & 0xFF
+    body = f[:, 2:18].astype(np.int64)
+    # Fletcher-16: the mod-255 reductions commute with the sums, so one cumsum does it
+    s1 = body.sum(axis=1) % 255
+    s2 = (np.cumsum(body, axis=1) % 255).sum(axis=1) % 255
+    f[:, 18], f[:, 19] = s1, s2
+    return f.tobytes()

@@ -62,8 +62,9 @@ class Crm100Driver(Node):
         p = {n: self.get_parameter(n).value for n in PARAMETERS}
         if p["axis"] not in AXES:
             raise GyroAllanError(f"axis {p['axis']!r} must be x, y or z")
-        if p["timestamp_source"] not in ("device", "host"):
-            raise GyroAllanError(f"timestamp_source {p['timestamp_source']!r} must be device or host")
+        if p["timestamp_source"] not in ("device", "host", "device_unanchored"):
+            raise GyroAllanError(f"timestamp_source {p['timestamp_source']!r} must be device, host or "
+                                 f"device_unanchored")
         self.p = p
         self.axis = AXES.index(p["axis"])
         self.variance = self._sensitive_variance()
@@ -83,6 +84,7 @@ class Crm100Driver(Node):
         self._baud_warned = False
         self._running = True
         self._was_open = False
+        self._t0_host: float | None = None
         self._thread = threading.Thread(target=self._read_loop, name="crm100_reader", daemon=True)
         self._thread.start()
         self.create_timer(1.0, self._publish_diagnostics)
@@ -123,6 +125,7 @@ class Crm100Driver(Node):
             # a (re)opened port: the bridge may have restarted, its counter and clock too
             self.parser.reset_sequence()
             self.clock_anchor.reset()
+            self._t0_host = None
             self._no_frame_since = time.monotonic()
         self._was_open = self.link.is_open
         if not data:
@@ -155,11 +158,22 @@ class Crm100Driver(Node):
         return scale_lsb_per_dps(rng)
 
     def _publish(self, f: Frame, host_s: float) -> None:
+        t_ns: int | None = None
         if self.p["timestamp_source"] == "device":
             t = self.clock_anchor.stamp(f.timestamp_us, host_s)
+        elif self.p["timestamp_source"] == "device_unanchored":
+            # the device clock from the first frame's host time on, no drift filtering: for an
+            # emulator running faster than real time, whose clock no host clock can follow
+            # in integer nanoseconds: float seconds since 1970 resolve only ~0.2 us
+            dev_ns = int(round(self.clock_anchor.device_seconds(f.timestamp_us) * 1e9))
+            if self._t0_host is None:
+                self._t0_host = int(host_s * 1e9) - dev_ns
+            t_ns = self._t0_host + dev_ns
         else:
             t = host_s
-        stamp = Time(nanoseconds=int(round(t * 1e9))).to_msg()
+        if t_ns is None:
+            t_ns = int(round(t * 1e9))
+        stamp = Time(nanoseconds=t_ns).to_msg()
         msg = Imu()
         msg.header.stamp = stamp
         msg.header.frame_id = self.p["frame_id"]

@@ -107,3 +107,13 @@ def test_valid_frames_between_garbage_are_all_recovered(garbage, chunk):
     assert [f.counter for f in got] == list(range(len(fr)))
     # garbage is counted as junk (a false sync inside it is junk too)
     assert p.stats.junk_bytes == sum(len(g) for g in garbage)
+
+
+def test_vectorised_encoder_is_byte_identical():
+    from gyro_allan.io.bridge import encode_frames
+    rng = np.random.default_rng(5)
+    k = np.arange(65530, 65530 + 300)
+    ts = k * 1000 + (1 << 32) - 5000
+    lsb = rng.integers(-32768, 32768, k.size)
+    ref = b"".join(encode_frame(int(c), int(t), crm_response(0, int(v), 606), 0, 0x38) for c, t, v in zip(k, ts, lsb))
+    assert encode_frames(k, ts, lsb, 606, range_command=0x38) == ref

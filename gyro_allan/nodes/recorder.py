@@ -1,0 +1,229 @@
+"""ROS 2 recorder of hours of static IMU data: rosbag2 segments, crash-safe, with a static check.
+
+Subscribes to imu/data_raw as serialised messages (no deserialisation per message),
+writes them every ``flush_period_s`` into a rosbag2 segment under ``output_dir`` and
+commits (recording.SegmentWriter), so memory stays bounded and a SIGKILL loses at most
+one flush period; a restart opens a new segment. Gaps, disorder, duplicates and motion
+(recording.StaticCheck) are counted, written to quality.json and reported, never
+silently dropped: the analysis excludes the motion intervals listed there.
+
+Services ~/start and ~/stop (std_srvs/Trigger). When ``target_duration_s`` is reached the
+segment is closed and recording/done (std_msgs/String, transient local) carries
+{"output_dir", "segments", "recorded_s", "quality"} as JSON for the analysis node.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Imu
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from gyro_allan.errors import GyroAllanError
+from gyro_allan.recording import Quality, SegmentWriter, StaticCheck, decode_raw, segments, write_quality
+
+PARAMETERS = {
+    "output_dir": "gyro_allan_recording",
+    "target_duration_s": 3600.0,
+    "topic": "imu/data_raw",
+    "axis": "z",
+    "flush_period_s": 1.0,
+    "auto_start": True,
+    "motion_threshold_sigma": 10.0,
+    "gap_factor": 1.5,
+    "subscriber_depth": 5000,
+}
+
+LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
+
+
+class ImuRecorder(Node):
+    """Buffers one flush period of serialised messages, then writes, commits and checks them."""
+
+    def __init__(self) -> None:
+        super().__init__("imu_recorder")
+        for name, default in PARAMETERS.items():
+            self.declare_parameter(name, default)
+        self.p = {n: self.get_parameter(n).value for n in PARAMETERS}
+        self.out = Path(self.p["output_dir"])
+        self.quality = Quality()
+        self.check = StaticCheck(k_sigma=float(self.p["motion_threshold_sigma"]))
+        self.writer: SegmentWriter | None = None
+        self.recording = False
+        self.finished = False
+        self.failed = ""
+        self._buf: list[bytes] = []
+        self._in_motion_since: int | None = None
+        self._t_start = time.monotonic()
+        self._resumed = len(segments(self.out)) if self.out.is_dir() else 0
+        qos = QoSProfile(depth=int(self.p["subscriber_depth"]), reliability=ReliabilityPolicy.RELIABLE)
+        self.create_subscription(Imu, self.p["topic"], self._on_imu, qos, raw=True)
+        self.pub_done = self.create_publisher(String, "recording/done", LATCHED)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_service(Trigger, "~/start", self._srv_start)
+        self.create_service(Trigger, "~/stop", self._srv_stop)
+        self.create_timer(float(self.p["flush_period_s"]), self._flush)
+        self.create_timer(1.0, self._diagnostics)
+        if self._resumed:
+            self.get_logger().info(f"{self._resumed} earlier segment(s) in {self.out}; they stay part of "
+                                   f"the recording and a new segment starts")
+        if self.p["auto_start"]:
+            self._start()
+
+    # --- control ------------------------------------------------------------------
+    def _start(self) -> str:
+        if self.recording:
+            return "already recording"
+        if self.finished:
+            return "the target duration is reached; restart the node for a new recording"
+        try:
+            self.writer = SegmentWriter(self.out, "/" + self.p["topic"].lstrip("/"))
+        except GyroAllanError as exc:
+            self.failed = str(exc)
+            self.get_logger().error(str(exc))
+            return str(exc)
+        self.recording = True
+        self.get_logger().info(f"recording {self.p['topic']} into {self.writer.path} "
+                               f"(target {self.p['target_duration_s']:g} s)")
+        return f"recording into {self.writer.path}"
+
+    def _stop(self, done: bool) -> None:
+        self._flush()
+        self.recording = False
+        if self.writer is not None:
+            try:
+                self.writer.close()
+            except (OSError, sqlite3.Error) as exc:
+                self.get_logger().error(f"closing {self.writer.path} failed ({exc}); its data up to the last "
+                                        f"commit is kept")
+            self.writer = None
+        if done:
+            self.finished = True
+            msg = String()
+            msg.data = json.dumps({"output_dir": str(self.out.resolve()),
+                                   "segments": [str(s) for s in segments(self.out)],
+                                   "recorded_s": self.quality.recorded_s, "quality": self.quality.to_dict()})
+            self.pub_done.publish(msg)
+            self.get_logger().info(f"target reached: {self.quality.recorded_s:.1f} s in "
+                                   f"{len(segments(self.out))} segment(s); published recording/done")
+
+    def _srv_start(self, _req, resp):
+        text = self._start()
+        resp.success, resp.message = self.recording, text
+        return resp
+
+    def _srv_stop(self, _req, resp):
+        was = self.recording
+        self._stop(done=True)
+        resp.success, resp.message = was, f"stopped after {self.quality.recorded_s:.1f} s"
+        return resp
+
+    # --- data ---------------------------------------------------------------------
+    def _on_imu(self, raw: bytes) -> None:
+        if self.recording:
+            self._buf.append(raw)
+
+    def _flush(self) -> None:
+        if not self._buf or self.writer is None:
+            return
+        raws, self._buf = self._buf, []
+        stamps, rate = decode_raw(raws, self.p["axis"])
+        try:
+            self.writer.write(stamps, raws)
+            self.writer.commit()
+        except (OSError, sqlite3.Error) as exc:
+            self.failed = f"cannot write {self.writer.path} ({exc}) — free disk space or change output_dir; " \
+                          f"everything up to the previous second is kept"
+            self.get_logger().error(self.failed)
+            self.recording = False
+            return
+        self._check(stamps, rate)
+        write_quality(self.out, self.quality, {"segments": [str(s) for s in segments(self.out)]})
+        if self.quality.recorded_s >= float(self.p["target_duration_s"]):
+            self._stop(done=True)
+
+    def _check(self, stamps: np.ndarray, rate: np.ndarray) -> None:
+        q = self.quality
+        prev = q.last_ns
+        seq = stamps if prev is None else np.concatenate(([prev], stamps))
+        d = np.diff(seq)
+        if q.nominal_step_ns is None and d.size > 10:
+            q.nominal_step_ns = float(np.median(d[d > 0]))
+        q.out_of_order += int(np.sum(d < 0))
+        q.duplicates += int(np.sum(d == 0))
+        if q.nominal_step_ns:
+            big = d > float(self.p["gap_factor"]) * q.nominal_step_ns
+            q.gaps += int(big.sum())
+            q.gap_s += float(np.sum(d[big] - q.nominal_step_ns)) * 1e-9
+        q.samples += stamps.size
+        q.first_ns = int(stamps.min()) if q.first_ns is None else min(q.first_ns, int(stamps.min()))
+        q.last_ns = int(stamps.max()) if q.last_ns is None else max(q.last_ns, int(stamps.max()))
+        moving = self.check.update(stamps * 1e-9, rate)
+        q.motion_samples += int(moving.sum())
+        # motion intervals: contiguous flagged runs, merged across flushes
+        for i in range(stamps.size):
+            if moving[i] and self._in_motion_since is None:
+                self._in_motion_since = int(stamps[i])
+                self.get_logger().warning(f"motion at stamp {stamps[i] * 1e-9:.3f} s: rate "
+                                          f"{rate[i]:.4g} rad/s is beyond {self.check.k_sigma:g} sigma of "
+                                          f"the static reference; the interval is excluded from the analysis")
+            elif not moving[i] and self._in_motion_since is not None:
+                q.motion_intervals_ns.append([self._in_motion_since, int(stamps[i])])
+                self._in_motion_since = None
+
+    def _diagnostics(self) -> None:
+        q = self.quality
+        target = float(self.p["target_duration_s"])
+        elapsed = time.monotonic() - self._t_start
+        speed = q.recorded_s / elapsed if elapsed > 0 else 0.0
+        eta = (target - q.recorded_s) / speed if speed > 0 and q.recorded_s < target else 0.0
+        st = DiagnosticStatus(name="gyro_allan: imu_recorder", hardware_id=str(self.out))
+        if self.failed:
+            st.level, st.message = DiagnosticStatus.ERROR, self.failed
+        elif q.motion_intervals_ns or q.gaps:
+            st.level, st.message = DiagnosticStatus.WARN, "recording with findings (see values)"
+        else:
+            st.level, st.message = DiagnosticStatus.OK, "recording" if self.recording else "idle"
+        values = {"recorded_s": f"{q.recorded_s:.1f}", "target_s": f"{target:g}", "eta_s": f"{eta:.0f}",
+                  "samples": q.samples, "gaps": q.gaps, "gap_s": f"{q.gap_s:.3f}", "out_of_order": q.out_of_order,
+                  "duplicates": q.duplicates, "motion_intervals": len(q.motion_intervals_ns),
+                  "segments": len(segments(self.out)) if self.out.is_dir() else 0, "recording": str(self.recording)}
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        arr.status = [st]
+        self.pub_diag.publish(arr)
+        if self.recording and int(elapsed) % 10 == 0:
+            self.get_logger().info(f"recorded {q.recorded_s:.0f}/{target:g} s, {q.samples} samples, "
+                                   f"ETA {eta:.0f} s, gaps {q.gaps}, motion intervals {len(q.motion_intervals_ns)}")
+
+    def destroy_node(self) -> None:
+        if self.recording:
+            self._stop(done=False)
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = ImuRecorder()
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()
