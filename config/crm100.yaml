@@ -13,7 +13,7 @@ crm100_driver:
     rate_hz: 100.0                      # Hz, nominal sample rate (covariance from a model, host stamps)
     noise_stddev_rad_s: 0.0             # rad/s per sample for angular_velocity_covariance; 0 = unknown
     noise_model_path: ""                # model.json from gyro-allan analyze; overrides noise_stddev_rad_s
-    insensitive_axis_variance_rad2_s2: 1.0e6   # (rad/s)^2 on the two unmeasured axes, so estimators ignore them
+    insensitive_axis_variance_rad2_s2: 1000000.0   # (rad/s)^2 on the two unmeasured axes, so estimators ignore them
     reconnect_period_s: 1.0             # s between attempts to reopen a missing port
     stale_timeout_s: 1.0                # s without a valid frame before diagnostics say STALE
     publisher_depth: 1000               # messages kept for slow reliable subscribers (1 s at 1 kHz)

@@ -90,7 +90,8 @@ def spawn(ros_env, tmp_path) -> Iterator[Callable[..., Proc]]:
 
     def _spawn(name: str, *args: str, env_extra: dict[str, str] | None = None) -> Proc:
         env = dict(ros_env, **(env_extra or {}))
-        proc = Proc([sys.executable, "-m", *args], env, tmp_path / f"{name}.log")
+        cmd = [sys.executable, *args] if args[0] == "-c" else [sys.executable, "-m", *args]
+        proc = Proc(cmd, env, tmp_path / f"{name}.log")
         procs.append(proc)
         return proc
 

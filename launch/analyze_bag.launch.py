@@ -1,0 +1,26 @@
+"""Offline: the analysis node alone on a bag (no driver, no recorder).
+
+    ros2 launch gyro_allan analyze_bag.launch.py bag_path:=/data/static.mcap [imu_topic:=/imu/data_raw]
+"""
+
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument
+from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
+from launch_ros.actions import Node
+from launch_ros.substitutions import FindPackageShare
+
+
+def generate_launch_description():
+    return LaunchDescription([
+        DeclareLaunchArgument("bag_path", description="ROS 1 bag, rosbag2 directory, .mcap or .db3"),
+        DeclareLaunchArgument("imu_topic", default_value="imu/data_raw", description="sensor_msgs/Imu topic in the bag"),
+        DeclareLaunchArgument("output_dir", default_value="gyro_allan_analysis", description="output directory"),
+        DeclareLaunchArgument("config", default_value=PathJoinSubstitution(
+            [FindPackageShare("gyro_allan"), "config", "crm100.yaml"]), description="parameter file"),
+        Node(package="gyro_allan", executable="noise_analysis", name="noise_analysis", output="screen",
+             parameters=[LaunchConfiguration("config"),
+                         {"bag_path": LaunchConfiguration("bag_path"),
+                          "imu_topic": LaunchConfiguration("imu_topic"),
+                          "output_dir": LaunchConfiguration("output_dir"),
+                          "republish_covariance": False}]),
+    ])

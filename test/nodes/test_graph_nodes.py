@@ -1,0 +1,162 @@
+"""Recorder and analysis nodes in their own processes: latched parameters, EKF push, simulated
+topic, a SIGKILLed recorder, and a motion burst."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+
+import numpy as np
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from gyro_allan.core.simulate import simulate
+from gyro_allan.crm100 import crm100_truth
+from gyro_allan.io.bag import write_imu_bag
+
+DUMMY_EKF = r"""
+import rclpy
+from rclpy.node import Node
+from rcl_interfaces.msg import SetParametersResult
+rclpy.init()
+n = Node("dummy_ekf")
+n.declare_parameter("gyro_noise_density", 0.0)
+n.declare_parameter("imu0_angular_velocity_variance", 0.0)
+def cb(params):
+    for p in params:
+        print(f"SET {p.name}={p.value!r}", flush=True)
+    return SetParametersResult(successful=True)
+n.add_on_set_parameters_callback(cb)
+rclpy.spin(n)
+"""
+
+
+def wait_for(proc, text: str, timeout: float, listener=None) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if text in proc.text():
+            return
+        if listener is not None:
+            listener.spin_for(0.2)
+        else:
+            time.sleep(0.2)
+    raise AssertionError(f"{text!r} not in {proc.log.name} after {timeout} s:\n{proc.text()[-3000:]}")
+
+
+def test_analysis_node_latches_parameters_pushes_them_and_simulates(spawn, listener, tmp_path):
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from sensor_msgs.msg import Imu
+
+    from gyro_allan.core.allan import allan_deviation
+    from gyro_allan.core.fit import closed_loop_fraction
+    from gyro_allan.report import load_model_json
+
+    truth = crm100_truth()
+    n = 120_000
+    y = simulate(truth, n / 100.0, 100.0, np.random.default_rng(3))
+    st = 1_700_000_000_000_000_000 + np.arange(n, dtype=np.int64) * 10_000_000
+    g = np.zeros((n, 3))
+    g[:, 2] = y
+    write_imu_bag(tmp_path / "static", "/imu/data_raw", st, g, np.zeros((n, 3)))
+    ana = spawn("analysis", "gyro_allan.nodes.analysis", "--ros-args", "-p", f"bag_path:={tmp_path / 'static'}",
+                "-p", f"output_dir:={tmp_path / 'out'}", "-p", "ekf_targets:=[dummy_ekf]",
+                "-p", "ekf_parameter_map:=['angle_random_walk:gyro_noise_density:rad/s/sqrt(Hz)',"
+                      "'imu_variance:imu0_angular_velocity_variance:rad2/s2']",
+                "-p", "push_retry_period_s:=1.0", "-p", "simulation_seed:=5")
+    wait_for(ana, "fitted static", 90)
+    # the EKF starts after the fit: the push must be retried until it is there
+    ekf = spawn("ekf", "-c", DUMMY_EKF)
+    got: dict = {"params": None, "sim": [], "stamps": []}
+    latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
+    # a late subscriber: the fit was published before this subscription existed
+    listener.create_subscription(DiagnosticStatus, "noise/parameters",
+                                 lambda m: got.__setitem__("params", {kv.key: kv.value for kv in m.values}), latched)
+    listener.create_subscription(Imu, "imu/simulated", lambda m: (got["sim"].append(m.angular_velocity.z),
+                                                                   got["stamps"].append(time.monotonic())), 1000)
+    listener.spin_for(15.0, until=lambda: got["params"] is not None)
+    assert got["params"] is not None, "the late subscriber got no latched parameters"
+    p = got["params"]
+    n_fit = float(p["angle_random_walk_rad_per_s_per_sqrtHz"])
+    assert abs(n_fit / truth.coefficients["angle_random_walk"] - 1) < 0.02
+    assert "omitted_rate_random_walk" in p and "bias_instability_ci68_low_rad_per_s" in p
+    got["sim"].clear()
+    got["stamps"].clear()
+    listener.spin_for(20.0)
+    rate = len(got["sim"]) / (got["stamps"][-1] - got["stamps"][0])
+    assert abs(rate - 100.0) < 5.0
+    model = load_model_json(p["model_json"])
+    assert closed_loop_fraction(model, allan_deviation(np.array(got["sim"]), 100.0, "octave")) >= 0.95
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and "imu0_angular_velocity_variance" not in ekf.text():
+        listener.spin_for(0.5)
+    sent = float(ekf.text().split("SET gyro_noise_density=")[1].split()[0])
+    assert abs(sent / n_fit - 1) < 1e-6
+    assert "pushed 2 noise parameters to dummy_ekf" in ana.text()
+    assert "not available (attempt 1)" in ana.text()
+
+
+def start_stream(spawn, tmp_path, *emulator_args, speed="5"):
+    port = tmp_path / "tty"
+    drv = spawn("driver", "gyro_allan.nodes.crm100_driver", "--ros-args", "-p", f"port:={port}",
+                "-p", "timestamp_source:=device_unanchored", "-p", "range_dps:=75.0")
+    # the delay lets discovery match the driver and the recorder before the first frame
+    emu = spawn("emulator", "gyro_allan.emulator", "--link", str(port), "--rate-hz", "100", "--speed", speed,
+                "--range-dps", "75", "--start-delay-s", "3", *emulator_args)
+    return drv, emu
+
+
+def test_recorder_killed_with_sigkill_restarts_and_loses_at_most_a_second(spawn, listener, tmp_path):
+    from sensor_msgs.msg import Imu
+
+    from gyro_allan.analysis import load_recording
+
+    out = tmp_path / "rec"
+    stamps: list[int] = []
+    listener.create_subscription(Imu, "imu/data_raw", lambda m: stamps.append(
+        m.header.stamp.sec * 10**9 + m.header.stamp.nanosec), QoSProfile(depth=5000))
+    rec = spawn("recorder", "gyro_allan.nodes.recorder", "--ros-args", "-p", f"output_dir:={out}",
+                "-p", "target_duration_s:=100000.0")
+    wait_for(rec, "recording imu/data_raw", 30)
+    drv, emu = start_stream(spawn, tmp_path, "--duration-s", "100000", speed="2")
+    listener.spin_for(12.0)
+    os.killpg(rec.p.pid, signal.SIGKILL)
+    rec.p.wait(5)
+    last_seen_at_kill = stamps[-1]
+    rec2 = spawn("recorder2", "gyro_allan.nodes.recorder", "--ros-args", "-p", f"output_dir:={out}",
+                 "-p", "target_duration_s:=100000.0")
+    wait_for(rec2, "earlier segment(s)", 30, listener)
+    listener.spin_for(5.0)
+    rec2.stop()
+    series, info = load_recording(out, "imu/data_raw")
+    assert len(info["segments"]) == 2
+    first_segment_end = load_recording_segment_end(out)
+    # everything up to one second (plus delivery latency) before the kill is on disk
+    assert first_segment_end >= last_seen_at_kill - int(1.2e9)
+    assert series.stamp_ns.size > 100 * 14
+
+
+def load_recording_segment_end(out) -> int:
+    from gyro_allan.io.bag import read_imu
+    from gyro_allan.recording import segments
+    return int(read_imu(segments(out)[0], "/imu/data_raw").stamp_ns[-1])
+
+
+def test_a_motion_burst_is_flagged_and_excluded(spawn, listener, tmp_path):
+    from gyro_allan.analysis import load_recording
+
+    out = tmp_path / "rec"
+    rec = spawn("recorder", "gyro_allan.nodes.recorder", "--ros-args", "-p", f"output_dir:={out}",
+                "-p", "target_duration_s:=60.0")
+    wait_for(rec, "recording imu/data_raw", 30)
+    start_stream(spawn, tmp_path, "--duration-s", "90", "--motion", "20:3:5")
+    wait_for(rec, "target reached", 60, listener)
+    q = json.loads((out / "quality.json").read_text())
+    assert len(q["motion_intervals_ns"]) == 1
+    a, b = q["motion_intervals_ns"][0]
+    assert abs((b - a) * 1e-9 - 3.0) < 0.05
+    assert abs((a - q["first_stamp_ns"]) * 1e-9 - 20.0) < 0.05
+    assert "motion at stamp" in rec.text()
+    series, info = load_recording(out, "imu/data_raw")
+    assert abs(info["motion_samples_excluded"] - 300) <= 2
+    assert series.timing["gaps"] >= 1        # the excluded interval is a gap, not stitched over
