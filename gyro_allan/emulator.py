@@ -216,7 +216,8 @@ class Crm100Emulator:
         _emit("ready", link=cfg.link, pty=self.pty_name, rate_hz=cfg.rate_hz, speed=cfg.speed)
         if cfg.start_delay_s:
             time.sleep(cfg.start_delay_s)
-        block = max(1, int(round(cfg.rate_hz * 0.01)))       # 10 ms of device time per write
+        # 10 ms of wall time per write (the simulator's cost is per call, not per sample)
+        block = max(1, int(round(cfg.rate_hz * 0.01 * (cfg.speed if cfg.speed > 0 else 100.0))))
         t_wall0 = time.monotonic()
         t_dev0 = 0.0
         n_total = int(round(cfg.duration_s * cfg.rate_hz)) if cfg.duration_s else None

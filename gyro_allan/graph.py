@@ -77,7 +77,7 @@ class Graph:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="crm100_demo", description=__doc__.split("\n\n")[0])
     ap.add_argument("--duration-s", type=float, default=3600.0, help="device time to record, s")
-    ap.add_argument("--speed", type=float, default=50.0, help="emulator speed, x real time")
+    ap.add_argument("--speed", type=float, default=40.0, help="emulator speed, x real time")
     ap.add_argument("--rate-hz", type=float, default=100.0)
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--simulated-check-s", type=float, default=20.0, help="seconds of imu/simulated to check")

@@ -15,7 +15,7 @@ def generate_launch_description():
     port = LaunchConfiguration("port")
     return LaunchDescription([
         DeclareLaunchArgument("port", default_value="/tmp/gyro_allan_crm100", description="emulator's pty link"),
-        DeclareLaunchArgument("speed", default_value="50", description="emulator speed, x real time"),
+        DeclareLaunchArgument("speed", default_value="40", description="emulator speed, x real time"),
         DeclareLaunchArgument("duration_s", default_value="3600", description="device seconds to emulate"),
         DeclareLaunchArgument("config", default_value=PathJoinSubstitution(
             [FindPackageShare("gyro_allan"), "config", "crm100.yaml"]), description="parameter file"),

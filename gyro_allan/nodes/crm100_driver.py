@@ -23,7 +23,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rclpy.time import Time
 from sensor_msgs.msg import Imu, Temperature
 
 from gyro_allan.crm100 import RANGE_BY_COMMAND, scale_lsb_per_dps, temperature_degc
@@ -70,6 +69,13 @@ class Crm100Driver(Node):
         self.variance = self._sensitive_variance()
         qos = QoSProfile(depth=int(p["publisher_depth"]), reliability=ReliabilityPolicy.RELIABLE)
         self.pub_imu = self.create_publisher(Imu, "imu/data_raw", qos)
+        self._template = Imu()
+        self._template.header.frame_id = p["frame_id"]
+        self._template.orientation_covariance[0] = -1.0
+        self._template.linear_acceleration_covariance[0] = -1.0
+        big = float(p["insensitive_axis_variance_rad2_s2"])
+        for k in range(3):
+            self._template.angular_velocity_covariance[4 * k] = self.variance if k == self.axis else big
         self.pub_temp = self.create_publisher(Temperature, "imu/temperature", 10)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.parser = BridgeParser()
@@ -173,21 +179,16 @@ class Crm100Driver(Node):
             t = host_s
         if t_ns is None:
             t_ns = int(round(t * 1e9))
-        stamp = Time(nanoseconds=t_ns).to_msg()
-        msg = Imu()
-        msg.header.stamp = stamp
-        msg.header.frame_id = self.p["frame_id"]
-        msg.orientation_covariance[0] = -1.0
-        msg.linear_acceleration_covariance[0] = -1.0
-        rate = math.radians(f.rate_lsb / self._scale(f))
-        setattr(msg.angular_velocity, AXES[self.axis], rate)
-        big = float(self.p["insensitive_axis_variance_rad2_s2"])
-        for k in range(3):
-            msg.angular_velocity_covariance[4 * k] = self.variance if k == self.axis else big
+        msg = self._template
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
+        setattr(msg.angular_velocity, AXES[self.axis], math.radians(f.rate_lsb / self._scale(f)))
+        # one message object, refilled per frame: publish() serialises it at once, and building
+        # an Imu with its three covariance arrays costs more than the rest of the frame
         self.pub_imu.publish(msg)
         if f.counter % max(1, int(self.p["rate_hz"])) == 0:   # temperature at about 1 Hz
             t_msg = Temperature()
-            t_msg.header = msg.header
+            t_msg.header.stamp.sec, t_msg.header.stamp.nanosec = msg.header.stamp.sec, msg.header.stamp.nanosec
+            t_msg.header.frame_id = msg.header.frame_id
             t_msg.temperature = temperature_degc(f.temperature_raw)
             self.pub_temp.publish(t_msg)
 

@@ -160,3 +160,16 @@ def test_a_motion_burst_is_flagged_and_excluded(spawn, listener, tmp_path):
     series, info = load_recording(out, "imu/data_raw")
     assert abs(info["motion_samples_excluded"] - 300) <= 2
     assert series.timing["gaps"] >= 1        # the excluded interval is a gap, not stitched over
+    # memory stays one flush of messages (the design point is hours; bounded by construction)
+    rss_mb = int(next(x for x in open(f"/proc/{rec.p.pid}/status") if x.startswith("VmRSS")).split()[1]) / 1024
+    assert rss_mb < 150, f"recorder RSS {rss_mb:.0f} MB"
+
+
+def test_an_unwritable_output_dir_is_one_clear_line_and_no_crash(spawn, listener, tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a directory")
+    rec = spawn("recorder", "gyro_allan.nodes.recorder", "--ros-args", "-p", f"output_dir:={blocker / 'rec'}")
+    wait_for(rec, "choose a writable output_dir", 30, listener)
+    listener.spin_for(1.0)
+    assert rec.alive()
+    assert "Traceback" not in rec.text()
