@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gyro_allan.io.bag import read_imu, write_imu_bag
+from gyro_allan.io.bag import read_imu
 
 TOPIC = "/imu/data_raw"
 

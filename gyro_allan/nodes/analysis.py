@@ -283,6 +283,7 @@ class NoiseAnalysis(Node):
 def main(args: list[str] | None = None) -> None:
     rclpy.init(args=args)
     node = None
+    code = 0
     try:
         node = NoiseAnalysis()
         executor = MultiThreadedExecutor(num_threads=2)
@@ -292,10 +293,13 @@ def main(args: list[str] | None = None) -> None:
         pass
     except GyroAllanError as exc:
         print(f"error: {exc}", flush=True)
+        code = 2
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+    if code:
+        raise SystemExit(code)
 
 
 if __name__ == "__main__":

@@ -233,6 +233,7 @@ class Crm100Driver(Node):
 def main(args: list[str] | None = None) -> None:
     rclpy.init(args=args)
     node = None
+    code = 0
     try:
         node = Crm100Driver()
         rclpy.spin(node)
@@ -240,10 +241,13 @@ def main(args: list[str] | None = None) -> None:
         pass
     except GyroAllanError as exc:
         print(f"error: {exc}", flush=True)
+        code = 2
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+    if code:
+        raise SystemExit(code)
 
 
 if __name__ == "__main__":
