@@ -230,8 +230,9 @@ def _omit_reason(name: str, c2: float, se: float, share: float, res: AllanResult
                  "bias_instability": f"the curve has no flat region in {res.tau_s[0]:g}..{res.tau_s[-1]:g} s",
                  "rate_random_walk": f"the longest tau is {res.tau_s[-1]:g} s",
                  "rate_ramp": f"the longest tau is {res.tau_s[-1]:g} s"}[name]
-        most = f"{share:.0%}" if share >= 0.01 else "under 1 %"
-        return f"{label}: not identifiable, {where}; it never carries more than {most} of the Allan variance there"
+        if share >= 0.01:
+            return f"{label}: not identifiable, {where}; it never carries more than {share:.0%} of the Allan variance there"
+        return f"{label}: not identifiable, {where}; it carries under 1 % of the Allan variance at every measured tau"
     z = c2 / se if se > 0 else 0.0
     return f"{label}: not supported by the data, its squared coefficient is {z:.1f} standard errors from zero (< {Z_KEEP:g})"
 

@@ -95,6 +95,29 @@ def test_analysis_node_latches_parameters_pushes_them_and_simulates(spawn, liste
     assert "pushed 2 noise parameters to dummy_ekf" in ana.text()
     assert "not available (attempt 1)" in ana.text()
 
+    # imu/data: the live imu/data_raw with the fitted variance on the sensitive axis
+    raw_pub = listener.create_publisher(Imu, "imu/data_raw", 10)
+    live: list = []
+    listener.create_subscription(Imu, "imu/data", live.append, 10)
+    listener.spin_for(2.0)
+    for _ in range(20):
+        m = Imu()
+        m.angular_velocity.z = 0.01
+        m.angular_velocity_covariance[0] = 1e6
+        raw_pub.publish(m)
+        listener.spin_for(0.1, until=lambda: bool(live))
+    assert live, "nothing on imu/data"
+    assert live[0].angular_velocity.z == 0.01 and live[0].angular_velocity_covariance[0] == 1e6
+    assert abs(live[0].angular_velocity_covariance[8] / float(p["imu_angular_velocity_variance_rad2_s2"]) - 1) < 1e-6
+
+    # ~/analyze on demand answers through std_srvs/Trigger
+    from std_srvs.srv import Trigger
+    client = listener.create_client(Trigger, "/noise_analysis/analyze")
+    assert client.wait_for_service(timeout_sec=10)
+    future = client.call_async(Trigger.Request())
+    listener.spin_for(10.0, until=future.done)
+    assert future.result().success and "started" in future.result().message
+
 
 def start_stream(spawn, tmp_path, *emulator_args, speed="5"):
     port = tmp_path / "tty"
