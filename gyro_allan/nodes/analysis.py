@@ -67,6 +67,11 @@ UNIT_FROM_SI = {
     "rad2/s2": lambda v, fs: v,
 }
 
+#: the units each term may be pushed in
+UNITS_BY_TERM = {"quantization": ("rad",), "angle_random_walk": ("rad/s/sqrt(Hz)", "rad/sqrt(s)", "deg/sqrt(h)"),
+                 "bias_instability": ("rad/s", "deg/h"), "rate_random_walk": ("rad/s^2/sqrt(Hz)",),
+                 "rate_ramp": ("rad/s^2",), "imu_variance": ("rad2/s2",)}
+
 
 def parameter_fields(doc: dict) -> dict[str, str]:
     """The noise/parameters KeyValues from a model.json document."""
@@ -95,6 +100,11 @@ class NoiseAnalysis(Node):
         if self.p["axis"] not in AXES:
             raise GyroAllanError(f"axis {self.p['axis']!r} must be x, y or z")
         self.axis = AXES.index(self.p["axis"])
+        for entry in self.p["ekf_parameter_map"]:
+            parts = entry.split(":", 2)
+            if len(parts) != 3 or parts[2] not in UNITS_BY_TERM.get(parts[0], ()):
+                allowed = "; ".join(f"{t}: {', '.join(u)}" for t, u in UNITS_BY_TERM.items())
+                raise GyroAllanError(f"ekf_parameter_map entry {entry!r} must be term:parameter:unit — {allowed}")
         self.doc: dict | None = None
         self.model: NoiseModel | None = None
         self.variance: float | None = None

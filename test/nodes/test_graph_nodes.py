@@ -196,3 +196,12 @@ def test_an_unwritable_output_dir_is_one_clear_line_and_no_crash(spawn, listener
     listener.spin_for(1.0)
     assert rec.alive()
     assert "Traceback" not in rec.text()
+
+
+def test_a_bad_parameter_map_is_refused_at_start_in_one_line(spawn):
+    ana = spawn("analysis", "gyro_allan.nodes.analysis", "--ros-args",
+                "-p", "ekf_parameter_map:=['bias_instability:gyro_bias:deg/sqrt(h)']")
+    assert ana.p.wait(30) == 2
+    errors = [ln for ln in ana.text().splitlines() if ln.startswith("error:")]
+    assert len(errors) == 1 and "bias_instability: rad/s, deg/h" in errors[0]
+    assert "Traceback" not in ana.text()
