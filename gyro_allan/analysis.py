@@ -22,7 +22,7 @@ from gyro_allan import report
 from gyro_allan.core.allan import allan_deviation
 from gyro_allan.core.fit import FitResult, fit_noise_model
 from gyro_allan.errors import GyroAllanError, InputError
-from gyro_allan.io.bag import ImuSeries, longest_uniform_segment, read_imu
+from gyro_allan.io.bag import ImuSeries, read_imu
 
 AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -68,7 +68,7 @@ def analyze_series(series: ImuSeries, axes: list[tuple[str, str]], out: Path, *,
     """Fit every axis of an Imu series; write the per-axis and summary files into out."""
     if series.sample_rate_hz <= 0:
         raise InputError(f"{series.topic}: stamps do not advance — cannot estimate a sample rate")
-    seg = longest_uniform_segment(series.timing, series.stamp_ns.size, series.stamp_ns)
+    seg = slice(*series.timing["longest_segment"])
     n_used = seg.stop - seg.start
     if n_used < 100:
         raise InputError(f"{series.topic}: the longest gap-free stretch has only {n_used} samples — record longer")

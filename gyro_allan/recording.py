@@ -141,7 +141,7 @@ def decode_raw(raws: list[bytes], axis: str) -> tuple[np.ndarray, np.ndarray]:
     if all(len(r) == size for r in raws):
         buf = np.frombuffer(b"".join(raws), np.uint8).reshape(len(raws), size)
         flen = imu_cdr.frame_id_len(raws[0], False)
-        st, g, _, _ = imu_cdr.decode_block(buf, imu_cdr.cdr_layout(flen))
+        st, g, _ = imu_cdr.decode_block(buf, imu_cdr.cdr_layout(flen))
         return st, g[:, AXES[axis]]
     out = [decode_raw([r], axis) for r in raws]
     return np.concatenate([o[0] for o in out]), np.concatenate([o[1] for o in out])

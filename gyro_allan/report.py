@@ -61,18 +61,11 @@ def model_dict(fit: FitResult, axis: str, extra: dict | None = None, quantity: s
         if name not in fit.estimates:
             continue
         out_name, unit, display_unit, to_display = names[name]
-        t = TERM_BY_NAME[name]
         e = fit.estimates[name]
-        if quantity == "accel":
-            terms[out_name] = {"value": e.value, "ci68": [e.ci68[0], e.ci68[1]], "unit": unit,
-                               "display_value": to_display(e.value),
-                               "display_ci68": [to_display(e.ci68[0]), to_display(e.ci68[1])],
-                               "display_unit": display_unit}
-            continue
-        terms[name] = {"value": e.value, "ci68": [e.ci68[0], e.ci68[1]], "unit": t.unit,
-                       "display_value": t.to_display(e.value),
-                       "display_ci68": [t.to_display(e.ci68[0]), t.to_display(e.ci68[1])],
-                       "display_unit": t.display_unit}
+        terms[out_name] = {"value": e.value, "ci68": [e.ci68[0], e.ci68[1]], "unit": unit,
+                           "display_value": to_display(e.value),
+                           "display_ci68": [to_display(e.ci68[0]), to_display(e.ci68[1])],
+                           "display_unit": display_unit}
     var = fit.model.imu_rate_variance(res.sample_rate_hz)
     per_sample = ({"imu_angular_velocity_variance_rad2_s2": var, "imu_angular_velocity_stddev_rad_s": math.sqrt(var)}
                   if quantity == "gyro" else

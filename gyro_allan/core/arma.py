@@ -1,8 +1,9 @@
 """ARMA baseline: fit ARMA(p, q) to raw rate samples and simulate from it (statsmodels).
 
 The seed paper's comparison model. The order is chosen by BIC (or AIC) over a small grid
-with statsmodels' ARIMA (state-space exact likelihood). A state-space fit costs about
-40 us per sample and order, so records longer than ``max_samples`` are block-averaged
+with statsmodels' ARIMA (state-space exact likelihood). A fit costs about 1.5 s per order
+per 10k samples here (the README's compare run: 37.6 s for six orders on 40k samples), so
+records longer than ``max_samples`` are block-averaged
 first by the smallest integer factor that brings them under it; the fitted ARMA then
 describes the decimated series and its simulation is compared at that rate, i.e. for
 tau >= decimation / sample_rate_hz. The factor is recorded in the result.

@@ -72,15 +72,6 @@ def _open(path: Path):
     return reader
 
 
-def list_topics(path: str | Path) -> dict[str, str]:
-    """topic -> message type of a bag."""
-    reader = _open(Path(path))
-    try:
-        return {c.topic: c.msgtype for c in reader.connections}
-    finally:
-        reader.close()
-
-
 def read_imu(path: str | Path, topic: str, stamps: str = "header") -> ImuSeries:
     """All sensor_msgs/Imu messages of ``topic`` in the bag at ``path``."""
     import time
@@ -288,13 +279,13 @@ def _decode(payload, ros1: bool, deserialize, msgtype: str):
             lens = np.ascontiguousarray(buf[:, 12:16]).view("<u4").ravel()
             ok = lens == (flen if ros1 else flen + 1)
             if ok.all():                       # the usual case: no copy of the block
-                s, g, a, _ = imu_cdr.decode_block(buf, lay)
+                s, g, a = imu_cdr.decode_block(buf, lay)
                 if idx.size == n and idx[0] == 0 and idx[-1] == n - 1:
                     header_ns, gyro, accel = s, g, a
                 else:
                     header_ns[idx], gyro[idx], accel[idx] = s, g, a
             else:
-                s, g, a, _ = imu_cdr.decode_block(buf[ok], lay)
+                s, g, a = imu_cdr.decode_block(buf[ok], lay)
                 header_ns[idx[ok]], gyro[idx[ok]], accel[idx[ok]] = s, g, a
             n_fast += int(ok.sum())
             frame_id = frame_id or bytes(head[16:16 + flen]).decode(errors="replace")
@@ -346,17 +337,11 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, gap_factor: float 
         "gap_seconds": float(np.sum(d[gaps] - median) * 1e-9) if gaps.size else 0.0,
         "step_jitter_relative": jitter, "non_uniform": bool(jitter > 0.05),
     }
-    return (s, *chans, report)
-
-
-def longest_uniform_segment(report: dict, n: int, stamp_ns: np.ndarray) -> slice:
-    """The longest run of samples between gaps (the Allan estimator needs uniform sampling)."""
-    d = np.diff(stamp_ns)
-    median = report["median_step_ns"]
-    cuts = np.flatnonzero(d > 1.5 * median) + 1 if median > 0 else np.zeros(0, int)
-    edges = np.concatenate(([0], cuts, [n]))
+    # the longest run between gaps (the Allan estimator needs uniform sampling)
+    edges = np.concatenate(([0], gaps + 1, [s.size]))
     k = int(np.argmax(np.diff(edges)))
-    return slice(int(edges[k]), int(edges[k + 1]))
+    report["longest_segment"] = [int(edges[k]), int(edges[k + 1])]
+    return (s, *chans, report)
 
 
 def write_imu_bag(path: str | Path, topic: str, stamp_ns: np.ndarray, gyro: np.ndarray, accel: np.ndarray,

@@ -56,15 +56,14 @@ def frame_id_len(raw: bytes | memoryview, ros1: bool) -> int:
     return n if ros1 else n - 1
 
 
-def decode_block(buf: np.ndarray, layout: Layout) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(stamp_ns int64, gyro (n,3), accel (n,3), av_cov_diag (n,3)) from an (n, size) uint8 array.
+def decode_block(buf: np.ndarray, layout: Layout) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(stamp_ns int64, gyro (n,3), accel (n,3)) from an (n, size) uint8 array.
 
     Strided views into buf (no copy of the 37 floats), copied once into the results.
     """
     n = buf.shape[0]
     if n == 0:
-        z = np.zeros((0, 3))
-        return np.zeros(0, np.int64), z, z.copy(), z.copy()
+        return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3))
     buf = np.ascontiguousarray(buf)          # a no-op for the blocks the readers make
     row = buf.shape[1]
 
@@ -76,8 +75,7 @@ def decode_block(buf: np.ndarray, layout: Layout) -> tuple[np.ndarray, np.ndarra
     f8 = layout.f8
     gyro = np.array(view(f8 + 8 * ANGULAR_VELOCITY, "<f8", 3, 8))
     accel = np.array(view(f8 + 8 * LINEAR_ACCELERATION, "<f8", 3, 8))
-    cov = np.array(view(f8 + 8 * ANGULAR_VELOCITY_COV, "<f8", 3, 32))
-    return sec * 1_000_000_000 + nsec, gyro, accel, cov
+    return sec * 1_000_000_000 + nsec, gyro, accel
 
 
 def encode_cdr(stamp_ns: np.ndarray, gyro: np.ndarray, accel: np.ndarray, frame_id: str,

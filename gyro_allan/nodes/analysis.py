@@ -25,19 +25,18 @@ import threading
 from pathlib import Path
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from gyro_allan.core.model import NoiseModel
 from gyro_allan.errors import GyroAllanError
+from gyro_allan.nodes import LATCHED, run_node
 
 PARAMETERS = {
     "bag_path": "",
@@ -57,7 +56,6 @@ PARAMETERS = {
     "push_max_attempts": 10,
 }
 AXES = ("x", "y", "z")
-LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
 #: value of a term in the unit a target asks for, from the SI value (parameter map units)
 UNIT_FROM_SI = {
     "rad/s/sqrt(Hz)": lambda v, fs: v, "rad/sqrt(s)": lambda v, fs: v,
@@ -291,25 +289,7 @@ class NoiseAnalysis(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = NoiseAnalysis()
-        executor = MultiThreadedExecutor(num_threads=2)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except GyroAllanError as exc:
-        print(f"error: {exc}", flush=True)
-        code = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    if code:
-        raise SystemExit(code)
+    run_node(NoiseAnalysis, args, threads=2)
 
 
 if __name__ == "__main__":

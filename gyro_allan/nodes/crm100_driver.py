@@ -18,15 +18,14 @@ import math
 import threading
 import time
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, Temperature
 
 from gyro_allan.crm100 import RANGE_BY_COMMAND, scale_lsb_per_dps, temperature_degc
 from gyro_allan.errors import GyroAllanError
+from gyro_allan.nodes import run_node
 from gyro_allan.io.bridge import BridgeParser, Frame
 from gyro_allan.io.clock import DeviceClock
 from gyro_allan.io.serial_link import SerialLink
@@ -231,23 +230,7 @@ class Crm100Driver(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = Crm100Driver()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except GyroAllanError as exc:
-        print(f"error: {exc}", flush=True)
-        code = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    if code:
-        raise SystemExit(code)
+    run_node(Crm100Driver, args)
 
 
 if __name__ == "__main__":

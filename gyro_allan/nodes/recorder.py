@@ -20,16 +20,15 @@ import time
 from pathlib import Path
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from gyro_allan.errors import GyroAllanError
+from gyro_allan.nodes import LATCHED, run_node
 from gyro_allan.recording import Quality, SegmentWriter, StaticCheck, decode_raw, segments, write_quality
 
 PARAMETERS = {
@@ -44,7 +43,6 @@ PARAMETERS = {
     "subscriber_depth": 5000,
 }
 
-LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
 
 
 class ImuRecorder(Node):
@@ -99,6 +97,8 @@ class ImuRecorder(Node):
 
     def _stop(self, done: bool) -> None:
         self._flush()
+        if self.finished:
+            return       # that flush reached the target and finished the recording itself
         self.recording = False
         if self.writer is not None:
             try:
@@ -214,15 +214,7 @@ class ImuRecorder(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = ImuRecorder()
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(ImuRecorder, args)
 
 
 if __name__ == "__main__":
