@@ -167,6 +167,7 @@ def listen(g: Graph, args, out: Path) -> bool:
           f"(noise/parameters received by a late subscriber):")
     print(f"{'term':<20} {'fit':>10} {'ci68':>22} {'truth':>10}  unit")
     from gyro_allan.core.model import TERM_BY_NAME
+    from gyro_allan.report import selection_lines
     for name, t in doc["terms"].items():
         tv = truth.coefficients.get(name)
         tv_s = f"{TERM_BY_NAME[name].to_display(tv):10.4g}" if tv else f"{'(none)':>10}"
@@ -174,6 +175,10 @@ def listen(g: Graph, args, out: Path) -> bool:
         print(f"{name:<20} {t['display_value']:10.4g} {ci:>22} {tv_s}  {t['display_unit']}")
     for name, why in doc["omitted"].items():
         print(f"omitted  {why}")
+    for line in selection_lines(doc.get("selection", {}), with_statement=False):
+        print(line)
+    if doc.get("fit_statement"):
+        print(f"WARNING    {doc['fit_statement']}")
     print(f"plot: {out / 'analysis' / 'allan.png'}; model: {model_path}")
     sim = np.array(got["sim"])
     model = load_model_json(model_path)

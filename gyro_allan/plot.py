@@ -39,6 +39,16 @@ def plot_allan(path: Path, curves: list[tuple[str, AllanResult]], fit: FitResult
         for name, (tau_r, adev_r) in (fit.readoff_points if show_terms else {}).items():
             ax.plot([tau_r], [rad_s_to_deg_h(adev_r)], "s", mfc="none", ms=8,
                     label=f"read-off: {name.replace('_', ' ')}")
+        if fit.inadequate_taus_s:
+            bad = np.isin(fit.allan.tau_s, fit.inadequate_taus_s)
+            ax.plot(fit.allan.tau_s[bad], rad_s_to_deg_h(fit.allan.adev[bad]), "rx", ms=9, mew=2,
+                    label="model outside the data's 95 % band")
+        statement = fit.adequacy_statement
+        if statement:
+            import textwrap
+            ax.text(0.01, 0.01, "\n".join(textwrap.wrap(statement, 110)), transform=ax.transAxes,
+                    fontsize=6.5, color="darkred", va="bottom", ha="left",
+                    bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "darkred"})
     ax.set_xlabel("averaging time tau (s)")
     ax.set_ylabel("Allan deviation (deg/h)")
     ax.set_title(title)

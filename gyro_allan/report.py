@@ -13,7 +13,7 @@ import numpy as np
 
 from gyro_allan import __version__
 from gyro_allan.core.allan import AllanResult
-from gyro_allan.core.fit import FitResult
+from gyro_allan.core.fit import DOMINANCE_SHARE, P_FIT, SELECTION_CRITERION, FitResult
 from gyro_allan.core.model import ACCEL_TERMS, TERM_BY_NAME, TERM_NAMES, NoiseModel
 from gyro_allan.errors import FitError
 from gyro_allan.units import rad_s_to_deg_h
@@ -52,7 +52,7 @@ def model_dict(fit: FitResult, axis: str, extra: dict | None = None, quantity: s
     """The model.json document (SI ``value``; datasheet ``display_value``).
 
     quantity ``accel`` names the terms as an accelerometer's (velocity random walk in
-    m/s/sqrt(Hz), bias instability in m/s^2, acceleration random walk in m/s^3/sqrt(Hz)).
+    m/s^2/sqrt(Hz) = m/s/sqrt(s), bias instability in m/s^2, acceleration random walk in m/s^3/sqrt(Hz)).
     """
     res = fit.allan
     names = _term_names(quantity)
@@ -80,10 +80,52 @@ def model_dict(fit: FitResult, axis: str, extra: dict | None = None, quantity: s
            "bias_instability_tau_s": fit.model.bias_instability_tau_s,
            "tau_range_s": list(fit.model.tau_range_s or ()),
            "fit_chi2_per_dof": fit.chi2_per_dof,
-           "fit_model_error_floor": fit.model_error_floor}
+           "fit_model_error_floor": fit.model_error_floor,
+           "fit_adequate": fit.adequate,
+           "fit_inadequate_taus_s": list(fit.inadequate_taus_s),
+           "fit_statement": fit.adequacy_statement,
+           "selection": selection_dict(fit, names)}
     if extra:
         doc.update(extra)
     return doc
+
+
+def selection_dict(fit: FitResult, names: dict | None = None) -> dict:
+    """model.json ``selection``: every subset tried with its statistics, and the winner."""
+    sel = fit.selection
+    names = names or _term_names("gyro")
+    if sel is None:
+        return {}
+    rows = [{"terms": [names[n][0] for n in s.names], "label": s.label, "chi2": s.chi2, "dof": s.gls.dof,
+             "p_value": s.p_value, "score": s.score, "identifiable": s.identifiable,
+             "chosen": s is sel.chosen} for s in sel.subsets]
+    return {"criterion": SELECTION_CRITERION, "p_fit_min": P_FIT,
+            "dominance_share_min": DOMINANCE_SHARE, "a_subset_fits": sel.fits,
+            "statement": sel.statement, "chosen": sel.chosen.label,
+            "runner_up": sel.runner_up.label if sel.runner_up else None, "subsets": rows}
+
+
+def selection_lines(selection: dict, with_statement: bool = True) -> list[str]:
+    """From model.json ``selection``: the winner and the runner-up, one line each, and the
+    no-fit statement when there is one (and with_statement)."""
+    rows = {r["label"]: r for r in selection.get("subsets", [])}
+    if not rows:
+        return []
+
+    def line(r: dict) -> str:
+        return f"BIC {r['score']:.1f}, chi2 {r['chi2']:.1f} for {r['dof']} dof (p = {r['p_value']:.2g})"
+
+    c = rows[selection["chosen"]]
+    floor = "" if selection.get("a_subset_fits", True) else ", with the model-error floor"
+    lines = [f"model      {c['label']}: {line(c)}{floor}"]
+    if selection.get("runner_up"):
+        r = rows[selection["runner_up"]]
+        gap = r["score"] - c["score"]
+        lines.append(f"runner-up  {r['label']}: {line(r)}, +{gap:.1f} in BIC"
+                     + ("; the data barely tell the two apart" if gap < 2.0 else ""))
+    if with_statement and selection.get("statement"):
+        lines.append(f"WARNING    {selection['statement']}")
+    return lines
 
 
 def write_model_json(path: Path, doc: dict) -> Path:
@@ -160,4 +202,7 @@ def fit_table(fit: FitResult, truth: NoiseModel | None = None) -> str:
         lines.append(row)
     for name, why in fit.omitted.items():
         lines.append(f"omitted  {why}")
+    lines += selection_lines(selection_dict(fit))
+    if fit.band_statement:
+        lines.append(f"WARNING    {fit.band_statement}")
     return "\n".join(lines)

@@ -10,9 +10,10 @@ conditioned. 68 % intervals come from the GLS covariance of the squared coeffici
 bench/bench_fit_accuracy.py measures their coverage (independent weights, the plain WLS,
 cover only ~50 %).
 
-Model selection: backward elimination; a term stays only when its squared coefficient
-is at least Z_KEEP standard errors from zero and it carries at least DOMINANCE_SHARE of
-the model AVAR somewhere in the measured tau range.
+Model selection (select_model): every subset of the candidate terms is fitted and scored
+by BIC; only subsets whose every term carries at least DOMINANCE_SHARE of the model AVAR
+somewhere in the measured tau range and whose chi2 is plausible (p >= P_FIT) may win. A
+model-error floor is added only when no subset fits, and then said in words.
 
 Second method: the classic slope read-off (IEEE Std 952 annex C, fig. C.8): N at tau = 1 s
 on the -1/2 line, K at tau = 3 s on the +1/2 line, B = min / 0.6643, Q at tau = sqrt(3) s
@@ -26,11 +27,13 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
+from scipy.linalg import solve_triangular
 from scipy.optimize import nnls
 from scipy.stats import chi2 as chi2_dist
 from scipy.stats import norm
+from scipy.special import digamma, polygamma
 
-from gyro_allan.core.allan import AllanResult
+from gyro_allan.core.allan import AllanResult, chi2_interval
 from gyro_allan.core.edf import avar_correlation, edf_allan
 from gyro_allan.core.model import (FLICKER_ADEV_FACTOR, TERM_BY_NAME, TERM_NAMES, NoiseModel,
                                    avar_basis)
@@ -39,12 +42,24 @@ from gyro_allan.errors import FitError
 #: power-law alpha of the rate PSD per term (rate ramp has none; treated as -2)
 TERM_ALPHA = {"quantization": 2, "angle_random_walk": 0, "bias_instability": -1,
               "rate_random_walk": -2, "rate_ramp": -2}
-#: a kept term's squared coefficient is at least this many standard errors above zero
-Z_KEEP = 2.0
-#: and it carries at least this share of the model AVAR at some measured tau (a term
+#: a subset whose chi2 has a smaller p-value does not describe the curve
+P_FIT = 1e-3
+#: extra BIC a subset pays per term, as a prior (2 ln prior odds against): rate ramp is
+#: "more of a deterministic error than a random noise" (IEEE Std 952 C.1.5) and its tau^2
+#: also comes from any slow drift, so a rise that rate random walk explains as well stays K.
+#: Chosen on tuning seeds: with 0, K was omitted in 4 of 20 40-min N+K recordings (to N+R)
+#: and 7 of 30 1-h ones; with 3, in 0 of 20 and 2 of 30, while N+B+R kept R in 19 of 20
+#: (20 without) and the weak top-octave R of N+K+R (10 h) was lost in 9 of 20 (4 without).
+PRIOR_PENALTY = {"rate_ramp": 3.0}
+SELECTION_CRITERION = ("BIC on the log-AVAR likelihood (log-gamma marginals, AVAR correlations), "
+                       "+3 prior penalty for rate ramp; eligible: identifiable and p >= 1e-3")
+#: a kept term carries at least this share of the model AVAR at some measured tau (a term
 #: below it is never the largest one there, so the curve cannot separate it)
 DOMINANCE_SHARE = 0.3
 _ITERATIONS = 8
+_START_ITERATIONS = 6
+#: damped step lengths tried per iteration, and 0 (the current point) last
+_STEPS = np.append(2.0 ** -np.arange(10), 0.0)
 
 
 @dataclass(frozen=True)
@@ -65,9 +80,33 @@ class FitResult:
     readoff: dict[str, float | None]
     readoff_points: dict[str, tuple[float, float]]
     allan: AllanResult
+    #: GLS chi2/dof of the kept terms without a model-error floor
     chi2_per_dof: float
-    #: relative AVAR model-error floor used (0 when the terms explain the scatter)
+    #: relative AVAR model-error floor used (0 when a subset of the terms fits)
     model_error_floor: float = 0.0
+    #: every subset tried and how the model was chosen
+    selection: Selection | None = None
+    #: taus where the model leaves the data's simultaneous 95 % band (taus_outside_band)
+    inadequate_taus_s: tuple[float, ...] = ()
+
+    @property
+    def adequate(self) -> bool:
+        """A subset fits without a floor and the model stays inside the data's 95 % band."""
+        return (self.selection is None or self.selection.fits) and not self.inadequate_taus_s
+
+    @property
+    def band_statement(self) -> str | None:
+        """'the model does not describe 5-200 s (...)', or None."""
+        if not self.inadequate_taus_s:
+            return None
+        return (f"the model does not describe {tau_ranges_text(self.inadequate_taus_s, self.allan.tau_s)}"
+                " (outside the data's 95 % band)")
+
+    @property
+    def adequacy_statement(self) -> str | None:
+        """In words, where and why the model does not describe the curve; None when it does."""
+        parts = [self.band_statement, self.selection.statement if self.selection else None]
+        return "; ".join(p for p in parts if p) or None
 
     def inside_band_fraction(self, res: AllanResult | None = None, with_floor: bool = False) -> float:
         """Share of tau points whose CI band contains the fitted ADEV.
@@ -91,10 +130,20 @@ def _model_stats(c2: np.ndarray, names: tuple[str, ...], res: AllanResult) -> tu
     total = parts.sum(axis=1)
     shares = parts / np.where(total > 0, total, 1.0)[:, None]
     dominant = np.argmax(parts, axis=1) if parts.size else np.zeros(res.tau_s.size, int)
-    alphas = [TERM_ALPHA[names[d]] for d in dominant]
-    n_phase = res.n_samples + 1
-    edf = np.array([edf_allan(a, int(m), n_phase, res.overlapping) for a, m in zip(alphas, res.m)])
+    table = _edf_table(tuple(int(m) for m in res.m), res.n_samples + 1, res.overlapping)
+    alphas = np.array([TERM_ALPHA[n] for n in names])[dominant]
+    edf = table[_ALPHA_ROW[0] - alphas, np.arange(res.tau_s.size)]
     return edf, shares
+
+
+#: rows of _edf_table: alpha = 2, 1, 0, -1, -2
+_ALPHA_ROW = (2, 1, 0, -1, -2)
+
+
+@lru_cache(maxsize=64)
+def _edf_table(ms: tuple[int, ...], n_phase: int, overlapping: bool) -> np.ndarray:
+    """edf_allan for every alpha (rows 2..-2) and m, computed once per tau grid."""
+    return np.array([[edf_allan(a, m, n_phase, overlapping) for m in ms] for a in _ALPHA_ROW])
 
 
 @lru_cache(maxsize=64)
@@ -144,13 +193,23 @@ def _whitener(cov: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class GlsFit:
-    """Squared coefficients (SI^2), their covariance, chi2 per dof, and the final whitener."""
+    """Squared coefficients (SI^2), their covariance, the fit statistics and the final whitener."""
 
     c2: np.ndarray
     cov: np.ndarray
-    chi2_per_dof: float
+    #: r^T C^-1 r at the solution, with C the AVAR covariance of the fitted model
+    chi2: float
+    #: tau points minus fitted terms (at least 1)
+    dof: int
+    #: ln det C, so chi2 + logdet is -2 ln L of the Gaussian approximation (up to a constant)
+    logdet: float
     #: lower-triangular L, L L^T = AVAR covariance at the solution
     whitener: np.ndarray
+
+    @property
+    def chi2_per_dof(self) -> float:
+        """chi2 / dof."""
+        return self.chi2 / self.dof
 
 
 def gls_fit(res: AllanResult, names: tuple[str, ...], floor: float = 0.0, correlated: bool = True
@@ -167,46 +226,59 @@ def gls_fit(res: AllanResult, names: tuple[str, ...], floor: float = 0.0, correl
     avar = res.avar
     g = avar_basis(res.tau_s, names)
 
-    def solve(sigma_avar: np.ndarray, c2_for_stats: np.ndarray | None
+    def solve(sigma_avar: np.ndarray, c2_for_stats: np.ndarray | None, corr: bool = correlated
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if c2_for_stats is None:
             edf, shares = res.edf, np.ones((avar.size, len(names))) / len(names)
         else:
             edf, shares = _model_stats(c2_for_stats, names, res)
         cov = avar_covariance(np.maximum(sigma_avar, np.finfo(float).tiny), edf, shares, names, res, floor)
-        if not correlated:
+        if not corr:
             cov = np.diag(np.diag(cov))
         chol = _whitener(cov)
-        a = np.linalg.solve(chol, g)
-        b = np.linalg.solve(chol, avar)
+        a = solve_triangular(chol, g, lower=True)
+        b = solve_triangular(chol, avar, lower=True)
         col = np.linalg.norm(a, axis=0)
         col[col == 0] = 1.0
         x, _ = nnls(a / col, b)
         return x / col, chol, a
 
-    # first pass: variances from the data points themselves, no correlation
-    c2, chol, _ = solve(avar, None)
+    # start: independent weights, first from the data points themselves, then a few
+    # reweightings from the model (the fixed point of the independent chi-square likelihood).
+    # Correlated weights built from a model far from the data can put the GLS estimate
+    # below every data point (Peelle's pertinent puzzle; a falling last tau then zeroes a
+    # rate random walk that every other tau shows), so they come in only from there.
+    c2, chol, _ = solve(avar, None, False)
+    for _ in range(_START_ITERATIONS):
+        model = g @ c2
+        if np.any(model <= 0):
+            break
+        new, chol, _ = solve(model, c2, False)
+        if np.allclose(new, c2, rtol=1e-6, atol=0):
+            c2 = new
+            break
+        c2 = new
     for _ in range(4 * _ITERATIONS):
         model = g @ c2
         if np.any(model <= 0):
             break
         proposal, chol, _ = solve(model, c2)
-        scale = np.sqrt(np.sum(chol**2, axis=1)) / model  # sd / model: fixed while stepping
 
-        def objective(c: np.ndarray) -> float:
-            m = g @ c
-            if np.any(m <= 0):
-                return math.inf
-            lc = chol * (m * scale / np.sqrt(np.sum(chol**2, axis=1)))[:, None]
-            r = np.linalg.solve(lc, avar - m)
-            return 0.5 * float(r @ r) + float(np.sum(np.log(m)))
-
-        base = objective(c2)
-        step = 1.0
-        while step > 1e-3 and objective(c2 + step * (proposal - c2)) > base:
-            step /= 2.0
-        new = c2 + step * (proposal - c2)
-        converged = np.allclose(new, c2, rtol=1e-10, atol=0)
+        # the damped step: the longest of 1, 1/2, ..., 2^-9 that does not raise the Gaussian
+        # negative log-likelihood (sd scaling with the model, correlation fixed); none does at
+        # the damped fixed point. Every candidate is evaluated in one batch
+        cand = c2[None, :] + _STEPS[:, None] * (proposal - c2)[None, :]
+        m = cand @ g.T
+        valid = np.all(m > 0, axis=1)
+        m_safe = np.where(valid[:, None], m, 1.0)
+        r = solve_triangular(chol, ((avar - m_safe) * model / m_safe).T, lower=True)
+        obj = np.where(valid, 0.5 * np.sum(r * r, axis=0) + np.sum(np.log(m_safe), axis=1), np.inf)
+        base = obj[-1]
+        better = np.flatnonzero(obj[:-1] <= base)
+        if not better.size:
+            break   # no step lowers it: the damped fixed point
+        new = cand[better[0]]
+        converged = np.allclose(new, c2, rtol=1e-9, atol=0)
         c2 = new
         if converged:
             break
@@ -217,35 +289,198 @@ def gls_fit(res: AllanResult, names: tuple[str, ...], floor: float = 0.0, correl
     col[col == 0] = 1.0
     an = a / col
     cov = np.linalg.pinv(an.T @ an) / np.outer(col, col)
-    resid = np.linalg.solve(chol, avar - g @ c2)
+    resid = solve_triangular(chol, avar - g @ c2, lower=True)
     dof = max(1, avar.size - len(names))
-    return GlsFit(c2, cov, float(resid @ resid) / dof, chol)
+    logdet = 2.0 * float(np.sum(np.log(np.abs(np.diag(chol)))))
+    return GlsFit(c2, cov, float(resid @ resid), dof, logdet, chol)
 
 
-def _omit_reason(name: str, c2: float, se: float, share: float, res: AllanResult) -> str:
+@dataclass(frozen=True)
+class SubsetFit:
+    """One candidate subset of terms, fitted by gls_fit and scored."""
+
+    names: tuple[str, ...]
+    gls: GlsFit
+    #: q of log_likelihood_stats: ~ chi2(gls.dof) for a true model
+    chi2: float
+    #: its chi-square survival probability with gls.dof degrees of freedom
+    p_value: float
+    #: -2 ln L of the log-AVAR likelihood (q + ln det), up to a constant
+    neg2_log_l: float
+    #: BIC = -2 ln L + k ln(n_tau) + PRIOR_PENALTY (Schwarz 1978); lower is better
+    score: float
+    #: per kept term: its largest share of the model AVAR over the measured taus, and that tau
+    max_share: tuple[float, ...]
+    max_share_tau_s: tuple[float, ...]
+
+    @property
+    def identifiable(self) -> bool:
+        """Every term is fitted above zero and carries >= DOMINANCE_SHARE of the AVAR somewhere."""
+        return bool(self.names) and all(c > 0 and sh >= DOMINANCE_SHARE
+                                        for c, sh in zip(self.gls.c2, self.max_share))
+
+    @property
+    def fits(self) -> bool:
+        """The curve is a plausible draw of this model: p >= P_FIT."""
+        return self.p_value >= P_FIT
+
+    @property
+    def label(self) -> str:
+        """'N+B' style label in IEEE order."""
+        return "+".join(TERM_BY_NAME[n].symbol for n in self.names) or "none"
+
+
+@dataclass(frozen=True)
+class Selection:
+    """Every subset tried, the winner and how it was chosen."""
+
+    subsets: tuple[SubsetFit, ...]
+    chosen: SubsetFit
+    runner_up: SubsetFit | None
+    #: the winner passed the goodness-of-fit gate without a model-error floor
+    fits: bool
+    #: relative AVAR model-error floor (0 unless no subset fits)
+    floor: float
+    #: the plain statement when no subset fits, else None
+    statement: str | None
+    omitted: dict[str, str]
+    #: GLS chi2/dof of the chosen terms without a model-error floor (what the data say)
+    chi2_per_dof: float
+
+    def by_names(self, names: tuple[str, ...]) -> SubsetFit | None:
+        """The fitted subset with exactly these names (IEEE order), if it was tried."""
+        key = tuple(n for n in TERM_NAMES if n in names)
+        return next((s for s in self.subsets if s.names == key), None)
+
+
+def log_likelihood_stats(res: AllanResult, names: tuple[str, ...], fit: GlsFit, floor: float = 0.0
+                         ) -> tuple[float, float]:
+    """(q, logdet): the quadratic form and ln det of the log-AVAR residuals of a fitted subset.
+
+    ln of a chi-square AVAR estimate with edf nu has mean ln(model) + psi(nu/2) - ln(nu/2)
+    and variance psi'(nu/2) (the log-gamma law; Johnson, Kotz & Balakrishnan, Continuous
+    Univariate Distributions vol. 1, ch. 17), and is close to Gaussian even at nu ~ 1,
+    where AVAR itself is far from it; a model-error floor adds floor^2 to that variance.
+    The correlation between taus is that of the AVAR estimates (delta method). q ~
+    chi2(n - k) for a true model, and q + logdet is -2 ln L up to a constant.
+    """
+    model = avar_basis(res.tau_s, names) @ fit.c2
+    if np.any(model <= 0):
+        return math.inf, 0.0
+    edf, _ = _model_stats(fit.c2, names, res)
+    half = edf / 2.0
+    r = np.log(res.avar) - np.log(model) - (digamma(half) - np.log(half))
+    sd_log = np.sqrt(polygamma(1, half) + floor**2)
+    d = np.sqrt(np.sum(fit.whitener**2, axis=1))
+    chol = fit.whitener / d[:, None] * sd_log[:, None]   # the AVAR estimates' correlation
+    z = solve_triangular(chol, r, lower=True)
+    return float(z @ z), 2.0 * float(np.sum(np.log(np.abs(np.diag(chol)))))
+
+
+def _subset_fit(res: AllanResult, names: tuple[str, ...], floor: float) -> SubsetFit:
+    fit = gls_fit(res, names, floor)
+    parts = avar_basis(res.tau_s, names) * fit.c2[None, :]
+    total = parts.sum(axis=1)
+    share = parts / np.where(total > 0, total, 1.0)[:, None]
+    i_max = np.argmax(share, axis=0)
+    q, logdet = log_likelihood_stats(res, names, fit, floor)
+    score = q + logdet + len(names) * math.log(res.tau_s.size) + sum(PRIOR_PENALTY.get(n, 0.0) for n in names)
+    return SubsetFit(names, fit, q, float(chi2_dist.sf(q, fit.dof)), q + logdet, float(score),
+                     tuple(float(share[i, t]) for t, i in enumerate(i_max)),
+                     tuple(float(res.tau_s[i]) for i in i_max))
+
+
+def _subsets(candidates: tuple[str, ...]) -> list[tuple[str, ...]]:
+    """Every non-empty subset of candidates, in IEEE order."""
+    names = [n for n in TERM_NAMES if n in candidates]
+    return [tuple(n for j, n in enumerate(names) if mask >> j & 1) for mask in range(1, 1 << len(names))]
+
+
+def _omit_reason(name: str, chosen: SubsetFit, sel: list[SubsetFit]) -> str:
+    """Why ``name`` is not in ``chosen``, from the fit of chosen + name (true by construction)."""
     label = name.replace("_", " ")
+    plus = tuple(n for n in TERM_NAMES if n in chosen.names or n == name)
+    with_it = next((s for s in sel if s.names == plus), None)
+    if with_it is None:
+        return f"{label}: not a candidate"
+    i = with_it.names.index(name)
+    if with_it.gls.c2[i] <= 0:
+        return (f"{label}: adding it to {chosen.label} does not lower chi2 "
+                f"(its fitted squared coefficient is zero)")
+    share, tau = with_it.max_share[i], with_it.max_share_tau_s[i]
     if share < DOMINANCE_SHARE:
-        where = {"quantization": f"the shortest tau is {res.tau_s[0]:g} s",
-                 "angle_random_walk": f"the measured taus {res.tau_s[0]:g}..{res.tau_s[-1]:g} s",
-                 "bias_instability": f"the curve has no flat region in {res.tau_s[0]:g}..{res.tau_s[-1]:g} s",
-                 "rate_random_walk": f"the longest tau is {res.tau_s[-1]:g} s",
-                 "rate_ramp": f"the longest tau is {res.tau_s[-1]:g} s"}[name]
-        if share >= 0.01:
-            return f"{label}: not identifiable, {where}; it never carries more than {share:.0%} of the Allan variance there"
-        return f"{label}: not identifiable, {where}; it carries under 1 % of the Allan variance at every measured tau"
-    z = c2 / se if se > 0 else 0.0
-    return f"{label}: not supported by the data, its squared coefficient is {z:.1f} standard errors from zero (< {Z_KEEP:g})"
+        return (f"{label}: fitted beside {chosen.label} it would carry at most {share:.1%} of the "
+                f"Allan variance (at {tau:.4g} s), under the {DOMINANCE_SHARE:.0%} a term needs to be "
+                "told apart from the others")
+    if not with_it.identifiable:
+        weak = [with_it.names[j].replace("_", " ") for j, (c, sh) in
+                enumerate(zip(with_it.gls.c2, with_it.max_share)) if c <= 0 or sh < DOMINANCE_SHARE]
+        return (f"{label}: with it, {', '.join(weak)} would no longer be identifiable "
+                f"(under {DOMINANCE_SHARE:.0%} of the Allan variance at every tau)")
+    d_chi2 = chosen.chi2 - with_it.chi2
+    d2ll = chosen.neg2_log_l - with_it.neg2_log_l
+    p = float(chi2_dist.sf(max(d2ll, 0.0), 1))
+    return (f"{label}: adding it to {chosen.label} lowers chi2 by {d_chi2:.2f} and -2 ln L by "
+            f"{d2ll:.2f} for 1 dof (p = {p:.2g}); BIC {with_it.score:.1f} against {chosen.score:.1f}")
+
+
+def _select(res: AllanResult, candidates: tuple[str, ...], floor: float) -> tuple[list[SubsetFit], list[SubsetFit]]:
+    """All subsets fitted and sorted by score; and those eligible to be chosen (identifiable and
+    fitting, or, when none fits, identifiable)."""
+    fits = sorted((_subset_fit(res, names, floor) for names in _subsets(candidates)),
+                  key=lambda s: s.score)
+    ok = [s for s in fits if s.identifiable]
+    good = [s for s in ok if s.fits]
+    return fits, (good or ok)
+
+
+def select_model(res: AllanResult, candidates: tuple[str, ...] = TERM_NAMES) -> Selection:
+    """Best subset of the candidate terms for this Allan curve.
+
+    Every non-empty subset is fitted by gls_fit and scored by BIC (Schwarz 1978:
+    -2 ln L + k ln n, n the number of octave taus) on the likelihood of the log-AVAR
+    estimates (log_likelihood_stats), plus PRIOR_PENALTY. The log domain because at the
+    long taus, where K, B and R are told apart, the estimates have edf ~ 1-10 and a
+    Gaussian in AVAR rewards a model that overshoots them (its penalty grows only as
+    2 ln model). Eligible are the identifiable subsets
+    (every term above zero and >= DOMINANCE_SHARE of the AVAR at some tau, with its own
+    fitted value) whose chi2 is plausible (p >= P_FIT); the lowest score wins. When no
+    identifiable subset fits, the curve has structure the terms do not describe: a
+    relative model-error floor (model_error_floor) is added, the selection runs again
+    with it, and Selection.statement says so in words.
+    """
+    names = tuple(n for n in TERM_NAMES if n in candidates)
+    fits, eligible = _select(res, names, 0.0)
+    unfloored = {s.names: s for s in fits}
+    floor, statement, ok = 0.0, None, True
+    if not eligible or not eligible[0].fits:
+        best = eligible[0] if eligible else fits[0]
+        floor = model_error_floor(res, names)
+        ok = False
+        fits, eligible = _select(res, names, floor)
+        statement = (f"no subset of the terms fits this curve: the best, {best.label}, has "
+                     f"chi2/dof = {best.chi2 / best.gls.dof:.3g} (p = {best.p_value:.2g}); a model-error "
+                     f"floor (an extra independent {floor:.1%} error on every Allan variance) was "
+                     "added, so the terms below are the closest description these terms give, not a "
+                     "model of the data")
+    if not eligible:
+        raise FitError("no noise term is supported by this Allan curve — is the signal constant "
+                       "or the record too short?")
+    chosen = eligible[0]
+    runner = eligible[1] if len(eligible) > 1 else None
+    omitted = {n: _omit_reason(n, chosen, fits) for n in names if n not in chosen.names}
+    raw = unfloored[chosen.names].gls.chi2_per_dof
+    return Selection(tuple(fits), chosen, runner, ok, floor, statement, omitted, raw)
 
 
 def model_error_floor(res: AllanResult, names: tuple[str, ...]) -> float:
-    """Relative AVAR error floor that brings chi2/dof of the full model to 1 (0 if it is <= 2).
+    """Relative AVAR error floor that brings chi2/dof of the full model to 1.
 
-    Real sensors have structure the five IEEE terms do not describe (internal filters,
-    temperature); without a floor the short taus, with edf ~ 1e6, would force every other
-    term to bend the fit there. Scatter beyond the statistics is treated as model error.
+    Used only when no subset fits (select_model): real sensors have structure the terms do
+    not describe (internal filters, temperature); without a floor the short taus, with
+    edf ~ 1e6, would force every other term to bend the fit there.
     """
-    chi2 = gls_fit(res, names).chi2_per_dof
-    if chi2 <= 2.0:
+    if gls_fit(res, names).chi2_per_dof <= 1.0:
         return 0.0
     lo, hi = -6.0, 0.5
     for _ in range(30):
@@ -255,32 +490,6 @@ def model_error_floor(res: AllanResult, names: tuple[str, ...]) -> float:
         else:
             hi = mid
     return 10.0**hi
-
-
-def select_and_fit(res: AllanResult, candidates: tuple[str, ...] = TERM_NAMES
-                   ) -> tuple[tuple[str, ...], np.ndarray, np.ndarray, float, dict[str, str], float]:
-    """Backward elimination over the candidate terms, with the model-error floor of the full set."""
-    names = tuple(candidates)
-    omitted: dict[str, str] = {}
-    floor = model_error_floor(res, names)
-    while names:
-        fit = gls_fit(res, names, floor)
-        c2, cov, chi2 = fit.c2, fit.cov, fit.chi2_per_dof
-        se = np.sqrt(np.maximum(np.diag(cov), 0.0))
-        parts = avar_basis(res.tau_s, names) * c2[None, :]
-        total = parts.sum(axis=1)
-        share = np.max(parts / np.where(total > 0, total, 1.0)[:, None], axis=0)
-        z = np.where(se > 0, c2 / np.where(se > 0, se, 1.0), np.where(c2 > 0, np.inf, 0.0))
-        bad = (z < Z_KEEP) | (share < DOMINANCE_SHARE)
-        if not bad.any():
-            return names, c2, cov, chi2, omitted, floor
-        # drop the weakest failing term first
-        score = np.where(bad, np.minimum(z / Z_KEEP, share / DOMINANCE_SHARE), np.inf)
-        i = int(np.argmin(score))
-        omitted[names[i]] = _omit_reason(names[i], float(c2[i]), float(se[i]), float(share[i]), res)
-        names = names[:i] + names[i + 1:]
-    raise FitError("no noise term is supported by this Allan curve — is the signal constant "
-                   "or the record too short?")
 
 
 def _local_slopes(res: AllanResult) -> np.ndarray:
@@ -331,7 +540,8 @@ def fit_noise_model(res: AllanResult, candidates: tuple[str, ...] = TERM_NAMES) 
     if not np.any(res.adev > 0):
         raise FitError("the Allan deviation is zero at every tau — the signal is constant; "
                        "check the sensor output")
-    names, c2, cov, chi2, omitted, floor = select_and_fit(res, candidates)
+    sel = select_model(res, candidates)
+    names, c2, cov = sel.chosen.names, sel.chosen.gls.c2, sel.chosen.gls.cov
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
     estimates = {}
     for n, v2, s in zip(names, c2, se):
@@ -343,7 +553,38 @@ def fit_noise_model(res: AllanResult, candidates: tuple[str, ...] = TERM_NAMES) 
                        bias_instability_tau_s=float(res.tau_s[i_min]),
                        tau_range_s=(float(res.tau_s[0]), float(res.tau_s[-1])))
     ro, points = readoff(res)
-    return FitResult(model, estimates, omitted, ro, points, res, chi2, floor)
+    outside = taus_outside_band(model, res)
+    return FitResult(model, estimates, sel.omitted, ro, points, res, sel.chi2_per_dof,
+                     sel.floor, sel, tuple(float(t) for t in res.tau_s[outside]))
+
+
+def taus_outside_band(model: NoiseModel, res: AllanResult, ci: float = 0.95) -> np.ndarray:
+    """Mask of the taus where the model leaves the data's simultaneous ci band.
+
+    The band is the chi-square interval of each AVAR estimate (NIST SP 1065 eq. 43) with
+    the EDF of the model's dominant term, at level 1 - (1 - ci) / n_taus per tau
+    (Bonferroni), so a true model is flagged anywhere with probability <= 1 - ci.
+    """
+    level = 1.0 - (1.0 - ci) / max(1, res.tau_s.size)
+    names = model.names
+    c2 = np.array([model.coefficients[n] ** 2 for n in names])
+    edf, _ = _model_stats(c2, names, res)
+    lo, hi = chi2_interval(res.avar, edf, level)
+    m = model.avar(res.tau_s)
+    return (m < lo) | (m > hi)
+
+
+def tau_ranges_text(taus_s: tuple[float, ...], grid_s: np.ndarray) -> str:
+    """'0.01-0.04 s, 80-320 s': runs of neighbouring grid taus, in words."""
+    idx = [int(np.argmin(np.abs(grid_s - t))) for t in taus_s]
+    runs: list[list[int]] = []
+    for i in idx:
+        if runs and i == runs[-1][-1] + 1:
+            runs[-1].append(i)
+        else:
+            runs.append([i])
+    return ", ".join(f"{grid_s[r[0]]:.3g} s" if len(r) == 1 else f"{grid_s[r[0]]:.3g}-{grid_s[r[-1]]:.3g} s"
+                     for r in runs)
 
 
 def expected_band(model: NoiseModel, res: AllanResult, ci: float = 0.95,

@@ -123,7 +123,7 @@ _G = 9.80665
 #: gyro term name -> its accelerometer counterpart (names, SI units, datasheet units)
 ACCEL_TERMS: dict[str, AccelTerm] = {
     "quantization": AccelTerm("velocity_quantization", "m/s", "mm/s", lambda v: v * 1e3),
-    "angle_random_walk": AccelTerm("velocity_random_walk", "m/s/sqrt(Hz)", "m/s/sqrt(h)", lambda v: v * 60.0),
+    "angle_random_walk": AccelTerm("velocity_random_walk", "m/s^2/sqrt(Hz)", "m/s/sqrt(h)", lambda v: v * 60.0),
     "bias_instability": AccelTerm("bias_instability", "m/s^2", "ug", lambda v: v / _G * 1e6),
     "rate_random_walk": AccelTerm("acceleration_random_walk", "m/s^3/sqrt(Hz)", "m/s^2/sqrt(h)",
                                   lambda v: v * 60.0),

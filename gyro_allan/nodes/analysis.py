@@ -84,6 +84,14 @@ def parameter_fields(doc: dict) -> dict[str, str]:
         f[f"{name}_display"] = f"{t['display_value']:.6g} {t['display_unit']}"
     for name, why in doc["omitted"].items():
         f[f"omitted_{name}"] = why
+    sel = doc.get("selection", {})
+    if sel:
+        f["selection_chosen"] = sel["chosen"]
+        f["selection_runner_up"] = sel["runner_up"] or ""
+        f["selection_a_subset_fits"] = str(sel["a_subset_fits"]).lower()
+    f["fit_adequate"] = str(doc.get("fit_adequate", True)).lower()
+    if doc.get("fit_statement"):
+        f["fit_statement"] = doc["fit_statement"]
     return f
 
 
@@ -174,8 +182,12 @@ class NoiseAnalysis(Node):
         self.model = load_model_json(doc["path"])
         self.doc = doc
         self.variance = float(doc["imu_angular_velocity_variance_rad2_s2"])
+        statement = doc.get("fit_statement")
         msg = DiagnosticStatus(name="gyro_allan: noise model", hardware_id=self.p["simulated_frame_id"],
-                               level=DiagnosticStatus.OK, message=f"{len(doc['terms'])} terms kept")
+                               level=DiagnosticStatus.WARN if statement else DiagnosticStatus.OK,
+                               message=statement or f"{len(doc['terms'])} terms kept")
+        if statement:
+            self.get_logger().warning(statement)
         msg.values = [KeyValue(key=k, value=v) for k, v in parameter_fields(doc).items()]
         self.pub_params.publish(msg)
         if self.p["republish_covariance"] and self._imu_sub is None:

@@ -4,13 +4,15 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
 
 from gyro_allan.core.allan import allan_deviation
 from gyro_allan.core.fit import fit_noise_model
-from gyro_allan.core.model import NoiseModel
+from gyro_allan import report
+from gyro_allan.core.model import NoiseModel, avar_basis
 from gyro_allan.core.simulate import simulate
 from gyro_allan.crm100 import crm100_truth
 from gyro_allan.errors import FitError
@@ -90,25 +92,22 @@ def test_adis16405_real_recording_every_axis(adis_path):
         y = np.radians(data["gyro_dps"][:, axis])
         res = allan_deviation(y, float(data["fs_hz"]), "octave")
         fit = fit_noise_model(res)
-        # x and y keep N and B; z's sharp minimum at ~80 s is explained by N + K, and B
-        # is then under 2 standard errors (recorded in the issue note)
-        kept = {"angle_random_walk", "bias_instability"} if axis < 2 else {"angle_random_walk"}
-        assert kept <= set(fit.model.names), fit.omitted
+        assert "angle_random_walk" in fit.model.names, fit.omitted
         assert {"bias_instability", "rate_random_walk"} & set(fit.model.names)
         for e in fit.estimates.values():
             assert e.ci68[0] <= e.value <= e.ci68[1] and math.isfinite(e.value)
-        # the five IEEE terms cannot follow this part's internal filtering at short taus,
-        # whose statistical bands are ~0.1 % wide; the fit names that excess as a
-        # model-error floor. Even a perfect model sits in a 68 % band at only ~68 % of
-        # taus, so the check uses the 95 % band, widened by that floor. Measured: x 95 %,
-        # y 95 %, z 95 % of taus; the misses are tau <= 0.02 s, the sensor's own filter.
+        # the part's internal filter shapes tau <= 0.02 s, whose bands are ~0.1 % wide: no
+        # subset of the five terms fits (chi2/dof ~ 1e3), and the output must say so
+        # rather than hide it behind the model-error floor
+        assert fit.chi2_per_dof > 3
+        assert not fit.selection.fits and fit.selection.statement.startswith("no subset")
         assert 0.0 < fit.model_error_floor < 0.5
+        assert not fit.adequate and fit.inadequate_taus_s and fit.adequacy_statement
+        doc = model_dict(fit, "xyz"[axis])
+        assert doc["fit_adequate"] is False and doc["fit_statement"]
+        # with the floor the model is inside the widened 95 % band at >= 90 % of the taus
         band95 = allan_deviation(y, float(data["fs_hz"]), "octave", ci=0.95)
         assert fit.inside_band_fraction(band95, with_floor=True) >= 0.9
-        # chi2/dof is 1 for the full model by the floor's definition; for the kept terms it
-        # is measured at their own AVAR covariance (x 0.8, y 3.7, z 1.2), so it is only
-        # required to be finite and reported
-        assert math.isfinite(fit.chi2_per_dof)
 
 
 class TestIntervals:
@@ -126,3 +125,72 @@ class TestIntervals:
                 out.append((f.c2[0] - 1e-6) / math.sqrt(f.cov[0, 0]))
         assert 0.8 < np.std(z_gls) < 1.25
         assert np.std(z_ind) > 1.3
+
+
+KALIBR = NoiseModel({"angle_random_walk": 1e-3, "rate_random_walk": 2e-5})
+
+
+class TestSelection:
+    def test_every_subset_is_tried_scored_and_written(self, tmp_path):
+        fit = fit_of(KALIBR, 2400, 200.0, 11)
+        sel = fit.selection
+        assert len(sel.subsets) == 31 and len({s.names for s in sel.subsets}) == 31
+        assert sel.chosen.identifiable and sel.chosen.fits and sel.statement is None
+        assert fit.model_error_floor == 0.0
+        # the winner has the lowest score among the eligible subsets
+        eligible = [s for s in sel.subsets if s.identifiable and s.fits]
+        assert sel.chosen.score == min(s.score for s in eligible)
+        doc = model_dict(fit, "z")
+        write_model_json(tmp_path / "model.json", doc)
+        rows = json.loads((tmp_path / "model.json").read_text())["selection"]["subsets"]
+        assert len(rows) == 31 and sum(r["chosen"] for r in rows) == 1
+        assert {"chi2", "dof", "p_value", "score", "identifiable"} <= set(rows[0])
+        text = report.fit_table(fit)
+        assert f"model      {sel.chosen.label}:" in text and "runner-up" in text
+
+    def test_rate_random_walk_is_kept_at_40_min(self):
+        # the new user's case (200 Hz, 40 min): backward elimination omitted K in 8 of 16
+        # recordings with reasons that were false. Seeds 300..315 are not the tuning seeds.
+        kept = sum("rate_random_walk" in fit_of(KALIBR, 2400, 200.0, 300 + s).model.names
+                   for s in range(16))
+        # tuning seeds: K omitted in 1-4 of 30 (it loses to N+R or N+B by < 2 in BIC, the
+        # data barely tell them apart); 8 of 16 with backward elimination
+        assert kept >= 12
+
+    def test_omission_reasons_are_true_by_construction(self):
+        for seed in (11, 12, 13):
+            fit = fit_of(KALIBR, 2400, 200.0, seed)
+            sel = fit.selection
+            for name, why in fit.omitted.items():
+                plus = sel.by_names(sel.chosen.names + (name,))
+                i = plus.names.index(name)
+                if "does not lower chi2" in why:
+                    assert plus.gls.c2[i] == 0.0
+                elif "would carry at most" in why:
+                    pct = float(re.search(r"at most ([0-9.]+)%", why).group(1))
+                    model = avar_basis(fit.allan.tau_s, plus.names) @ plus.gls.c2
+                    own = plus.gls.c2[i] * avar_basis(fit.allan.tau_s, (name,))[:, 0]
+                    assert np.max(own / model) * 100 == pytest.approx(pct, abs=0.05)
+                    assert pct < 30.0
+                elif "lowers chi2 by" in why:
+                    bic = [float(v) for v in re.search(r"BIC (\S+) against (\S+)$", why).groups()]
+                    assert bic == pytest.approx([plus.score, sel.chosen.score], abs=0.05)
+                    assert bic[0] > bic[1]      # adding it does not pay for its parameter
+                else:
+                    assert "would no longer be identifiable" in why and not plus.identifiable
+
+    def test_a_curve_no_subset_describes_is_said_and_only_then_floored(self):
+        # white noise plus a 0.02 Hz sinusoid: no subset of the five terms follows its bumps
+        rng = np.random.default_rng(21)
+        t = np.arange(360_000) / 100.0
+        y = 5e-4 * 10.0 * rng.standard_normal(t.size) + 2e-3 * np.sin(2 * np.pi * 0.02 * t)
+        fit = fit_noise_model(allan_deviation(y, 100.0, "octave"))
+        sel = fit.selection
+        assert not sel.fits and sel.statement.startswith("no subset of the terms fits")
+        assert fit.model_error_floor > 0 and fit.chi2_per_dof > 3
+        assert "WARNING" in report.fit_table(fit)
+
+    def test_accelerometer_velocity_random_walk_unit(self):
+        fit = fit_of(NoiseModel({"angle_random_walk": 1e-3}), 600, 100.0, 3)
+        doc = model_dict(fit, "z", quantity="accel")
+        assert doc["terms"]["velocity_random_walk"]["unit"] == "m/s^2/sqrt(Hz)"

@@ -129,7 +129,7 @@ def test_cli_analyzes_every_axis_of_several_bags(tmp_path):
     doc = json.loads((sub / "gyro_z" / "model.json").read_text())
     assert doc["terms"]["angle_random_walk"]["value"] == pytest.approx(1e-3 / 10, rel=0.05)
     acc = json.loads((sub / "accel_x" / "model.json").read_text())
-    assert acc["quantity"] == "accel" and acc["terms"]["velocity_random_walk"]["unit"] == "m/s/sqrt(Hz)"
+    assert acc["quantity"] == "accel" and acc["terms"]["velocity_random_walk"]["unit"] == "m/s^2/sqrt(Hz)"
     yaml = (sub / "imu.yaml").read_text()
     for key in ("gyroscope_noise_density", "gyroscope_random_walk", "accelerometer_noise_density",
                 "accelerometer_random_walk"):
