@@ -28,6 +28,13 @@ fit_accuracy.md and fit_accuracy.png into --out.
 
 from __future__ import annotations
 
+import os
+
+# one BLAS thread per worker: the fit's small matrices gain nothing from threads, and two
+# processes' idle BLAS threads spinning on two cores would inflate the measured fit times
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
 import argparse
 import json
 import math
@@ -40,8 +47,8 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from gyro_allan.core.allan import allan_deviation
-from gyro_allan.core.fit import closed_loop_fraction, fit_noise_model, gls_fit, readoff
-from gyro_allan.core.model import TERM_NAMES, NoiseModel, avar_basis
+from gyro_allan.core.fit import closed_loop_fraction, fit_noise_model, gls_fit, readoff, select_model
+from gyro_allan.core.model import ALL_TERM_NAMES, TERM_NAMES, NoiseModel, avar_basis
 from gyro_allan.core.simulate import simulate
 from gyro_allan.crm100 import crm100_truth
 
@@ -59,6 +66,11 @@ CASES: dict[str, tuple[NoiseModel, float, tuple[float, ...]]] = {
                             "rate_ramp": 6e-7}), 100.0, (10.0,)),
     "N+B+R": (NoiseModel({"angle_random_walk": 6.4e-5, "bias_instability": 1.19e-4, "rate_ramp": 1e-6}),
               100.0, (1.0,)),
+    # the annex-C terms: a Markov hump (T_c = 30 s) over white noise; a 0.05 Hz sinusoid on N + B
+    "N+M": (NoiseModel({"angle_random_walk": 1e-4, "markov_1": 3e-4}, parameters={"markov_1": 30.0}),
+            100.0, (1.0,)),
+    "N+B+S": (NoiseModel({"angle_random_walk": _N, "bias_instability": _B, "sinusoid": 4e-4},
+                         parameters={"sinusoid": 0.05}), 100.0, (1.0,)),
 }
 #: a true term is "dominant" when it carries this many times the AVAR of the others ...
 DOMINANCE_RATIO = 3.0
@@ -83,7 +95,7 @@ def dominant_terms(truth: NoiseModel, tau_s: np.ndarray) -> dict[str, bool]:
     """Per true term: >= DOMINANCE_RATIO x the other terms' AVAR at two neighbouring octave taus."""
     out = {}
     for name in truth.names:
-        own = truth.coefficients[name] ** 2 * avar_basis(tau_s, (name,))[:, 0]
+        own = truth.coefficients[name] ** 2 * avar_basis(tau_s, (name,), truth.parameters)[:, 0]
         rest = truth.avar(tau_s) - own
         ok = own >= DOMINANCE_RATIO * rest
         out[name] = bool(np.any(ok[1:] & ok[:-1]))
@@ -102,17 +114,23 @@ def one_run(task: tuple[str, float, int]) -> dict:
     out: dict = {"case": case, "hours": hours, "seed": seed, "allan_s": t_allan, "methods": {}}
 
     t0 = time.perf_counter()
+    select_model(octave, parametric=False)
+    t_ieee = time.perf_counter() - t0
+    t0 = time.perf_counter()
     fit = fit_noise_model(octave)
     sel = fit.selection
-    out["methods"]["allan-gls"] = {"time_s": time.perf_counter() - t0,
+    out["methods"]["allan-gls"] = {"time_s": time.perf_counter() - t0, "ieee_selection_s": t_ieee,
                                    "values": {n: e.value for n, e in fit.estimates.items()},
-                                   "ci68": {n: list(e.ci68) for n, e in fit.estimates.items()}}
+                                   "ci68": {n: list(e.ci68) for n, e in fit.estimates.items()},
+                                   "params": {n: e.param for n, e in fit.estimates.items() if e.param},
+                                   "param_ci68": {n: list(e.param_ci68) for n, e in fit.estimates.items()
+                                                  if e.param}}
     out["selection"] = {"chosen": sel.chosen.label, "runner_up": sel.runner_up.label if sel.runner_up else None,
                         "fits": sel.fits, "statement": sel.statement is not None,
                         "chi2_per_dof": fit.chi2_per_dof}
     out["dominant"] = dominant_terms(truth, octave.tau_s)
     t0 = time.perf_counter()
-    indep = gls_fit(octave, truth.names, correlated=False)
+    indep = gls_fit(octave, truth.names, correlated=False, params=truth.parameters)
     c2, cov = indep.c2, indep.cov
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
     out["methods"]["allan-wls-indep"] = {
@@ -143,10 +161,14 @@ def summarise(runs: list[dict]) -> list[dict]:
                 chosen = Counter(r["selection"]["chosen"] for r in sub)
                 row["chosen"] = dict(chosen.most_common())
                 row["selection_time_s"] = float(np.median([r["methods"][method]["time_s"] for r in sub]))
+                row["ieee_selection_time_s"] = float(np.median([r["methods"][method]["ieee_selection_s"]
+                                                                for r in sub]))
                 row["no_fit_statement"] = float(np.mean([r["selection"]["statement"] for r in sub]))
                 row["misfit_without_statement"] = float(np.mean(
                     [r["selection"]["chi2_per_dof"] > 3 and not r["selection"]["statement"] for r in sub]))
-            for name in TERM_NAMES:
+            for name in ALL_TERM_NAMES:
+                if method != "allan-gls" and name not in TERM_NAMES:
+                    continue
                 values = [r["methods"][method]["values"].get(name) for r in sub]
                 kept = np.array([v is not None for v in values])
                 if name not in truth.coefficients:
@@ -163,13 +185,20 @@ def summarise(runs: list[dict]) -> list[dict]:
                 cis = [c for c in cis if c is not None]
                 if cis:
                     entry["coverage68"] = float(np.mean([lo <= tv <= hi for lo, hi in cis]))
+                if name in truth.parameters and method == "allan-gls":
+                    pv = truth.parameters[name]
+                    got = [(r["methods"][method]["params"][name], r["methods"][method]["param_ci68"][name])
+                           for r in sub if name in r["methods"][method]["params"]]
+                    if got:
+                        entry["param_median_abs"] = float(np.median([abs(v / pv - 1) for v, _ in got]))
+                        entry["param_coverage68"] = float(np.mean([c[0] <= pv <= c[1] for _, c in got]))
                 row["terms"][name] = entry
             rows.append(row)
     return rows
 
 
 SYM = {"quantization": "Q", "angle_random_walk": "N", "bias_instability": "B",
-       "rate_random_walk": "K", "rate_ramp": "R"}
+       "rate_random_walk": "K", "rate_ramp": "R", "markov_1": "M1", "markov_2": "M2", "sinusoid": "S"}
 
 
 def _pct(e: dict, k: str, digits: int = 2) -> str:
@@ -179,7 +208,8 @@ def _pct(e: dict, k: str, digits: int = 2) -> str:
 def markdown(rows: list[dict], real: list[dict]) -> str:
     """The selection table (allan-gls) first, then every method, then the real axes."""
     lines = ["| truth | length | term | dominant | omitted | median abs err | 90 % abs err | coverage 68 % "
-             "| absent terms kept | chosen (share of runs) | chi2/dof > 3 unannounced | selection time |",
+             "| absent terms kept | chosen (share of runs) | chi2/dof > 3 unannounced "
+             "| selection time: 31 IEEE subsets / with Markov and sinusoid tries |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for row in (r for r in rows if r["method"] == "allan-gls"):
         n = row["runs"]
@@ -194,7 +224,8 @@ def markdown(rows: list[dict], real: list[dict]) -> str:
                          f"{'yes' if e['dominant'] else 'no'} | {_pct(e, 'wrongly_omitted', 0)} | "
                          f"{_pct(e, 'median_abs')} | {_pct(e, 'p90_abs')} | {_pct(e, 'coverage68', 0)} | "
                          + (f"{kept} | {chosen} | {_pct(row, 'misfit_without_statement', 0)} | "
-                            f"{row['selection_time_s']:.3f} s |" if first else "| | | |"))
+                            f"{row['ieee_selection_time_s']:.3f} s / {row['selection_time_s']:.2f} s |"
+                            if first else "| | | |"))
             first = False
     lines += ["", "| case | length | method | term | median abs err | 90 % abs err | RMS err | coverage 68 % "
               "| wrongly omitted | time per run |", "|---|---|---|---|---|---|---|---|---|---|"]
@@ -236,9 +267,16 @@ def targets(rows: list[dict]) -> list[str]:
     unannounced = max(r["misfit_without_statement"] for r in gls)
     out.append(f"chi2/dof > 3 without the no-fit statement: {100 * unannounced:.0f} % of runs at worst "
                f"(target 0): {'met' if unannounced == 0 else 'MISSED'}")
-    t = max(r["selection_time_s"] for r in gls)
-    out.append(f"selection time (31 subsets), slowest row median {t:.3f} s (target <= 0.3 s): "
-               f"{'met' if t <= 0.3 else 'MISSED'}")
+    t = max(r["ieee_selection_time_s"] for r in gls)
+    out.append(f"selection time (31 IEEE subsets), slowest row median {t:.3f} s (target <= 0.3 s): "
+               f"{'met' if t <= 0.3 else 'MISSED'}; with the Markov and sinusoid tries "
+               f"{max(r['selection_time_s'] for r in gls):.2f} s")
+    for r in gls:
+        for n, e in r["terms"].items():
+            if "param_median_abs" in e:
+                out.append(f"{r['case']} {SYM[n]}: amplitude median |err| {100 * e.get('median_abs', math.nan):.1f} %, "
+                           f"coverage {100 * e.get('coverage68', math.nan):.0f} %; parameter median |err| "
+                           f"{100 * e['param_median_abs']:.1f} %, coverage {100 * e['param_coverage68']:.0f} %")
     for hours, goal in ((2 / 3, 0.12), (3.0, 0.06)):
         r = next((r for r in gls if r["case"] == "N+K" and abs(r["hours"] - hours) < 1e-9), None)
         if r:

@@ -14,7 +14,8 @@ import numpy as np
 from gyro_allan import __version__
 from gyro_allan.core.allan import AllanResult
 from gyro_allan.core.fit import DOMINANCE_SHARE, P_FIT, SELECTION_CRITERION, FitResult
-from gyro_allan.core.model import ACCEL_TERMS, TERM_BY_NAME, TERM_NAMES, NoiseModel
+from gyro_allan.core.model import (ACCEL_TERMS, ALL_TERM_NAMES, FLICKER_AVAR_FACTOR, TERM_BY_NAME, TERM_NAMES,
+                                   NoiseModel)
 from gyro_allan.errors import FitError
 from gyro_allan.units import rad_s_to_deg_h
 
@@ -57,7 +58,7 @@ def model_dict(fit: FitResult, axis: str, extra: dict | None = None, quantity: s
     res = fit.allan
     names = _term_names(quantity)
     terms = {}
-    for name in TERM_NAMES:
+    for name in ALL_TERM_NAMES:
         if name not in fit.estimates:
             continue
         out_name, unit, display_unit, to_display = names[name]
@@ -66,6 +67,10 @@ def model_dict(fit: FitResult, axis: str, extra: dict | None = None, quantity: s
                            "display_value": to_display(e.value),
                            "display_ci68": [to_display(e.ci68[0]), to_display(e.ci68[1])],
                            "display_unit": display_unit}
+        param = TERM_BY_NAME[name].param
+        if param:
+            terms[out_name][param] = e.param
+            terms[out_name][f"{param}_ci68"] = list(e.param_ci68)
     var = fit.model.imu_rate_variance(res.sample_rate_hz)
     per_sample = ({"imu_angular_velocity_variance_rad2_s2": var, "imu_angular_velocity_stddev_rad_s": math.sqrt(var)}
                   if quantity == "gyro" else
@@ -84,10 +89,45 @@ def model_dict(fit: FitResult, axis: str, extra: dict | None = None, quantity: s
            "fit_adequate": fit.adequate,
            "fit_inadequate_taus_s": list(fit.inadequate_taus_s),
            "fit_statement": fit.adequacy_statement,
-           "selection": selection_dict(fit, names)}
+           "selection": selection_dict(fit, names),
+           "ekf": ekf_summary(fit, quantity)}
     if extra:
         doc.update(extra)
     return doc
+
+
+def ekf_summary(fit: FitResult, quantity: str = "gyro") -> dict:
+    """What an EKF asks for, SI: the white-noise density and the bias as a first-order
+    Gauss-Markov process (sd, correlation time).
+
+    The bias GM comes from the fitted Markov term with the longest correlation time when
+    one is kept ("markov fit"); else, when B is kept, from the single GM whose AVAR peak
+    matches the flicker floor at the curve's minimum (its peak is 0.6434 s^2 at
+    tau = 1.893 T_c; simulate._gm_peak), an equivalent, not a fit; else none.
+    """
+    from gyro_allan.core.simulate import _gm_peak
+
+    rate = fit.allan.sample_rate_hz
+    unit_nd, unit_b = ("m/s^2/sqrt(Hz)", "m/s^2") if quantity == "accel" else ("rad/s/sqrt(Hz)", "rad/s")
+    est = fit.estimates
+    nd = est["angle_random_walk"].value if "angle_random_walk" in est else math.sqrt(
+        fit.model.imu_rate_variance(rate) / rate)
+    out: dict = {"white_noise_density": nd, "white_noise_density_unit": unit_nd,
+                 "white_noise_source": "angle random walk" if "angle_random_walk" in est else "per-sample variance"}
+    markovs = [n for n in ("markov_1", "markov_2") if n in est]
+    if markovs:
+        n = max(markovs, key=lambda k: est[k].param)
+        out.update(bias_gm_sd=est[n].value, bias_gm_correlation_time_s=est[n].param,
+                   bias_gm_source=f"{n} fit")
+    elif "bias_instability" in est and fit.model.bias_instability_tau_s:
+        a_star, v_star = _gm_peak()
+        b = est["bias_instability"].value
+        out.update(bias_gm_sd=math.sqrt(FLICKER_AVAR_FACTOR * b * b / v_star),
+                   bias_gm_correlation_time_s=fit.model.bias_instability_tau_s / a_star,
+                   bias_gm_source="equivalent of bias instability at the Allan minimum")
+    if "bias_gm_sd" in out:
+        out["bias_gm_sd_unit"] = unit_b
+    return out
 
 
 def selection_dict(fit: FitResult, names: dict | None = None) -> dict:
@@ -96,9 +136,9 @@ def selection_dict(fit: FitResult, names: dict | None = None) -> dict:
     names = names or _term_names("gyro")
     if sel is None:
         return {}
-    rows = [{"terms": [names[n][0] for n in s.names], "label": s.label, "chi2": s.chi2, "dof": s.gls.dof,
+    rows = [{"terms": [names[n][0] for n in s.names], "label": s.label, "chi2": s.chi2, "dof": s.dof,
              "p_value": s.p_value, "score": s.score, "identifiable": s.identifiable,
-             "chosen": s is sel.chosen} for s in sel.subsets]
+             "parameters": s.params, "chosen": s is sel.chosen} for s in sel.subsets]
     return {"criterion": SELECTION_CRITERION, "p_fit_min": P_FIT,
             "dominance_share_min": DOMINANCE_SHARE, "a_subset_fits": sel.fits,
             "statement": sel.statement, "chosen": sel.chosen.label,
@@ -146,16 +186,20 @@ def load_model_json(path: str | Path) -> NoiseModel:
     terms = doc.get("terms") if isinstance(doc, dict) else None
     if not isinstance(terms, dict) or not terms:
         raise FitError(f"model file {p} has no 'terms' — it must come from gyro-allan analyze")
-    coeffs = {}
+    coeffs, params = {}, {}
     accel_names = {a.name: n for n, a in ACCEL_TERMS.items()}
     for name, entry in terms.items():
         value = entry.get("value") if isinstance(entry, dict) else None
         if value is None:
             raise FitError(f"model file {p}: term {name!r} has no 'value'")
-        coeffs[accel_names.get(name, name) if doc.get("quantity") == "accel" else name] = value
+        key = accel_names.get(name, name) if doc.get("quantity") == "accel" else name
+        coeffs[key] = value
+        param = TERM_BY_NAME[key].param if key in TERM_BY_NAME else None
+        if param:
+            params[key] = entry.get(param)
     tau_range = doc.get("tau_range_s") or None
     return NoiseModel(coeffs, bias_instability_tau_s=doc.get("bias_instability_tau_s"),
-                      tau_range_s=tuple(tau_range) if tau_range else None)
+                      tau_range_s=tuple(tau_range) if tau_range else None, parameters=params)
 
 
 def rrw_bound(res: AllanResult) -> float:
@@ -194,6 +238,8 @@ def fit_table(fit: FitResult, truth: NoiseModel | None = None) -> str:
         t = TERM_BY_NAME[name]
         row = (f"{name:<20} {t.to_display(e.value):12.5g} {t.to_display(e.ci68[0]):12.5g} "
                f"{t.to_display(e.ci68[1]):12.5g}  {t.display_unit:<14}")
+        if t.param:
+            row += f" {t.param} {e.param:.4g} [{e.param_ci68[0]:.4g}, {e.param_ci68[1]:.4g}]"
         if truth:
             tv = truth.coefficients.get(name)
             row += (f" {t.to_display(tv):12.5g} {e.value / tv - 1:+8.2%}" if tv else f" {'(none)':>12} {'':>8}")

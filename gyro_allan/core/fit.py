@@ -23,7 +23,8 @@ on the -1 line, R at tau = sqrt(2) s on the +1 line.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
@@ -35,13 +36,16 @@ from scipy.special import digamma, polygamma
 
 from gyro_allan.core.allan import AllanResult, chi2_interval
 from gyro_allan.core.edf import avar_correlation, edf_allan
-from gyro_allan.core.model import (FLICKER_ADEV_FACTOR, TERM_BY_NAME, TERM_NAMES, NoiseModel,
-                                   avar_basis)
+from gyro_allan.core.model import (ALL_TERM_NAMES, FLICKER_ADEV_FACTOR, PARAMETRIC_TERMS, TERM_BY_NAME,
+                                   TERM_NAMES, NoiseModel, avar_basis)
 from gyro_allan.errors import FitError
 
 #: power-law alpha of the rate PSD per term (rate ramp has none; treated as -2)
 TERM_ALPHA = {"quantization": 2, "angle_random_walk": 0, "bias_instability": -1,
-              "rate_random_walk": -2, "rate_ramp": -2}
+              "rate_random_walk": -2, "rate_ramp": -2,
+              # a Markov term's alpha depends on tau/T_c (_term_alphas); a sinusoid's own AVAR
+              # has no chi-square scatter, what scatters under it is treated as white
+              "sinusoid": 0}
 #: a subset whose chi2 has a smaller p-value does not describe the curve
 P_FIT = 1e-3
 #: extra BIC a subset pays per term, as a prior (2 ln prior odds against): rate ramp is
@@ -68,6 +72,9 @@ class TermEstimate:
 
     value: float
     ci68: tuple[float, float]
+    #: a parametric term's T_c (s) or f0 (Hz), and its 68 % profile-likelihood interval
+    param: float | None = None
+    param_ci68: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -124,15 +131,37 @@ class FitResult:
         return float(np.mean((model >= lo) & (model <= hi)))
 
 
-def _model_stats(c2: np.ndarray, names: tuple[str, ...], res: AllanResult) -> tuple[np.ndarray, np.ndarray]:
-    """EDF per tau for the model's dominant term, and each term's share of the model AVAR."""
-    parts = avar_basis(res.tau_s, names) * c2[None, :]
+def _term_alphas(names: tuple[str, ...], tau_s: np.ndarray, params: Mapping[str, float] | None) -> np.ndarray:
+    """Power-law alpha of each term at each tau, shape (n_tau, n_terms).
+
+    A Markov term's rate PSD is a Lorentzian with its knee at 1/(2 pi T_c); the AVAR at tau
+    looks near f = 0.37/tau, i.e. at 2.3 T_c/tau times the knee: RRW-like (-2) where that
+    is above 2 (tau < 1.2 T_c), white (0) where below 1/2 (tau > 4.6 T_c), flicker-like
+    (-1) between."""
+    out = np.empty((tau_s.size, len(names)), dtype=np.int64)
+    for j, n in enumerate(names):
+        if n.startswith("markov"):
+            u = tau_s / params[n]
+            out[:, j] = np.where(u < 1.2, -2, np.where(u < 4.6, -1, 0))
+        else:
+            out[:, j] = TERM_ALPHA[n]
+    return out
+
+
+def _model_stats(c2: np.ndarray, names: tuple[str, ...], res: AllanResult,
+                 params: Mapping[str, float] | None = None, design: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """EDF per tau for the model's dominant term, and each term's share of the model AVAR
+    (design: avar_basis of names, when the caller has it)."""
+    g = avar_basis(res.tau_s, names, params) if design is None else design
+    parts = g * c2[None, :]
     total = parts.sum(axis=1)
     shares = parts / np.where(total > 0, total, 1.0)[:, None]
     dominant = np.argmax(parts, axis=1) if parts.size else np.zeros(res.tau_s.size, int)
     table = _edf_table(tuple(int(m) for m in res.m), res.n_samples + 1, res.overlapping)
-    alphas = np.array([TERM_ALPHA[n] for n in names])[dominant]
-    edf = table[_ALPHA_ROW[0] - alphas, np.arange(res.tau_s.size)]
+    rows = np.arange(res.tau_s.size)
+    alphas = _term_alphas(names, res.tau_s, params)[rows, dominant]
+    edf = table[_ALPHA_ROW[0] - alphas, rows]
     return edf, shares
 
 
@@ -152,13 +181,15 @@ def _rho_matrix(alpha: int, ms: tuple[int, ...]) -> np.ndarray:
 
 
 def avar_covariance(model_avar: np.ndarray, edf: np.ndarray, shares: np.ndarray,
-                    names: tuple[str, ...], res: AllanResult, floor: float = 0.0) -> np.ndarray:
+                    names: tuple[str, ...], res: AllanResult, floor: float = 0.0,
+                    params: Mapping[str, float] | None = None) -> np.ndarray:
     """Covariance of the AVAR estimates on an octave grid, (rad/s)^4.
 
     Variances 2 model^2 / edf (NIST SP 1065 sec. 5.3); correlations between taus from
     edf.avar_correlation per term, mixed by the terms' AVAR shares,
     rho_ij = sum_t sqrt(p_it p_jt) rho_t(m_i, m_j); plus an independent relative model
-    error (floor * model)^2 on the diagonal.
+    error (floor * model)^2 on the diagonal. A term whose alpha changes with tau (a Markov
+    term) takes, for each pair of taus, the alpha halfway between theirs, rounded up.
     """
     n = model_avar.size
     if not res.overlapping or not np.all(res.m & (res.m - 1) == 0):
@@ -166,8 +197,16 @@ def avar_covariance(model_avar: np.ndarray, edf: np.ndarray, shares: np.ndarray,
     else:
         rho = np.zeros((n, n))
         ms = tuple(int(m) for m in res.m)
-        for t, name in enumerate(names):
-            r_t = _rho_matrix(TERM_ALPHA[name], ms)
+        alphas = _term_alphas(names, res.tau_s, params)
+        for t in range(len(names)):
+            a = alphas[:, t]
+            if np.all(a == a[0]):
+                r_t = _rho_matrix(int(a[0]), ms)
+            else:
+                pair = np.ceil((a[:, None] + a[None, :]) / 2.0).astype(int)
+                r_t = np.zeros((n, n))
+                for al in np.unique(pair):
+                    r_t = np.where(pair == al, _rho_matrix(int(al), ms), r_t)
             w = np.sqrt(shares[:, t])
             rho += np.outer(w, w) * r_t
         np.fill_diagonal(rho, 1.0)
@@ -212,8 +251,8 @@ class GlsFit:
         return self.chi2 / self.dof
 
 
-def gls_fit(res: AllanResult, names: tuple[str, ...], floor: float = 0.0, correlated: bool = True
-            ) -> GlsFit:
+def gls_fit(res: AllanResult, names: tuple[str, ...], floor: float = 0.0, correlated: bool = True,
+            params: Mapping[str, float] | None = None) -> GlsFit:
     """Iterated generalised least squares of AVAR: squared coefficients, covariance, chi2/dof.
 
     Each step solves min ||L^-1 (G c2 - avar)|| with c2 >= 0 (scipy.optimize.nnls, columns
@@ -224,15 +263,16 @@ def gls_fit(res: AllanResult, names: tuple[str, ...], floor: float = 0.0, correl
     the Gaussian negative log-likelihood r^T C^-1 r / 2 + sum ln sd at the current correlation.
     """
     avar = res.avar
-    g = avar_basis(res.tau_s, names)
+    g = avar_basis(res.tau_s, names, params)
 
     def solve(sigma_avar: np.ndarray, c2_for_stats: np.ndarray | None, corr: bool = correlated
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if c2_for_stats is None:
             edf, shares = res.edf, np.ones((avar.size, len(names))) / len(names)
         else:
-            edf, shares = _model_stats(c2_for_stats, names, res)
-        cov = avar_covariance(np.maximum(sigma_avar, np.finfo(float).tiny), edf, shares, names, res, floor)
+            edf, shares = _model_stats(c2_for_stats, names, res, params, g)
+        cov = avar_covariance(np.maximum(sigma_avar, np.finfo(float).tiny), edf, shares, names, res, floor,
+                              params)
         if not corr:
             cov = np.diag(np.diag(cov))
         chol = _whitener(cov)
@@ -301,9 +341,11 @@ class SubsetFit:
 
     names: tuple[str, ...]
     gls: GlsFit
-    #: q of log_likelihood_stats: ~ chi2(gls.dof) for a true model
+    #: q of log_likelihood_stats: ~ chi2(dof) for a true model
     chi2: float
-    #: its chi-square survival probability with gls.dof degrees of freedom
+    #: tau points minus fitted parameters (a parametric term has two)
+    dof: int
+    #: chi-square survival probability of chi2 with dof degrees of freedom
     p_value: float
     #: -2 ln L of the log-AVAR likelihood (q + ln det), up to a constant
     neg2_log_l: float
@@ -312,12 +354,18 @@ class SubsetFit:
     #: per kept term: its largest share of the model AVAR over the measured taus, and that tau
     max_share: tuple[float, ...]
     max_share_tau_s: tuple[float, ...]
+    #: nonlinear parameter of each parametric term, and its 68 % profile-likelihood interval
+    params: dict[str, float] = field(default_factory=dict)
+    param_ci68: dict[str, tuple[float, float]] = field(default_factory=dict)
+    #: a parametric term's best parameter sat at the edge of its profile grid
+    param_at_edge: bool = False
 
     @property
     def identifiable(self) -> bool:
-        """Every term is fitted above zero and carries >= DOMINANCE_SHARE of the AVAR somewhere."""
-        return bool(self.names) and all(c > 0 and sh >= DOMINANCE_SHARE
-                                        for c, sh in zip(self.gls.c2, self.max_share))
+        """Every term is fitted above zero and carries >= DOMINANCE_SHARE of the AVAR somewhere
+        (and a parametric term's parameter lies inside the measured range)."""
+        return bool(self.names) and not self.param_at_edge and all(
+            c > 0 and sh >= DOMINANCE_SHARE for c, sh in zip(self.gls.c2, self.max_share))
 
     @property
     def fits(self) -> bool:
@@ -326,7 +374,7 @@ class SubsetFit:
 
     @property
     def label(self) -> str:
-        """'N+B' style label in IEEE order."""
+        """'N+B' style label in report order."""
         return "+".join(TERM_BY_NAME[n].symbol for n in self.names) or "none"
 
 
@@ -348,13 +396,13 @@ class Selection:
     chi2_per_dof: float
 
     def by_names(self, names: tuple[str, ...]) -> SubsetFit | None:
-        """The fitted subset with exactly these names (IEEE order), if it was tried."""
-        key = tuple(n for n in TERM_NAMES if n in names)
+        """The fitted subset with exactly these names, if it was tried."""
+        key = tuple(n for n in ALL_TERM_NAMES if n in names)
         return next((s for s in self.subsets if s.names == key), None)
 
 
-def log_likelihood_stats(res: AllanResult, names: tuple[str, ...], fit: GlsFit, floor: float = 0.0
-                         ) -> tuple[float, float]:
+def log_likelihood_stats(res: AllanResult, names: tuple[str, ...], fit: GlsFit, floor: float = 0.0,
+                         params: Mapping[str, float] | None = None) -> tuple[float, float]:
     """(q, logdet): the quadratic form and ln det of the log-AVAR residuals of a fitted subset.
 
     ln of a chi-square AVAR estimate with edf nu has mean ln(model) + psi(nu/2) - ln(nu/2)
@@ -364,10 +412,10 @@ def log_likelihood_stats(res: AllanResult, names: tuple[str, ...], fit: GlsFit, 
     The correlation between taus is that of the AVAR estimates (delta method). q ~
     chi2(n - k) for a true model, and q + logdet is -2 ln L up to a constant.
     """
-    model = avar_basis(res.tau_s, names) @ fit.c2
+    model = avar_basis(res.tau_s, names, params) @ fit.c2
     if np.any(model <= 0):
         return math.inf, 0.0
-    edf, _ = _model_stats(fit.c2, names, res)
+    edf, _ = _model_stats(fit.c2, names, res, params)
     half = edf / 2.0
     r = np.log(res.avar) - np.log(model) - (digamma(half) - np.log(half))
     sd_log = np.sqrt(polygamma(1, half) + floor**2)
@@ -377,17 +425,131 @@ def log_likelihood_stats(res: AllanResult, names: tuple[str, ...], fit: GlsFit, 
     return float(z @ z), 2.0 * float(np.sum(np.log(np.abs(np.diag(chol)))))
 
 
-def _subset_fit(res: AllanResult, names: tuple[str, ...], floor: float) -> SubsetFit:
-    fit = gls_fit(res, names, floor)
-    parts = avar_basis(res.tau_s, names) * fit.c2[None, :]
+def _n_params(names: tuple[str, ...]) -> int:
+    return sum(2 if TERM_BY_NAME[n].param else 1 for n in names)
+
+
+def _subset_fit(res: AllanResult, names: tuple[str, ...], floor: float,
+                params: Mapping[str, float] | None = None) -> SubsetFit:
+    fit = gls_fit(res, names, floor, params=params)
+    parts = avar_basis(res.tau_s, names, params) * fit.c2[None, :]
     total = parts.sum(axis=1)
     share = parts / np.where(total > 0, total, 1.0)[:, None]
     i_max = np.argmax(share, axis=0)
-    q, logdet = log_likelihood_stats(res, names, fit, floor)
-    score = q + logdet + len(names) * math.log(res.tau_s.size) + sum(PRIOR_PENALTY.get(n, 0.0) for n in names)
-    return SubsetFit(names, fit, q, float(chi2_dist.sf(q, fit.dof)), q + logdet, float(score),
+    q, logdet = log_likelihood_stats(res, names, fit, floor, params)
+    k = _n_params(names)
+    dof = max(1, res.tau_s.size - k)
+    score = q + logdet + k * math.log(res.tau_s.size) + sum(PRIOR_PENALTY.get(n, 0.0) for n in names)
+    return SubsetFit(names, fit, q, dof, float(chi2_dist.sf(q, dof)), q + logdet, float(score),
                      tuple(float(share[i, t]) for t, i in enumerate(i_max)),
-                     tuple(float(res.tau_s[i]) for i in i_max))
+                     tuple(float(res.tau_s[i]) for i in i_max),
+                     {n: float(params[n]) for n in names if TERM_BY_NAME[n].param} if params else {})
+
+
+#: profile grid density of a parametric term's parameter, points per octave
+_PROFILE_PER_OCTAVE = 2
+#: the IEEE subsets (best first) a parametric term is added to
+_PARAMETRIC_BASES = 3
+#: grid points of a profile fitted fully after the screen
+_PROFILE_FULL = 3
+
+
+def _param_grid(name: str, res: AllanResult) -> np.ndarray:
+    """Candidate T_c (s) or f0 (Hz) whose AVAR feature (the Markov hump at 1.89 T_c, the
+    sinusoid's first peak at 0.371/f0) lies inside the measured tau range."""
+    lo, hi = float(res.tau_s[0]), float(res.tau_s[-1])
+    if name == "sinusoid":
+        lo, hi = 0.371 / hi, 0.371 / lo
+    else:
+        lo, hi = lo / 1.89, hi / 1.89
+    n = max(2, int(math.ceil(math.log2(hi / lo) * _PROFILE_PER_OCTAVE)) + 1)
+    return np.geomspace(lo, hi, n)
+
+
+def _screen(res: AllanResult, names: tuple[str, ...], params: Mapping[str, float], whitener: np.ndarray
+            ) -> float:
+    """GLS residual norm of names at a fixed whitener (one non-negative solve)."""
+    g = solve_triangular(whitener, avar_basis(res.tau_s, names, params), lower=True)
+    b = solve_triangular(whitener, res.avar, lower=True)
+    col = np.linalg.norm(g, axis=0)
+    col[col == 0] = 1.0
+    return float(nnls(g / col, b)[1])
+
+
+def _profile(res: AllanResult, names: tuple[str, ...], name: str, fixed: dict[str, float],
+             floor: float, grid: np.ndarray, whitener: np.ndarray) -> SubsetFit:
+    """Best fit over the grid of ``name``'s parameter (the others fixed), refined by halving
+    the grid step twice around the best; carries the 68 % profile interval (-2 ln L within 1)."""
+    tried: dict[float, SubsetFit] = {}
+
+    def at(p: float) -> SubsetFit:
+        if p not in tried:
+            tried[p] = _subset_fit(res, names, floor, {**fixed, name: p})
+        return tried[p]
+
+    # screen the grid by one GLS solve each at the base model's covariance (whitener),
+    # then fit fully the best few: the full iterated fit costs ~10 solves
+    proxy = np.array([_screen(res, names, {**fixed, name: float(p)}, whitener) for p in grid])
+    best = min((float(grid[i]) for i in np.argsort(proxy)[:_PROFILE_FULL]), key=lambda p: at(p).neg2_log_l)
+    step = math.log(grid[1] / grid[0]) if grid.size > 1 else 0.0
+    edge = best in (float(grid[0]), float(grid[-1]))
+    for _ in range(2):
+        step /= 2.0
+        best = min((best * math.exp(-step), best, best * math.exp(step)), key=lambda p: at(float(p)).neg2_log_l)
+    fit = at(float(best))
+    lo_fit, hi_fit = at(best * math.exp(-step)), at(best * math.exp(step))
+    curv = (lo_fit.neg2_log_l + hi_fit.neg2_log_l - 2.0 * fit.neg2_log_l) / step**2 if step > 0 else 0.0
+    if curv > 0:   # the parabola's vertex through the last three points
+        shift = -(hi_fit.neg2_log_l - lo_fit.neg2_log_l) / (2.0 * step * curv)
+        if abs(shift) < step:
+            vertex = best * math.exp(shift)
+            if at(vertex).neg2_log_l < fit.neg2_log_l:
+                best, fit = vertex, at(vertex)
+    # 68 % interval where -2 ln L rises by 1: from the curvature in ln p at the last step,
+    # or, where that is not convex, from every parameter value tried
+    lo_fit, hi_fit = at(best * math.exp(-step)), at(best * math.exp(step))
+    curv = (lo_fit.neg2_log_l + hi_fit.neg2_log_l - 2.0 * fit.neg2_log_l) / step**2 if step > 0 else 0.0
+    if curv > 0:
+        half = min(math.sqrt(2.0 / curv), 50.0)   # a flat profile: the interval spans decades
+        ci = (float(best * math.exp(-half)), float(best * math.exp(half)))
+        # the linear coefficients move with the parameter: add that to their covariance
+        # (delta method, d c2 / d ln p from the neighbours, var(ln p) = half^2)
+        d = (hi_fit.gls.c2 - lo_fit.gls.c2) / (2.0 * step)
+        gls = GlsFit(fit.gls.c2, fit.gls.cov + np.outer(d, d) * half**2, fit.gls.chi2, fit.gls.dof,
+                     fit.gls.logdet, fit.gls.whitener)
+        fit = SubsetFit(**{**fit.__dict__, "gls": gls})
+    else:
+        ps = np.array(sorted(tried))
+        nll = np.array([tried[p].neg2_log_l for p in ps])
+        inside = ps[nll <= fit.neg2_log_l + 1.0]
+        ci = (float(inside.min()), float(inside.max()))
+    return SubsetFit(**{**fit.__dict__, "param_ci68": {**fit.param_ci68, name: ci},
+                        "param_at_edge": fit.param_at_edge or edge})
+
+
+def _parametric_fits(res: AllanResult, bases: list[SubsetFit], floor: float,
+                     replace: list[SubsetFit]) -> list[SubsetFit]:
+    """Each base subset plus one Markov term, two Markov terms, or one sinusoid, each
+    parameter profiled (the second Markov term with the first held, then the first again);
+    and each ``replace`` subset plus one Markov term (a Markov term can take the place of a
+    term of the best subset: its rising side looks like K, its hump like B, its tail like N)."""
+    out = []
+    grid_t, grid_f = _param_grid("markov_1", res), _param_grid("sinusoid", res)
+    for base in replace:
+        out.append(_profile(res, base.names + ("markov_1",), "markov_1", {}, floor, grid_t, base.gls.whitener))
+    for base in bases:
+        w = base.gls.whitener
+        one = _profile(res, base.names + ("markov_1",), "markov_1", {}, floor, grid_t, w)
+        out.append(one)
+        t1 = one.params["markov_1"]
+        w = one.gls.whitener
+        two = _profile(res, base.names + ("markov_1", "markov_2"), "markov_2", {"markov_1": t1},
+                       floor, grid_t[np.abs(np.log2(grid_t / t1)) >= 1.0], w)
+        two = _profile(res, two.names, "markov_1", {"markov_2": two.params["markov_2"]}, floor,
+                       grid_t[np.abs(np.log2(grid_t / two.params["markov_2"])) >= 1.0], two.gls.whitener)
+        out.append(two)
+        out.append(_profile(res, base.names + ("sinusoid",), "sinusoid", {}, floor, grid_f, base.gls.whitener))
+    return out
 
 
 def _subsets(candidates: tuple[str, ...]) -> list[tuple[str, ...]]:
@@ -399,67 +561,83 @@ def _subsets(candidates: tuple[str, ...]) -> list[tuple[str, ...]]:
 def _omit_reason(name: str, chosen: SubsetFit, sel: list[SubsetFit]) -> str:
     """Why ``name`` is not in ``chosen``, from the fit of chosen + name (true by construction)."""
     label = name.replace("_", " ")
-    plus = tuple(n for n in TERM_NAMES if n in chosen.names or n == name)
+    plus = tuple(n for n in ALL_TERM_NAMES if n in chosen.names or n == name)
     with_it = next((s for s in sel if s.names == plus), None)
     if with_it is None:
-        return f"{label}: not a candidate"
+        return f"{label}: not tried beside {chosen.label} (see the selection table)"
     i = with_it.names.index(name)
+    where = f" (best {TERM_BY_NAME[name].param} {with_it.params[name]:.4g})" if name in with_it.params else ""
     if with_it.gls.c2[i] <= 0:
         return (f"{label}: adding it to {chosen.label} does not lower chi2 "
-                f"(its fitted squared coefficient is zero)")
+                f"(its fitted squared coefficient is zero{where})")
     share, tau = with_it.max_share[i], with_it.max_share_tau_s[i]
     if share < DOMINANCE_SHARE:
         return (f"{label}: fitted beside {chosen.label} it would carry at most {share:.1%} of the "
-                f"Allan variance (at {tau:.4g} s), under the {DOMINANCE_SHARE:.0%} a term needs to be "
-                "told apart from the others")
+                f"Allan variance (at {tau:.4g} s){where}, under the {DOMINANCE_SHARE:.0%} a term needs to "
+                "be told apart from the others")
+    if with_it.param_at_edge:
+        return (f"{label}: its best {TERM_BY_NAME[name].param}{where} lies at the edge of what the "
+                "measured taus can show, so it is not told apart from the power-law terms")
     if not with_it.identifiable:
         weak = [with_it.names[j].replace("_", " ") for j, (c, sh) in
                 enumerate(zip(with_it.gls.c2, with_it.max_share)) if c <= 0 or sh < DOMINANCE_SHARE]
         return (f"{label}: with it, {', '.join(weak)} would no longer be identifiable "
                 f"(under {DOMINANCE_SHARE:.0%} of the Allan variance at every tau)")
+    k = _n_params(with_it.names) - _n_params(chosen.names)
     d_chi2 = chosen.chi2 - with_it.chi2
     d2ll = chosen.neg2_log_l - with_it.neg2_log_l
-    p = float(chi2_dist.sf(max(d2ll, 0.0), 1))
-    return (f"{label}: adding it to {chosen.label} lowers chi2 by {d_chi2:.2f} and -2 ln L by "
-            f"{d2ll:.2f} for 1 dof (p = {p:.2g}); BIC {with_it.score:.1f} against {chosen.score:.1f}")
+    p = float(chi2_dist.sf(max(d2ll, 0.0), k))
+    return (f"{label}: adding it to {chosen.label}{where} lowers chi2 by {d_chi2:.2f} and -2 ln L by "
+            f"{d2ll:.2f} for {k} dof (p = {p:.2g}); BIC {with_it.score:.1f} against {chosen.score:.1f}")
 
 
-def _select(res: AllanResult, candidates: tuple[str, ...], floor: float) -> tuple[list[SubsetFit], list[SubsetFit]]:
+def _select(res: AllanResult, candidates: tuple[str, ...], floor: float, parametric: bool
+            ) -> tuple[list[SubsetFit], list[SubsetFit]]:
     """All subsets fitted and sorted by score; and those eligible to be chosen (identifiable and
     fitting, or, when none fits, identifiable)."""
-    fits = sorted((_subset_fit(res, names, floor) for names in _subsets(candidates)),
-                  key=lambda s: s.score)
+    fits = sorted((_subset_fit(res, names, floor) for names in _subsets(candidates)), key=lambda s: s.score)
+    if parametric:
+        bases = [s for s in fits if s.identifiable][:_PARAMETRIC_BASES]
+        by_names = {s.names: s for s in fits}
+        replace = [by_names[tuple(n for n in bases[0].names if n != drop)] for drop in bases[0].names
+                   if len(bases[0].names) > 1] if bases else []
+        replace = [s for s in replace if s not in bases]
+        fits = sorted(fits + _parametric_fits(res, bases, floor, replace), key=lambda s: s.score)
     ok = [s for s in fits if s.identifiable]
     good = [s for s in ok if s.fits]
     return fits, (good or ok)
 
 
-def select_model(res: AllanResult, candidates: tuple[str, ...] = TERM_NAMES) -> Selection:
+def select_model(res: AllanResult, candidates: tuple[str, ...] = TERM_NAMES, parametric: bool = True
+                 ) -> Selection:
     """Best subset of the candidate terms for this Allan curve.
 
-    Every non-empty subset is fitted by gls_fit and scored by BIC (Schwarz 1978:
-    -2 ln L + k ln n, n the number of octave taus) on the likelihood of the log-AVAR
-    estimates (log_likelihood_stats), plus PRIOR_PENALTY. The log domain because at the
-    long taus, where K, B and R are told apart, the estimates have edf ~ 1-10 and a
-    Gaussian in AVAR rewards a model that overshoots them (its penalty grows only as
-    2 ln model). Eligible are the identifiable subsets
-    (every term above zero and >= DOMINANCE_SHARE of the AVAR at some tau, with its own
-    fitted value) whose chi2 is plausible (p >= P_FIT); the lowest score wins. When no
-    identifiable subset fits, the curve has structure the terms do not describe: a
-    relative model-error floor (model_error_floor) is added, the selection runs again
-    with it, and Selection.statement says so in words.
+    Every non-empty subset of the IEEE candidates is fitted by gls_fit and scored by BIC
+    (Schwarz 1978: -2 ln L + k ln n, n the number of octave taus, k the fitted
+    parameters) on the likelihood of the log-AVAR estimates (log_likelihood_stats), plus
+    PRIOR_PENALTY. The log domain because at the long taus, where K, B and R are told
+    apart, the estimates have edf ~ 1-10 and a Gaussian in AVAR rewards a model that
+    overshoots them (its penalty grows only as 2 ln model). With parametric, the
+    _PARAMETRIC_BASES best identifiable subsets are also tried with one Markov term, two,
+    or one sinusoid (their parameters profiled, two parameters each in k); trying every
+    combination would cost 6x more fits for terms that only ever join the best few.
+    Eligible are the identifiable subsets (every term above zero and >= DOMINANCE_SHARE
+    of the AVAR at some tau, with its own fitted value) whose chi2 is plausible
+    (p >= P_FIT); the lowest score wins. When no identifiable subset fits, the curve has
+    structure the terms do not describe: a relative model-error floor (model_error_floor)
+    is added, the selection runs again with it, and Selection.statement says so in words.
     """
     names = tuple(n for n in TERM_NAMES if n in candidates)
-    fits, eligible = _select(res, names, 0.0)
-    unfloored = {s.names: s for s in fits}
+    fits, eligible = _select(res, names, 0.0, parametric)
+    unfloored = {(s.names, tuple(sorted(s.params.items()))): s for s in fits}
     floor, statement, ok = 0.0, None, True
     if not eligible or not eligible[0].fits:
         best = eligible[0] if eligible else fits[0]
         floor = model_error_floor(res, names)
         ok = False
-        fits, eligible = _select(res, names, floor)
+        fits, eligible = _select(res, names, floor, parametric)
         statement = (f"no subset of the terms fits this curve: the best, {best.label}, has "
-                     f"chi2/dof = {best.chi2 / best.gls.dof:.3g} (p = {best.p_value:.2g}); a model-error "
+                     f"chi2/dof = {best.chi2 / best.dof:.3g} (p = {best.p_value:.2g}); a model-error "
                      f"floor (an extra independent {floor:.1%} error on every Allan variance) was "
                      "added, so the terms below are the closest description these terms give, not a "
                      "model of the data")
@@ -468,8 +646,11 @@ def select_model(res: AllanResult, candidates: tuple[str, ...] = TERM_NAMES) -> 
                        "or the record too short?")
     chosen = eligible[0]
     runner = eligible[1] if len(eligible) > 1 else None
-    omitted = {n: _omit_reason(n, chosen, fits) for n in names if n not in chosen.names}
-    raw = unfloored[chosen.names].gls.chi2_per_dof
+    pool = names + (tuple(t.name for t in PARAMETRIC_TERMS) if parametric else ())
+    omitted = {n: _omit_reason(n, chosen, fits) for n in pool if n not in chosen.names}
+    same = unfloored.get((chosen.names, tuple(sorted(chosen.params.items()))))
+    raw = (same.gls.chi2_per_dof if same is not None else
+           gls_fit(res, chosen.names, params=chosen.params).chi2_per_dof)
     return Selection(tuple(fits), chosen, runner, ok, floor, statement, omitted, raw)
 
 
@@ -507,7 +688,7 @@ def readoff(res: AllanResult, tolerance: float = 0.15) -> tuple[dict[str, float 
     slopes = _local_slopes(res)
     values: dict[str, float | None] = {}
     points: dict[str, tuple[float, float]] = {}
-    for term in TERM_BY_NAME.values():
+    for term in (TERM_BY_NAME[n] for n in TERM_NAMES):
         if term.name == "bias_instability":
             # as the classic tools do: the global minimum, even at the end of the curve
             i = int(np.argmin(res.adev))
@@ -528,30 +709,34 @@ def readoff(res: AllanResult, tolerance: float = 0.15) -> tuple[dict[str, float 
     return values, points
 
 
-def fit_noise_model(res: AllanResult, candidates: tuple[str, ...] = TERM_NAMES) -> FitResult:
-    """Select and fit the IEEE 952 terms the Allan curve supports, with 68 % intervals.
+def fit_noise_model(res: AllanResult, candidates: tuple[str, ...] = TERM_NAMES,
+                    parametric: bool = True) -> FitResult:
+    """Select and fit the terms the Allan curve supports, with 68 % intervals.
 
     Args:
         res: an Allan result (the octave grid is recommended; see the module docstring).
-        candidates: the terms that may be kept.
+        candidates: the IEEE terms that may be kept.
+        parametric: also try Markov and sinusoid terms (select_model).
     """
     if res.tau_s.size < 3:
         raise FitError(f"only {res.tau_s.size} tau points — a fit needs at least 3; record longer")
     if not np.any(res.adev > 0):
         raise FitError("the Allan deviation is zero at every tau — the signal is constant; "
                        "check the sensor output")
-    sel = select_model(res, candidates)
+    sel = select_model(res, candidates, parametric)
     names, c2, cov = sel.chosen.names, sel.chosen.gls.c2, sel.chosen.gls.cov
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
     estimates = {}
     for n, v2, s in zip(names, c2, se):
         lo = math.sqrt(max(v2 - s, 0.0))
         hi = math.sqrt(v2 + s)
-        estimates[n] = TermEstimate(math.sqrt(v2), (lo, hi))
+        estimates[n] = TermEstimate(math.sqrt(v2), (lo, hi), sel.chosen.params.get(n),
+                                    sel.chosen.param_ci68.get(n))
     i_min = int(np.argmin(res.adev))
     model = NoiseModel({n: e.value for n, e in estimates.items()},
                        bias_instability_tau_s=float(res.tau_s[i_min]),
-                       tau_range_s=(float(res.tau_s[0]), float(res.tau_s[-1])))
+                       tau_range_s=(float(res.tau_s[0]), float(res.tau_s[-1])),
+                       parameters=dict(sel.chosen.params))
     ro, points = readoff(res)
     outside = taus_outside_band(model, res)
     return FitResult(model, estimates, sel.omitted, ro, points, res, sel.chi2_per_dof,
@@ -568,7 +753,7 @@ def taus_outside_band(model: NoiseModel, res: AllanResult, ci: float = 0.95) -> 
     level = 1.0 - (1.0 - ci) / max(1, res.tau_s.size)
     names = model.names
     c2 = np.array([model.coefficients[n] ** 2 for n in names])
-    edf, _ = _model_stats(c2, names, res)
+    edf, _ = _model_stats(c2, names, res, model.parameters)
     lo, hi = chi2_interval(res.avar, edf, level)
     m = model.avar(res.tau_s)
     return (m < lo) | (m > hi)
@@ -600,7 +785,7 @@ def expected_band(model: NoiseModel, res: AllanResult, ci: float = 0.95,
         ci = 1.0 - (1.0 - ci) / max(1, res.tau_s.size)
     names = model.names
     c2 = np.array([model.coefficients[n] ** 2 for n in names])
-    edf, _ = _model_stats(c2, names, res)
+    edf, _ = _model_stats(c2, names, res, model.parameters)
     avar = model.avar(res.tau_s)
     lo = avar * chi2_dist.ppf(0.5 - ci / 2.0, edf) / edf
     hi = avar * chi2_dist.ppf(0.5 + ci / 2.0, edf) / edf

@@ -1,16 +1,23 @@
-"""The IEEE Std 952 gyro noise model: five terms and their Allan variance.
+"""The IEEE Std 952 gyro noise model: five terms, two parametric ones, and their Allan variance.
 
 sigma^2(tau) = 3Q^2/tau^2 + N^2/tau + (2 ln2/pi) B^2 + K^2 tau/3 + R^2 tau^2/2
-(IEEE Std 952-1997 annex C, eqs. C.21-C.30; El-Sheimy, Hou & Niu 2008, eq. 4).
+(IEEE Std 952-1997 annex C, eqs. C.21-C.30; El-Sheimy, Hou & Niu 2008, eq. 4), plus
+the annex-C terms real parts need:
+- exponentially correlated (first-order Gauss-Markov) noise, stationary sd s and
+  correlation time T_c: 2 s^2 g(u)/u^2, u = tau/T_c (IEEE Std 952 eq. C.28; with
+  q_c^2 T_c / 2 = s^2 it is the standard's (q_c T_c)^2/tau [1 - ...] form);
+- sinusoidal noise, amplitude W0 and frequency f0: W0^2 (sin^2(pi f0 tau)/(pi f0 tau))^2
+  (IEEE Std 952 eq. C.31).
 
-SI values: Q rad, N rad/s/sqrt(Hz), B rad/s, K rad/s^2/sqrt(Hz), R rad/s^2.
+SI values: Q rad, N rad/s/sqrt(Hz), B rad/s, K rad/s^2/sqrt(Hz), R rad/s^2, s rad/s
+(T_c in s), W0 rad/s (f0 in Hz).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -25,15 +32,49 @@ FLICKER_ADEV_FACTOR = math.sqrt(FLICKER_AVAR_FACTOR)
 
 @dataclass(frozen=True)
 class Term:
-    """One IEEE 952 term: its AVAR basis, units and datasheet conversion."""
+    """One noise term: its AVAR basis, units and datasheet conversion.
+
+    A parametric term (``param`` set) has a basis of (tau, p), p its nonlinear parameter
+    in ``param_unit``; the fit profiles over p (core.fit).
+    """
 
     name: str
     symbol: str
     unit: str
     display_unit: str
     to_display: Callable[[float], float]
-    basis: Callable[[np.ndarray], np.ndarray]
-    slope: float  # log-log slope of its ADEV
+    basis: Callable[..., np.ndarray]
+    slope: float  # log-log slope of its ADEV (nan for parametric terms)
+    param: str | None = None
+    param_unit: str | None = None
+
+
+def markov_basis(tau_s: np.ndarray, correlation_time_s: float | np.ndarray) -> np.ndarray:
+    """AVAR of a unit-variance first-order Gauss-Markov rate: 2 g(u)/u^2, u = tau/T_c
+    (IEEE Std 952 eq. C.28), g(u) = u - 3/2 + 2e^-u - e^-2u/2 without cancellation."""
+    u = np.asarray(tau_s, dtype=float) / np.asarray(correlation_time_s, dtype=float)
+    return 2.0 * markov_g(u) / u**2
+
+
+def markov_g(u: np.ndarray) -> np.ndarray:
+    """g(u) = u - 2(1 - e^-u) + (1 - e^-2u)/2: series sum_{n>=3} (-u)^n (2 - 2^{n-1}) / n!
+    below 0.5 (the direct form cancels there), expm1 above."""
+    u = np.asarray(u, dtype=float)
+    small = np.minimum(u, 0.5)
+    series = np.zeros_like(small)
+    term = np.ones_like(small)
+    for n in range(1, 25):
+        term = term * (-small) / n
+        if n >= 3:
+            series += term * (2.0 - 2.0 ** (n - 1))
+    direct = u + 2.0 * np.expm1(-u) - 0.5 * np.expm1(-2.0 * u)
+    return np.where(u < 0.5, series, direct)
+
+
+def sinusoid_basis(tau_s: np.ndarray, frequency_hz: float) -> np.ndarray:
+    """AVAR of a unit-amplitude sinusoid: (sin^2(pi f0 tau) / (pi f0 tau))^2 (IEEE Std 952 eq. C.31)."""
+    x = np.pi * float(frequency_hz) * np.asarray(tau_s, dtype=float)
+    return (np.sin(x) ** 2 / x) ** 2
 
 
 TERMS: tuple[Term, ...] = (
@@ -48,14 +89,34 @@ TERMS: tuple[Term, ...] = (
     Term("rate_ramp", "R", "rad/s^2", "deg/h^2", units.ramp_rad_s2_to_deg_h2,
          lambda t: t**2 / 2.0, 1.0),
 )
+#: the parametric annex-C terms: up to two Markov terms and one sinusoid
+PARAMETRIC_TERMS: tuple[Term, ...] = tuple(
+    Term(f"markov_{i}", f"M{i}", "rad/s", "deg/h", units.rad_s_to_deg_h, markov_basis, math.nan,
+         "correlation_time_s", "s") for i in (1, 2)) + (
+    Term("sinusoid", "S", "rad/s", "deg/h", units.rad_s_to_deg_h, sinusoid_basis, math.nan,
+         "frequency_hz", "Hz"),)
+#: the five IEEE 952 power-law terms (the names every subset is drawn from)
 TERM_NAMES: tuple[str, ...] = tuple(t.name for t in TERMS)
-TERM_BY_NAME: dict[str, Term] = {t.name: t for t in TERMS}
+#: every term, power-law then parametric, in report order
+ALL_TERM_NAMES: tuple[str, ...] = TERM_NAMES + tuple(t.name for t in PARAMETRIC_TERMS)
+TERM_BY_NAME: dict[str, Term] = {t.name: t for t in TERMS + PARAMETRIC_TERMS}
 
 
-def avar_basis(tau_s: np.ndarray, names: tuple[str, ...] = TERM_NAMES) -> np.ndarray:
-    """Design matrix G with AVAR(tau) = G @ [c^2 for c in names], shape (n_tau, n_terms)."""
+def term_basis(name: str, tau_s: np.ndarray, params: Mapping[str, float] | None = None) -> np.ndarray:
+    """AVAR of one term with unit coefficient at tau_s; parametric terms read params[name]."""
+    term = TERM_BY_NAME[name]
     t = np.asarray(tau_s, dtype=float)
-    return np.column_stack([TERM_BY_NAME[n].basis(t) for n in names])
+    if term.param is None:
+        return term.basis(t)
+    if not params or name not in params:
+        raise FitError(f"term {name} needs its {term.param}")
+    return term.basis(t, params[name])
+
+
+def avar_basis(tau_s: np.ndarray, names: tuple[str, ...] = TERM_NAMES,
+               params: Mapping[str, float] | None = None) -> np.ndarray:
+    """Design matrix G with AVAR(tau) = G @ [c^2 for c in names], shape (n_tau, n_terms)."""
+    return np.column_stack([term_basis(n, tau_s, params) for n in names])
 
 
 @dataclass(frozen=True)
@@ -67,18 +128,25 @@ class NoiseModel:
     bias_instability_tau_s: float | None = None
     #: tau range the model was identified on, s
     tau_range_s: tuple[float, float] | None = None
+    #: nonlinear parameter of each kept parametric term (T_c in s, f0 in Hz)
+    parameters: Mapping[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         for name, value in self.coefficients.items():
             if name not in TERM_BY_NAME:
-                raise FitError(f"unknown noise term {name!r} — use one of {', '.join(TERM_NAMES)}")
+                raise FitError(f"unknown noise term {name!r} — use one of {', '.join(ALL_TERM_NAMES)}")
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise FitError(f"noise term {name} = {value!r} must be a finite number >= 0")
+            term = TERM_BY_NAME[name]
+            if term.param is not None:
+                p = self.parameters.get(name)
+                if not (isinstance(p, (int, float)) and math.isfinite(p) and p > 0):
+                    raise FitError(f"noise term {name} needs a positive finite {term.param}, got {p!r}")
 
     @property
     def names(self) -> tuple[str, ...]:
-        """Kept term names in IEEE order."""
-        return tuple(n for n in TERM_NAMES if n in self.coefficients)
+        """Kept term names in report order (IEEE, then parametric)."""
+        return tuple(n for n in ALL_TERM_NAMES if n in self.coefficients)
 
     def avar(self, tau_s: np.ndarray) -> np.ndarray:
         """Model Allan variance, (rad/s)^2."""
@@ -87,7 +155,7 @@ class NoiseModel:
         if not names:
             return np.zeros_like(t)
         c2 = np.array([self.coefficients[n] ** 2 for n in names])
-        return avar_basis(t, names) @ c2
+        return avar_basis(t, names, self.parameters) @ c2
 
     def adev(self, tau_s: np.ndarray) -> np.ndarray:
         """Model Allan deviation, rad/s."""
@@ -95,8 +163,7 @@ class NoiseModel:
 
     def term_adev(self, name: str, tau_s: np.ndarray) -> np.ndarray:
         """ADEV of one kept term alone, rad/s."""
-        t = np.asarray(tau_s, dtype=float)
-        return self.coefficients[name] * np.sqrt(TERM_BY_NAME[name].basis(t))
+        return self.coefficients[name] * np.sqrt(term_basis(name, tau_s, self.parameters))
 
     def imu_rate_variance(self, sample_rate_hz: float) -> float:
         """Per-sample angular-velocity variance at sample_rate_hz, (rad/s)^2.
@@ -128,4 +195,7 @@ ACCEL_TERMS: dict[str, AccelTerm] = {
     "rate_random_walk": AccelTerm("acceleration_random_walk", "m/s^3/sqrt(Hz)", "m/s^2/sqrt(h)",
                                   lambda v: v * 60.0),
     "rate_ramp": AccelTerm("acceleration_ramp", "m/s^3", "m/s^2/h", lambda v: v * 3600.0),
+    "markov_1": AccelTerm("markov_1", "m/s^2", "ug", lambda v: v / _G * 1e6),
+    "markov_2": AccelTerm("markov_2", "m/s^2", "ug", lambda v: v / _G * 1e6),
+    "sinusoid": AccelTerm("sinusoid", "m/s^2", "ug", lambda v: v / _G * 1e6),
 }

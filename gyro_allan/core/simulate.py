@@ -11,6 +11,9 @@ Allan variance is exactly its IEEE Std 952 form (annex C):
   weights by non-negative least squares on their exact AVAR (which drops those not needed), flat at (2 ln2/pi) B^2 (Kasdin 1995,
   Proc. IEEE 83(5), sec. IV-C); or the seed paper's single first-order filter;
 - rate random walk: interval average of Brownian motion with intensity K^2 -> K^2 tau / 3;
+- Markov (exponentially correlated) terms: an interval-averaged first-order Gauss-Markov
+  process with the fitted sd and correlation time (the same exact step as above);
+- sinusoid: W0 sin(2 pi f0 t + phase), phase uniform, interval-averaged exactly;
 - rate ramp: deterministic R t -> R^2 tau^2 / 2; or, as the seed, white noise through a
   second-order low-pass filter (corner w0, damping 1/sqrt(2)) whose rate derivative has
   variance R^2, so AVAR -> R^2 tau^2 / 2 for tau << 1/w0 (SecondOrderStep).
@@ -31,7 +34,7 @@ from scipy.linalg import expm
 from scipy.optimize import nnls
 from scipy.signal import lfilter
 
-from gyro_allan.core.model import FLICKER_AVAR_FACTOR, NoiseModel
+from gyro_allan.core.model import FLICKER_AVAR_FACTOR, NoiseModel, markov_basis, markov_g
 from gyro_allan.errors import FitError
 
 BIAS_INSTABILITY_MODES = ("gm-sum", "first-order")
@@ -45,32 +48,14 @@ RAMP_ZETA = 1.0 / math.sqrt(2.0)
 RATE_RAMP_MODES = ("deterministic", "second-order")
 
 
-def _g_series(a: np.ndarray) -> np.ndarray:
-    """g(a) = a - 2(1 - e^-a) + (1 - e^-2a)/2 by its series sum_{n>=3} (-a)^n (2 - 2^{n-1}) / n!."""
-    out = np.zeros_like(a)
-    term = np.ones_like(a)
-    for n in range(1, 25):
-        term = term * (-a) / n
-        if n >= 3:
-            out += term * (2.0 - 2.0 ** (n - 1))
-    return out
-
-
-def gm_g(a: np.ndarray) -> np.ndarray:
-    """g(a) = a - 2(1 - e^-a) + (1 - e^-2a)/2 without cancellation for any a >= 0."""
-    a = np.asarray(a, dtype=float)
-    direct = a + 2.0 * np.expm1(-a) - 0.5 * np.expm1(-2.0 * a)
-    return np.where(a < 0.5, _g_series(np.minimum(a, 0.5)), direct)
+#: g(a) = a - 2(1 - e^-a) + (1 - e^-2a)/2 without cancellation (the model's one definition)
+gm_g = markov_g
 
 
 def gm_avar(tau_s: np.ndarray, variance: float | np.ndarray, time_constant_s: float | np.ndarray) -> np.ndarray:
-    """Exact AVAR of a first-order Gauss-Markov rate, R(t) = s^2 exp(-|t|/T).
-
-    AVAR(tau) = 2 s^2 g(tau/T) / (tau/T)^2 (IEEE Std 952 annex C.6, eq. C.28, rewritten
-    with g(a) = a - 3/2 + 2e^-a - e^-2a/2 for numerical stability).
-    """
-    a = np.asarray(tau_s, dtype=float) / np.asarray(time_constant_s, dtype=float)
-    return 2.0 * np.asarray(variance) * gm_g(a) / a**2
+    """Exact AVAR of a first-order Gauss-Markov rate, R(t) = s^2 exp(-|t|/T):
+    s^2 markov_basis(tau, T) (IEEE Std 952 annex C.6, eq. C.28)."""
+    return np.asarray(variance) * markov_basis(tau_s, time_constant_s)
 
 
 @dataclass(frozen=True)
@@ -280,6 +265,17 @@ class Simulator:
                 variances = np.array([FLICKER_AVAR_FACTOR * b * b / v_star])
             self._gm = [(GaussMarkovStep.from_ratio(self.dt / t), math.sqrt(v))
                         for t, v in zip(tcs, variances)]
+        # the annex-C terms draw from further children, so the five above keep their samples
+        extra = dict(zip(("markov_1", "markov_2", "sinusoid"), rng.spawn(3)))
+        self._markov = [(GaussMarkovStep.from_ratio(self.dt / model.parameters[name]), c[name], extra[name])
+                        for name in ("markov_1", "markov_2") if c.get(name, 0.0) > 0]
+        self._markov_x: list[float | None] = [None] * len(self._markov)
+        self._sin: tuple[float, float, float] | None = None
+        if c.get("sinusoid", 0.0) > 0:
+            f0 = model.parameters["sinusoid"]
+            x = math.pi * f0 * self.dt
+            # the interval average of W0 sin(2 pi f0 t + phase) is W0 sinc(f0 dt) sin(2 pi f0 t_mid + phase)
+            self._sin = (c["sinusoid"] * (math.sin(x) / x), f0, float(extra["sinusoid"].uniform(0, 2 * math.pi)))
 
     @property
     def n_gauss_markov(self) -> int:
@@ -312,6 +308,18 @@ class Simulator:
                 x_prev = np.concatenate(([x_prev0], x[:-1]))
                 y += s * (step.c * x_prev + step.l21 * z1 + step.l22 * z[:, j, 1])
                 self._gm_x[j] = x[-1]
+        for j, (step, sd, rng) in enumerate(self._markov):
+            if self._markov_x[j] is None:
+                self._markov_x[j] = float(rng.standard_normal())
+            z = rng.standard_normal((n, 2))
+            x, _ = lfilter([step.l11], [1.0, -step.phi], z[:, 0], zi=[step.phi * self._markov_x[j]])
+            x_prev = np.concatenate(([self._markov_x[j]], x[:-1]))
+            y += sd * (step.c * x_prev + step.l21 * z[:, 0] + step.l22 * z[:, 1])
+            self._markov_x[j] = float(x[-1])
+        if self._sin is not None:
+            amp, f0, phase = self._sin
+            cycles = np.mod(f0 * self.dt * (self.k + np.arange(n) + 0.5), 1.0)
+            y += amp * np.sin(2.0 * np.pi * cycles + phase)
         if self._k > 0:
             w = self._rng["rate_random_walk"].standard_normal((n, 2))
             scale = self._k * math.sqrt(self.dt)

@@ -68,7 +68,8 @@ UNIT_FROM_SI = {
 #: the units each term may be pushed in
 UNITS_BY_TERM = {"quantization": ("rad",), "angle_random_walk": ("rad/s/sqrt(Hz)", "rad/sqrt(s)", "deg/sqrt(h)"),
                  "bias_instability": ("rad/s", "deg/h"), "rate_random_walk": ("rad/s^2/sqrt(Hz)",),
-                 "rate_ramp": ("rad/s^2",), "imu_variance": ("rad2/s2",)}
+                 "rate_ramp": ("rad/s^2",), "imu_variance": ("rad2/s2",),
+                 "markov_1": ("rad/s", "deg/h"), "markov_2": ("rad/s", "deg/h"), "sinusoid": ("rad/s", "deg/h")}
 
 
 def parameter_fields(doc: dict) -> dict[str, str]:
@@ -82,6 +83,9 @@ def parameter_fields(doc: dict) -> dict[str, str]:
         f[f"{name}_ci68_low_{unit}"] = f"{t['ci68'][0]:.9g}"
         f[f"{name}_ci68_high_{unit}"] = f"{t['ci68'][1]:.9g}"
         f[f"{name}_display"] = f"{t['display_value']:.6g} {t['display_unit']}"
+        for param in ("correlation_time_s", "frequency_hz"):
+            if param in t:
+                f[f"{name}_{param}"] = f"{t[param]:.9g}"
     for name, why in doc["omitted"].items():
         f[f"omitted_{name}"] = why
     sel = doc.get("selection", {})
@@ -90,6 +94,8 @@ def parameter_fields(doc: dict) -> dict[str, str]:
         f["selection_runner_up"] = sel["runner_up"] or ""
         f["selection_a_subset_fits"] = str(sel["a_subset_fits"]).lower()
     f["fit_adequate"] = str(doc.get("fit_adequate", True)).lower()
+    for key, value in doc.get("ekf", {}).items():
+        f[f"ekf_{key}"] = f"{value:.9g}" if isinstance(value, float) else str(value)
     if doc.get("fit_statement"):
         f["fit_statement"] = doc["fit_statement"]
     return f

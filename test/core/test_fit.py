@@ -31,7 +31,8 @@ class TestRecovery:
         assert set(fit.model.names) == {"angle_random_walk", "bias_instability"}
         for name, tv in truth.coefficients.items():
             assert abs(fit.estimates[name].value / tv - 1) < 0.05
-        assert set(fit.omitted) == {"quantization", "rate_random_walk", "rate_ramp"}
+        assert set(fit.omitted) == {"quantization", "rate_random_walk", "rate_ramp", "markov_1", "markov_2",
+                                    "sinusoid"}
         assert "rate random walk" in fit.omitted["rate_random_walk"]
 
     def test_white_plus_rate_random_walk_kalibr_like(self):
@@ -134,7 +135,9 @@ class TestSelection:
     def test_every_subset_is_tried_scored_and_written(self, tmp_path):
         fit = fit_of(KALIBR, 2400, 200.0, 11)
         sel = fit.selection
-        assert len(sel.subsets) == 31 and len({s.names for s in sel.subsets}) == 31
+        ieee = {s.names for s in sel.subsets if not s.params}
+        assert len(ieee) == 31     # every subset of the five IEEE terms, and the parametric tries
+        assert any("markov_1" in s.names for s in sel.subsets) and any("sinusoid" in s.names for s in sel.subsets)
         assert sel.chosen.identifiable and sel.chosen.fits and sel.statement is None
         assert fit.model_error_floor == 0.0
         # the winner has the lowest score among the eligible subsets
@@ -143,7 +146,7 @@ class TestSelection:
         doc = model_dict(fit, "z")
         write_model_json(tmp_path / "model.json", doc)
         rows = json.loads((tmp_path / "model.json").read_text())["selection"]["subsets"]
-        assert len(rows) == 31 and sum(r["chosen"] for r in rows) == 1
+        assert len(rows) == len(sel.subsets) and sum(r["chosen"] for r in rows) == 1
         assert {"chi2", "dof", "p_value", "score", "identifiable"} <= set(rows[0])
         text = report.fit_table(fit)
         assert f"model      {sel.chosen.label}:" in text and "runner-up" in text
@@ -163,13 +166,16 @@ class TestSelection:
             sel = fit.selection
             for name, why in fit.omitted.items():
                 plus = sel.by_names(sel.chosen.names + (name,))
+                if "not tried beside" in why:
+                    assert plus is None
+                    continue
                 i = plus.names.index(name)
                 if "does not lower chi2" in why:
                     assert plus.gls.c2[i] == 0.0
                 elif "would carry at most" in why:
                     pct = float(re.search(r"at most ([0-9.]+)%", why).group(1))
-                    model = avar_basis(fit.allan.tau_s, plus.names) @ plus.gls.c2
-                    own = plus.gls.c2[i] * avar_basis(fit.allan.tau_s, (name,))[:, 0]
+                    model = avar_basis(fit.allan.tau_s, plus.names, plus.params) @ plus.gls.c2
+                    own = plus.gls.c2[i] * avar_basis(fit.allan.tau_s, (name,), plus.params)[:, 0]
                     assert np.max(own / model) * 100 == pytest.approx(pct, abs=0.05)
                     assert pct < 30.0
                 elif "lowers chi2 by" in why:
@@ -180,15 +186,22 @@ class TestSelection:
                     assert "would no longer be identifiable" in why and not plus.identifiable
 
     def test_a_curve_no_subset_describes_is_said_and_only_then_floored(self):
-        # white noise plus a 0.02 Hz sinusoid: no subset of the five terms follows its bumps
+        # white noise plus a 0.02 Hz sinusoid: no subset of the five IEEE terms follows its
+        # bumps; with the parametric terms, the sinusoid does
         rng = np.random.default_rng(21)
         t = np.arange(360_000) / 100.0
-        y = 5e-4 * 10.0 * rng.standard_normal(t.size) + 2e-3 * np.sin(2 * np.pi * 0.02 * t)
-        fit = fit_noise_model(allan_deviation(y, 100.0, "octave"))
+        y = 5e-3 * rng.standard_normal(t.size) + 2e-3 * np.sin(2 * np.pi * 0.02 * t)
+        res = allan_deviation(y, 100.0, "octave")
+        fit = fit_noise_model(res, parametric=False)
         sel = fit.selection
         assert not sel.fits and sel.statement.startswith("no subset of the terms fits")
-        assert fit.model_error_floor > 0 and fit.chi2_per_dof > 3
+        assert fit.model_error_floor > 0 and fit.chi2_per_dof > 3 and not fit.adequate
         assert "WARNING" in report.fit_table(fit)
+        full = fit_noise_model(res)
+        assert full.selection.fits and full.model_error_floor == 0.0 and full.selection.statement is None
+        assert "sinusoid" in full.model.names
+        lo, hi = full.estimates["sinusoid"].param_ci68
+        assert abs(full.estimates["sinusoid"].param / 0.02 - 1) < 0.02 and lo < hi
 
     def test_accelerometer_velocity_random_walk_unit(self):
         fit = fit_of(NoiseModel({"angle_random_walk": 1e-3}), 600, 100.0, 3)
