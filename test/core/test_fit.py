@@ -207,3 +207,43 @@ class TestSelection:
         fit = fit_of(NoiseModel({"angle_random_walk": 1e-3}), 600, 100.0, 3)
         doc = model_dict(fit, "z", quantity="accel")
         assert doc["terms"]["velocity_random_walk"]["unit"] == "m/s^2/sqrt(Hz)"
+
+
+class TestAnnexCTerms:
+    TRUTH = NoiseModel({"angle_random_walk": 1e-4, "markov_1": 3e-4}, parameters={"markov_1": 30.0})
+
+    def test_a_markov_term_is_found_with_its_correlation_time(self):
+        # tuning seeds: N+M1 chosen in 23 of 24, T_c median |error| 11 %
+        found, errs = 0, []
+        for seed in range(6):
+            fit = fit_of(self.TRUTH, 3600, 100.0, 40 + seed)
+            if "markov_1" in fit.model.names:
+                found += 1
+                errs.append(abs(fit.estimates["markov_1"].param / 30.0 - 1))
+        assert found >= 5 and np.median(errs) < 0.3
+
+    def test_model_json_carries_the_parameter_and_the_ekf_summary(self, tmp_path):
+        from gyro_allan.report import load_model_json
+        fit = fit_of(self.TRUTH, 3600, 100.0, 41)
+        assert "markov_1" in fit.model.names
+        doc = model_dict(fit, "z")
+        write_model_json(tmp_path / "model.json", doc)
+        m = json.loads((tmp_path / "model.json").read_text())["terms"]["markov_1"]
+        assert m["unit"] == "rad/s" and m["correlation_time_s"] > 0 and len(m["correlation_time_s_ci68"]) == 2
+        ekf = doc["ekf"]
+        assert ekf["bias_gm_source"] == "markov_1 fit"
+        assert ekf["bias_gm_correlation_time_s"] == pytest.approx(fit.estimates["markov_1"].param)
+        model = load_model_json(tmp_path / "model.json")
+        assert model.parameters["markov_1"] == pytest.approx(fit.estimates["markov_1"].param)
+        np.testing.assert_allclose(model.avar(fit.allan.tau_s), fit.model.avar(fit.allan.tau_s), rtol=1e-12)
+
+    def test_ekf_summary_of_a_flicker_floor_is_an_equivalent_gm(self):
+        fit = fit_of(crm100_truth(), 1800, 100.0, 7)
+        ekf = model_dict(fit, "z")["ekf"]
+        assert ekf["bias_gm_source"].startswith("equivalent")
+        # its AVAR peak equals the flicker floor 0.4413 B^2
+        from gyro_allan.core.model import markov_basis
+        b = fit.estimates["bias_instability"].value
+        tc = ekf["bias_gm_correlation_time_s"]
+        peak = ekf["bias_gm_sd"] ** 2 * float(np.max(markov_basis(np.geomspace(tc / 10, tc * 10, 2001), tc)))
+        assert peak == pytest.approx(2 * math.log(2) / math.pi * b * b, rel=1e-3)

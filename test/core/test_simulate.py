@@ -52,6 +52,34 @@ def test_same_seed_gives_the_same_samples_whatever_the_chunk_size():
         np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-15)
 
 
+ANNEX_C = NoiseModel({"angle_random_walk": 1e-4, "markov_1": 3e-4, "markov_2": 1e-4, "sinusoid": 2e-4},
+                    parameters={"markov_1": 30.0, "markov_2": 0.5, "sinusoid": 0.05})
+
+
+def test_markov_and_sinusoid_are_chunk_invariant_and_leave_the_five_terms_unchanged():
+    ref = simulate(ANNEX_C, 100.0, 100.0, np.random.default_rng(9))
+    for chunk in (1, 7, 1000):
+        got = simulate(ANNEX_C, 100.0, 100.0, np.random.default_rng(9), chunk=chunk)
+        np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-15)
+    # the annex-C terms draw from further children: the white part is the same samples
+    only_n = NoiseModel({"angle_random_walk": 1e-4})
+    a = simulate(only_n, 100.0, 100.0, np.random.default_rng(9))
+    b = simulate(NoiseModel({"angle_random_walk": 1e-4, "sinusoid": 1e-12}, parameters={"sinusoid": 0.05}),
+                 100.0, 100.0, np.random.default_rng(9))
+    np.testing.assert_allclose(a, b, atol=1e-11)
+
+
+def test_markov_and_sinusoid_average_to_their_annex_c_avar():
+    # 40 draws of 2000 s: the mean AVAR over draws has sd ~ 1/sqrt(40 edf)
+    taus = [0.1, 1.0, 5.0, 20.0, 60.0, 200.0]
+    acc = 0.0
+    for seed in range(40):
+        y = simulate(ANNEX_C, 2000.0, 100.0, np.random.default_rng(seed))
+        acc = acc + allan_deviation(y, 100.0, taus).avar
+    ratio = acc / 40 / ANNEX_C.avar(np.array(taus))
+    np.testing.assert_allclose(ratio, 1.0, atol=0.12)
+
+
 def _second_order_exact(h: float) -> tuple[float, float]:
     """Var and lag-1 covariance of the interval average of x'' + 2 z w0 x' + w0^2 x = w,
     by quadrature of its autocovariance (time in units of 1/w0, Var(x) = 1)."""
