@@ -36,9 +36,13 @@ def plot_allan(path: Path, curves: list[tuple[str, AllanResult]], fit: FitResult
         for name in fit.model.names if show_terms else ():
             ax.loglog(tau, rad_s_to_deg_h(fit.model.term_adev(name, tau)), "--", lw=1,
                       label=f"fit: {name.replace('_', ' ')}")
-        for name, (tau_r, adev_r) in (fit.readoff_points if show_terms else {}).items():
+        kept_points = {n: p for n, p in fit.readoff_points.items() if n in fit.model.names}
+        for name, (tau_r, adev_r) in (kept_points if show_terms else {}).items():
             ax.plot([tau_r], [rad_s_to_deg_h(adev_r)], "s", mfc="none", ms=8,
                     label=f"read-off: {name.replace('_', ' ')}")
+        if fit.tau_range_reason:
+            ax.axvspan(min(r.tau_s[0] for _, r in curves) * 0.8, fit.allan.tau_s[0] * 0.9, color="0.85",
+                       zorder=0, label="outside the fit range")
         if fit.inadequate_taus_s:
             bad = np.isin(fit.allan.tau_s, fit.inadequate_taus_s)
             ax.plot(fit.allan.tau_s[bad], rad_s_to_deg_h(fit.allan.adev[bad]), "rx", ms=9, mew=2,

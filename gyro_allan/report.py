@@ -89,6 +89,8 @@ def model_dict(fit: FitResult, axis: str, extra: dict | None = None, quantity: s
            "fit_adequate": fit.adequate,
            "fit_inadequate_taus_s": list(fit.inadequate_taus_s),
            "fit_statement": fit.adequacy_statement,
+           "fit_tau_range_s": [float(fit.allan.tau_s[0]), float(fit.allan.tau_s[-1])],
+           "fit_tau_range_reason": fit.tau_range_reason,
            "selection": selection_dict(fit, names),
            "ekf": ekf_summary(fit, quantity)}
     if extra:
@@ -251,4 +253,6 @@ def fit_table(fit: FitResult, truth: NoiseModel | None = None) -> str:
     lines += selection_lines(selection_dict(fit))
     if fit.band_statement:
         lines.append(f"WARNING    {fit.band_statement}")
+    if fit.tau_range_reason:
+        lines.append(f"fit range  {fit.tau_range_reason}")
     return "\n".join(lines)

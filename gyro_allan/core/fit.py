@@ -95,6 +95,8 @@ class FitResult:
     selection: Selection | None = None
     #: taus where the model leaves the data's simultaneous 95 % band (taus_outside_band)
     inadequate_taus_s: tuple[float, ...] = ()
+    #: why allan (the fit range) starts above the shortest measured tau, or None
+    tau_range_reason: str | None = None
 
     @property
     def adequate(self) -> bool:
@@ -456,8 +458,10 @@ _PROFILE_FULL = 3
 
 def _param_grid(name: str, res: AllanResult) -> np.ndarray:
     """Candidate T_c (s) or f0 (Hz) whose AVAR feature (the Markov hump at 1.89 T_c, the
-    sinusoid's first peak at 0.371/f0) lies inside the measured tau range."""
-    lo, hi = float(res.tau_s[0]), float(res.tau_s[-1])
+    sinusoid's first peak at 0.371/f0) lies between the second and the next-to-last tau."""
+    # inside the measured range, not at its ends: the first and last taus cannot show a
+    # hump or a peak apart from the power-law terms (a filter's roll-off, a random walk's end)
+    lo, hi = float(res.tau_s[min(1, res.tau_s.size - 1)]), float(res.tau_s[max(0, res.tau_s.size - 2)])
     if name == "sinusoid":
         lo, hi = 0.371 / hi, 0.371 / lo
     else:
@@ -566,7 +570,8 @@ def _omit_reason(name: str, chosen: SubsetFit, sel: list[SubsetFit]) -> str:
     if with_it is None:
         return f"{label}: not tried beside {chosen.label} (see the selection table)"
     i = with_it.names.index(name)
-    where = f" (best {TERM_BY_NAME[name].param} {with_it.params[name]:.4g})" if name in with_it.params else ""
+    param = TERM_BY_NAME[name].param
+    where = f" (best {param} {with_it.params[name]:.4g})" if name in with_it.params else ""
     if with_it.gls.c2[i] <= 0:
         return (f"{label}: adding it to {chosen.label} does not lower chi2 "
                 f"(its fitted squared coefficient is zero{where})")
@@ -576,7 +581,7 @@ def _omit_reason(name: str, chosen: SubsetFit, sel: list[SubsetFit]) -> str:
                 f"Allan variance (at {tau:.4g} s){where}, under the {DOMINANCE_SHARE:.0%} a term needs to "
                 "be told apart from the others")
     if with_it.param_at_edge:
-        return (f"{label}: its best {TERM_BY_NAME[name].param}{where} lies at the edge of what the "
+        return (f"{label}: its best {param}, {with_it.params[name]:.4g}, lies at the edge of what the "
                 "measured taus can show, so it is not told apart from the power-law terms")
     if not with_it.identifiable:
         weak = [with_it.names[j].replace("_", " ") for j, (c, sh) in
@@ -723,7 +728,15 @@ def fit_noise_model(res: AllanResult, candidates: tuple[str, ...] = TERM_NAMES,
     if not np.any(res.adev > 0):
         raise FitError("the Allan deviation is zero at every tau — the signal is constant; "
                        "check the sensor output")
+    full = res
     sel = select_model(res, candidates, parametric)
+    range_reason = None
+    if not sel.fits:
+        k, why = _filter_shaped_taus(res)
+        if k:
+            trimmed = select_model(res.subset(slice(k, None)), candidates, parametric)
+            if trimmed.fits:
+                res, sel, range_reason = res.subset(slice(k, None)), trimmed, why
     names, c2, cov = sel.chosen.names, sel.chosen.gls.c2, sel.chosen.gls.cov
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
     estimates = {}
@@ -737,10 +750,34 @@ def fit_noise_model(res: AllanResult, candidates: tuple[str, ...] = TERM_NAMES,
                        bias_instability_tau_s=float(res.tau_s[i_min]),
                        tau_range_s=(float(res.tau_s[0]), float(res.tau_s[-1])),
                        parameters=dict(sel.chosen.params))
-    ro, points = readoff(res)
+    ro, points = readoff(full)
     outside = taus_outside_band(model, res)
     return FitResult(model, estimates, sel.omitted, ro, points, res, sel.chi2_per_dof,
-                     sel.floor, sel, tuple(float(t) for t in res.tau_s[outside]))
+                     sel.floor, sel, tuple(float(t) for t in res.tau_s[outside]), range_reason)
+
+
+#: a fit range may leave out at most this share of the octave taus (at the short end)
+MAX_TAUS_LEFT_OUT = 0.2
+
+
+def _filter_shaped_taus(res: AllanResult) -> tuple[int, str | None]:
+    """How many of the shortest taus the sensor's own low-pass filter shapes, and why.
+
+    White rate noise falls as tau^-1/2 and quantization as tau^-1; a curve that falls
+    slower than -0.45 from its first tau, before any other term can rise, is the signature
+    of an internal filter (it removes power above its bandwidth). At most
+    MAX_TAUS_LEFT_OUT of the taus; 0 when the first slope is not shallow.
+    """
+    slopes = np.diff(np.log(res.adev)) / np.diff(np.log(res.tau_s))
+    k_max = int(MAX_TAUS_LEFT_OUT * res.tau_s.size)
+    k = 0
+    while k < min(k_max, slopes.size) and slopes[k] > -0.45:
+        k += 1
+    if k == 0:
+        return 0, None
+    return k, (f"taus below {res.tau_s[k]:.3g} s are left out: from {res.tau_s[0]:.3g} s the Allan "
+               f"deviation falls with slope {slopes[0]:.2f}, slower than white noise's -0.5, the "
+               "signature of the sensor's internal low-pass filter")
 
 
 def taus_outside_band(model: NoiseModel, res: AllanResult, ci: float = 0.95) -> np.ndarray:

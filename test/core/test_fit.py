@@ -12,7 +12,7 @@ import pytest
 from gyro_allan.core.allan import allan_deviation
 from gyro_allan.core.fit import fit_noise_model
 from gyro_allan import report
-from gyro_allan.core.model import NoiseModel, avar_basis
+from gyro_allan.core.model import TERM_BY_NAME, NoiseModel, avar_basis
 from gyro_allan.core.simulate import simulate
 from gyro_allan.crm100 import crm100_truth
 from gyro_allan.errors import FitError
@@ -247,3 +247,25 @@ class TestAnnexCTerms:
         tc = ekf["bias_gm_correlation_time_s"]
         peak = ekf["bias_gm_sd"] ** 2 * float(np.max(markov_basis(np.geomspace(tc / 10, tc * 10, 2001), tc)))
         assert peak == pytest.approx(2 * math.log(2) / math.pi * b * b, rel=1e-3)
+
+
+def test_every_real_axis_is_described_or_says_where_not(adis_path):
+    """Each axis in ../shared/data: the model lies inside the data's simultaneous 95 % band at
+    >= 90 % of the taus of its fit range, or fit_adequate is false with the reason in words."""
+    xsens = np.load(adis_path.parent / "xsens_mtig_gyro_x.npz")
+    adis = np.load(adis_path)
+    channels = [("xsens x", np.asarray(xsens["gyro"], float), float(xsens["fs_hz"]))]
+    channels += [(f"adis {a}", np.radians(adis["gyro_dps"][:, i]), float(adis["fs_hz"])) for i, a in enumerate("xyz")]
+    for label, y, fs in channels:
+        fit = fit_noise_model(allan_deviation(y, fs, "octave"))
+        inside = 1.0 - len(fit.inadequate_taus_s) / fit.allan.tau_s.size
+        if fit.adequate:
+            assert inside >= 0.9, label
+        else:
+            assert fit.adequacy_statement and model_dict(fit, "x")["fit_adequate"] is False, label
+    # the Xsens hump (5-200 s) is a Markov term, and with it N matches the read-off (1.94
+    # deg/sqrt(h)); the five-term fit had N alone at 2.36 behind a 40 % floor
+    fit = fit_noise_model(allan_deviation(channels[0][1], channels[0][2], "octave"))
+    assert fit.adequate and "markov_1" in fit.model.names and fit.model_error_floor == 0.0
+    n = TERM_BY_NAME["angle_random_walk"].to_display(fit.estimates["angle_random_walk"].value)
+    assert abs(n / 1.94 - 1) < 0.02
