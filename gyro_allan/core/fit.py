@@ -601,7 +601,8 @@ def _select(res: AllanResult, candidates: tuple[str, ...], floor: float, paramet
     """All subsets fitted and sorted by score; and those eligible to be chosen (identifiable and
     fitting, or, when none fits, identifiable)."""
     fits = sorted((_subset_fit(res, names, floor) for names in _subsets(candidates)), key=lambda s: s.score)
-    if parametric:
+    ieee_fits = any(s.identifiable and s.fits for s in fits)
+    if parametric and not ieee_fits:
         bases = [s for s in fits if s.identifiable][:_PARAMETRIC_BASES]
         by_names = {s.names: s for s in fits}
         replace = [by_names[tuple(n for n in bases[0].names if n != drop)] for drop in bases[0].names
@@ -622,10 +623,13 @@ def select_model(res: AllanResult, candidates: tuple[str, ...] = TERM_NAMES, par
     parameters) on the likelihood of the log-AVAR estimates (log_likelihood_stats), plus
     PRIOR_PENALTY. The log domain because at the long taus, where K, B and R are told
     apart, the estimates have edf ~ 1-10 and a Gaussian in AVAR rewards a model that
-    overshoots them (its penalty grows only as 2 ln model). With parametric, the
-    _PARAMETRIC_BASES best identifiable subsets are also tried with one Markov term, two,
-    or one sinusoid (their parameters profiled, two parameters each in k); trying every
-    combination would cost 6x more fits for terms that only ever join the best few.
+    overshoots them (its penalty grows only as 2 ln model). With parametric, and only when
+    no subset of the five IEEE terms fits, the _PARAMETRIC_BASES best identifiable subsets
+    are also tried with one Markov term, two, or one sinusoid (their parameters profiled,
+    two parameters each in k); trying every combination would cost 6x more fits for terms
+    that only ever join the best few. Tried always, a Markov term with a long T_c replaced
+    K in 17-20 % of 3-h N+K and N+B+K recordings (bench_fit_accuracy.py, 100 seeds), so the
+    annex-C terms come in only where the power-law terms cannot describe the curve.
     Eligible are the identifiable subsets (every term above zero and >= DOMINANCE_SHARE
     of the AVAR at some tau, with its own fitted value) whose chi2 is plausible
     (p >= P_FIT); the lowest score wins. When no identifiable subset fits, the curve has

@@ -136,8 +136,9 @@ class TestSelection:
         fit = fit_of(KALIBR, 2400, 200.0, 11)
         sel = fit.selection
         ieee = {s.names for s in sel.subsets if not s.params}
-        assert len(ieee) == 31     # every subset of the five IEEE terms, and the parametric tries
-        assert any("markov_1" in s.names for s in sel.subsets) and any("sinusoid" in s.names for s in sel.subsets)
+        assert len(ieee) == 31     # every subset of the five IEEE terms
+        # a subset of them fits, so the annex-C terms are not needed and not tried
+        assert len(sel.subsets) == 31 and all(not s.params for s in sel.subsets)
         assert sel.chosen.identifiable and sel.chosen.fits and sel.statement is None
         assert fit.model_error_floor == 0.0
         # the winner has the lowest score among the eligible subsets
