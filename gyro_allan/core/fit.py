@@ -656,7 +656,11 @@ def select_model(res: AllanResult, candidates: tuple[str, ...] = TERM_NAMES, par
     chosen = eligible[0]
     runner = eligible[1] if len(eligible) > 1 else None
     pool = names + (tuple(t.name for t in PARAMETRIC_TERMS) if parametric else ())
-    omitted = {n: _omit_reason(n, chosen, fits) for n in pool if n not in chosen.names}
+    tried = any(s.params for s in fits)
+    omitted = {n: (_omit_reason(n, chosen, fits) if n in names or tried else
+                   f"{n.replace('_', ' ')}: not needed, a subset of the five IEEE terms fits (the "
+                   "annex-C terms are tried only when none does)")
+               for n in pool if n not in chosen.names}
     same = unfloored.get((chosen.names, tuple(sorted(chosen.params.items()))))
     raw = (same.gls.chi2_per_dof if same is not None else
            gls_fit(res, chosen.names, params=chosen.params).chi2_per_dof)

@@ -167,7 +167,7 @@ class TestSelection:
             sel = fit.selection
             for name, why in fit.omitted.items():
                 plus = sel.by_names(sel.chosen.names + (name,))
-                if "not tried beside" in why:
+                if "not tried beside" in why or "not needed" in why:
                     assert plus is None
                     continue
                 i = plus.names.index(name)
