@@ -105,9 +105,9 @@ def ekf_summary(fit: FitResult, quantity: str = "gyro") -> dict:
     The bias GM comes from the fitted Markov term with the longest correlation time when
     one is kept ("markov fit"); else, when B is kept, from the single GM whose AVAR peak
     matches the flicker floor at the curve's minimum (its peak is 0.6434 s^2 at
-    tau = 1.893 T_c; simulate._gm_peak), an equivalent, not a fit; else none.
+    tau = 1.893 T_c; simulate.gm_peak), an equivalent, not a fit; else none.
     """
-    from gyro_allan.core.simulate import _gm_peak
+    from gyro_allan.core.simulate import gm_peak
 
     rate = fit.allan.sample_rate_hz
     unit_nd, unit_b = ("m/s^2/sqrt(Hz)", "m/s^2") if quantity == "accel" else ("rad/s/sqrt(Hz)", "rad/s")
@@ -122,7 +122,7 @@ def ekf_summary(fit: FitResult, quantity: str = "gyro") -> dict:
         out.update(bias_gm_sd=est[n].value, bias_gm_correlation_time_s=est[n].param,
                    bias_gm_source=f"{n} fit")
     elif "bias_instability" in est and fit.model.bias_instability_tau_s:
-        a_star, v_star = _gm_peak()
+        a_star, v_star = gm_peak()
         b = est["bias_instability"].value
         out.update(bias_gm_sd=math.sqrt(FLICKER_AVAR_FACTOR * b * b / v_star),
                    bias_gm_correlation_time_s=fit.model.bias_instability_tau_s / a_star,

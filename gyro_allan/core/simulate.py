@@ -204,7 +204,7 @@ def flicker_gm_sum(b_rad_s: float, tau_min_s: float, tau_max_s: float) -> tuple[
     return time_constants[keep], weights[keep] * FLICKER_AVAR_FACTOR * b_rad_s**2
 
 
-def _gm_peak() -> tuple[float, float]:
+def gm_peak() -> tuple[float, float]:
     """argmax and max of AVAR of a unit GM process with T = 1: (tau*/T, AVAR*/s^2)."""
     a = np.logspace(-1, 1.5, 4001)
     v = gm_avar(a, 1.0, 1.0)
@@ -259,7 +259,7 @@ class Simulator:
             if bias_instability == "gm-sum":
                 tcs, variances = flicker_gm_sum(b, lo, hi)
             else:
-                a_star, v_star = _gm_peak()
+                a_star, v_star = gm_peak()
                 tau_b = model.bias_instability_tau_s or math.sqrt(lo * hi)
                 tcs = np.array([tau_b / a_star])
                 variances = np.array([FLICKER_AVAR_FACTOR * b * b / v_star])
