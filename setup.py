@@ -15,6 +15,9 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        # launch_ros runs <prefix>/lib/gyro_allan/<executable>; a wheel (pip install .) ignores
+        # setup.cfg's install_scripts, so the executables are also installed as data files
+        (f"lib/{PACKAGE}", sorted(glob("libexec/*"))),
     ],
     python_requires=">=3.10",
     install_requires=["numpy>=1.24", "scipy>=1.10", "numba>=0.58", "pyserial>=3.5", "rosbags>=0.10", "PyYAML>=6"],

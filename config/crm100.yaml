@@ -23,7 +23,7 @@ imu_recorder:
     output_dir: gyro_allan_recording    # directory of rosbag2 segments (segment_NNNN_<time>/) and quality.json
     target_duration_s: 3600.0           # s of sensor time to record; then recording/done is published
     topic: imu/data_raw                 # sensor_msgs/Imu to record
-    axis: z                             # sensitive axis used for the static (motion) check
+    axes: z                             # axes recorded for analysis, the CLI syntax (gyro, accel, all, x,z, accel:z); its gyro axes get the motion check
     flush_period_s: 1.0                 # s between commits: the most a SIGKILL can lose
     auto_start: true                    # start at launch; else call ~/start (std_srvs/Trigger)
     motion_threshold_sigma: 10.0        # rate beyond this many per-sample sigma of the static reference = motion
@@ -37,13 +37,14 @@ noise_analysis:
     model_path: ""                      # simulation only: publish imu/simulated from this model.json
     output_dir: gyro_allan_analysis     # model.json, imu.yaml, allan.png, summary.json
     imu_topic: imu/data_raw             # topic inside the recording or bag, and the one republished as imu/data
-    axis: z                             # sensitive axis: x, y or z
+    axes: z                             # axes to fit, the CLI syntax: gyro, accel, all, x,z or accel:z (a CRM100: z)
+    exit_after_analysis: false          # offline scenes: exit after one analysis (0 published, 2 bad input, 1 failed)
     republish_covariance: true          # publish imu/data = imu/data_raw with the fitted angular-velocity variance
     publish_simulated: true             # publish imu/simulated from the fitted model's kept terms
     simulated_rate_hz: 0.0              # Hz; 0 = the recording's rate
     simulation_seed: 0                  # seed of imu/simulated (the same seed gives the same samples)
     simulated_frame_id: imu_link        # header.frame_id of imu/simulated and hardware_id of noise/parameters
     ekf_targets: [""]                   # node names to push parameters to by SetParameters; "" = none
-    ekf_parameter_map: ["angle_random_walk:gyro_noise_density:rad/s/sqrt(Hz)"]   # "term:parameter:unit"; term imu_variance = per-sample (rad/s)^2
+    ekf_parameter_map: ["angle_random_walk:gyro_noise_density:rad/s/sqrt(Hz)"]   # "[gyro_x.]term:parameter:unit"; no axis = the worst analysed axis; term imu_variance = per-sample variance
     push_retry_period_s: 2.0            # s between push attempts
     push_max_attempts: 10               # attempts per target before giving up (reported, not fatal)

@@ -10,7 +10,6 @@ fit on each axis on a thread pool (the Allan kernel releases the GIL), and write
 from __future__ import annotations
 
 import json
-import math
 import os
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -40,7 +39,7 @@ def parse_axes(spec: str) -> list[tuple[str, str]]:
         q, _, a = part.strip().rpartition(":")
         q = q or "gyro"
         if a not in AXES or q not in ("gyro", "accel"):
-            raise InputError(f"--axes {spec!r}: use gyro, accel, all or a list like x,z or accel:z")
+            raise InputError(f"axes {spec!r}: use gyro, accel, all or a list like x,z or accel:z")
         out.append((q, a))
     return out
 
@@ -93,49 +92,17 @@ def analyze_series(series: ImuSeries, axes: list[tuple[str, str]], out: Path, *,
                "decoded_slow": series.decoded_slow, "axes": {f"{q}_{a}": doc for (q, a), (doc, _) in results.items()},
                "errors": errors}
     (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
-    write_kalibr_yaml(out / "imu.yaml", results, series)
+    if results:
+        report.write_kalibr_yaml(out / "imu.yaml", {k: fit for k, (_, fit) in results.items()}, series.topic,
+                                 f"{label or series.topic}, topic {series.topic}, frame {series.frame_id}, "
+                                 f"{n_used / series.sample_rate_hz:.1f} s at {series.sample_rate_hz:.6g} Hz")
     if plot and results:
-        from gyro_allan.plot import plot_axes
-        plot_axes(out / "allan.png", [(f"{q} {a}", q, fit.allan) for (q, a), (_, fit) in results.items()],
-                  title=f"{label or series.topic}: {n_used / series.sample_rate_hz / 3600:.2f} h at "
+        from gyro_allan.plot import Panel, plot_allan
+        plot_allan(out / "allan.png", [Panel(f"{q} {a}", [(f"{q} {a}", fit.allan)], fit, q)
+                                       for (q, a), (_, fit) in results.items()],
+                   title=f"{label or series.topic}: {n_used / series.sample_rate_hz / 3600:.2f} h at "
                         f"{series.sample_rate_hz:.4g} Hz")
     return summary
-
-
-def write_kalibr_yaml(path: Path, results: dict, series: ImuSeries) -> None:
-    """Kalibr imu.yaml: the worst (largest) axis of each field, every axis in comments."""
-    fields = {("gyro", "angle_random_walk"): "gyroscope_noise_density",
-              ("gyro", "rate_random_walk"): "gyroscope_random_walk",
-              ("accel", "angle_random_walk"): "accelerometer_noise_density",
-              ("accel", "rate_random_walk"): "accelerometer_random_walk"}
-    units = {"gyroscope_noise_density": "rad/s/sqrt(Hz)", "gyroscope_random_walk": "rad/s^2/sqrt(Hz)",
-             "accelerometer_noise_density": "m/s^2/sqrt(Hz)", "accelerometer_random_walk": "m/s^3/sqrt(Hz)"}
-    lines = ["# Kalibr IMU noise parameters written by gyro_allan from a bag; each field is the worst",
-             "# (largest) axis; omitted rate random walk is replaced by its conservative bound",
-             f"# recording: {series.topic}, {series.sample_rate_hz:.6g} Hz, frame {series.frame_id}"]
-    values = {}
-    for (quantity, term), key in fields.items():
-        per_axis = {}
-        for (q, a), (_, fit) in results.items():
-            if q != quantity:
-                continue
-            e = fit.estimates.get(term)
-            if e is not None:
-                per_axis[a] = (e.value, "fit")
-            elif term == "rate_random_walk":
-                per_axis[a] = (report.rrw_bound(fit.allan), "bound")
-            else:
-                per_axis[a] = (math.sqrt(fit.model.imu_rate_variance(fit.allan.sample_rate_hz)
-                                         / fit.allan.sample_rate_hz), "from per-sample variance")
-        if per_axis:
-            worst = max(per_axis, key=lambda k: per_axis[k][0])
-            values[key] = per_axis[worst][0]
-            lines.append(f"# {key} per axis ({units[key]}): "
-                         + ", ".join(f"{a} {v:.4e} ({how})" for a, (v, how) in per_axis.items()))
-    lines += [f"rostopic: {series.topic}", f"update_rate: {series.sample_rate_hz:.6g}"]
-    for key, v in values.items():
-        lines.append(f"{key}: {v:.6e}  # {units[key]}")
-    path.write_text("\n".join(lines) + "\n")
 
 
 def summary_table(summary: dict) -> str:
@@ -145,6 +112,11 @@ def summary_table(summary: dict) -> str:
         for name, t in doc["terms"].items():
             lo, hi = t["display_ci68"]
             rows.append(f"{key:<9} {name:<26} {t['display_value']:11.4g} {lo:11.4g} {hi:11.4g}  {t['display_unit']}")
+            floor = t.get("bias_stability_floor")
+            if floor:
+                flo, fhi = floor["display_ci68"]
+                rows.append(f"{key:<9} {'  bias stability (floor)':<26} {floor['display_value']:11.4g} {flo:11.4g} "
+                            f"{fhi:11.4g}  {floor['display_unit']}  = 0.664 B, at tau {floor['tau_s']:.4g} s")
     for key, why in summary["errors"].items():
         rows.append(f"{key:<9} error: {why}")
     return "\n".join(rows)

@@ -81,10 +81,11 @@ def analyze_samples(rate_rad_s: np.ndarray, sample_rate_hz: float, out: Path, *,
     report.write_allan_csv(out / "allan.csv", display)
     doc = report.model_dict(fit, axis, {"timing_s": {"allan": t_allan, "fit": t_fit}})
     report.write_model_json(out / "model.json", doc)
-    report.write_imu_yaml(out / "imu.yaml", fit, rostopic)
+    report.write_kalibr_yaml(out / "imu.yaml", {("gyro", axis): fit}, rostopic,
+                             f"{label}, {res.duration_s:.1f} s at {sample_rate_hz:g} Hz")
     if plot:
-        from gyro_allan.plot import plot_allan
-        plot_allan(out / "allan.png", [(label, display)], fit,
+        from gyro_allan.plot import Panel, plot_allan
+        plot_allan(out / "allan.png", [Panel(f"gyro {axis}", [(label, display)], fit)],
                    title=f"{label}: {res.duration_s / 3600:.2f} h at {sample_rate_hz:g} Hz")
     if not quiet:
         print(f"{label}: {res.n_samples} samples, {res.duration_s:.1f} s at {sample_rate_hz:g} Hz; "

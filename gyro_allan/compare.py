@@ -134,9 +134,11 @@ def write_comparison(out: Path, found: dict[str, Identified], arma: ArmaFit, lab
     (out / "compare.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
     (out / "compare.md").write_text(comparison_markdown(doc) + "\n")
     if plot:
-        from gyro_allan.plot import plot_allan
-        plot_allan(out / "compare.png", [("raw data", found["raw"].allan),
-                                         ("Allan-model simulation", found["allan-model"].allan),
-                                         (f"ARMA{arma.order} simulation", found["arma"].allan)],
-                   found["raw"].fit, title=f"{label}: raw vs Allan model vs ARMA", show_terms=False)
+        from gyro_allan.plot import Panel, plot_allan
+        plot_allan(out / "compare.png", [Panel("raw data, the Allan model's and the ARMA model's simulations",
+                                               [("raw data", found["raw"].allan),
+                                                ("Allan-model simulation", found["allan-model"].allan),
+                                                (f"ARMA{arma.order} simulation", found["arma"].allan)],
+                                               found["raw"].fit, show_terms=False)],
+                   title=f"{label}: raw vs Allan model vs ARMA")
     return doc

@@ -160,7 +160,7 @@ def listen(g: Graph, args, out: Path) -> bool:
         node.destroy_node()
         rclpy.try_shutdown()
     params = got["params"]
-    model_path = params["model_json"]
+    model_path = params["gyro_z.model_json"]
     doc = json.loads(Path(model_path).read_text())
     truth = crm100_truth()
     print(f"\nfitted from {doc['duration_s'] / 3600:.2f} h of emulated CRM100 at {doc['sample_rate_hz']:g} Hz "

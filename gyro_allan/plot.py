@@ -1,7 +1,18 @@
-"""Allan deviation plots (matplotlib, imported only here and only when a plot is made)."""
+"""Allan deviation plots: the one plot path of the package (matplotlib, imported only here and
+only when a plot is made).
+
+Every plot is a grid of panels, one per axis (a single file is one panel): each panel
+shows the measured curve with its interval band, and, with a fit, the fitted total, each
+kept term with its value and 68 % interval in the legend (bias instability labelled as its
+Allan-deviation plateau 0.664 B, what datasheets call bias stability), read-off markers of
+the kept terms only, the taus with fewer than MIN_AVERAGES independent averages as
+unreliable, the taus where the model leaves the data's band, and the fit's statement.
+"""
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -13,39 +24,72 @@ if TYPE_CHECKING:
     from gyro_allan.core.allan import AllanResult
     from gyro_allan.core.fit import FitResult
 
+#: a tau with fewer independent averages (N / m) than this is drawn as unreliable: its
+#: interval rests on fewer than ~10 clusters (IEEE Std 952-1997, C.2: the error grows as 1/sqrt(N/m))
+MIN_AVERAGES = 10
+_G = 9.80665
+#: the y axis of each quantity: ADEV scale from SI and its label
+Y_AXIS = {"gyro": (rad_s_to_deg_h, "Allan deviation (deg/h)"),
+          "accel": (lambda v: np.asarray(v) / _G * 1e6, "Allan deviation (ug)")}
 
-def plot_allan(path: Path, curves: list[tuple[str, AllanResult]], fit: FitResult | None = None,
-               title: str = "Allan deviation", show_terms: bool = True) -> Path:
-    """Log-log ADEV in deg/h with CI bands; the fitted total and, with show_terms, each kept
-    term and the read-off points."""
-    import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+@dataclass
+class Panel:
+    """One axis: its curves (label, AllanResult in SI), optionally the fit of the first."""
 
-    fig, ax = plt.subplots(figsize=(8, 5.5), dpi=110)
-    for label, res in curves:
-        line, = ax.loglog(res.tau_s, rad_s_to_deg_h(res.adev), marker=".", lw=1.2,
+    title: str
+    curves: list[tuple[str, AllanResult]]
+    fit: FitResult | None = None
+    quantity: str = "gyro"
+    show_terms: bool = True
+
+
+def term_label(name: str, e, quantity: str, tau_floor_s: float | None) -> str:
+    """Legend text of a kept term: symbol = value [ci68] in datasheet units (and its parameter)."""
+    from gyro_allan.core.model import ACCEL_TERMS, TERM_BY_NAME
+    from gyro_allan.report import FLOOR_PER_B
+
+    t = TERM_BY_NAME[name]
+    conv, unit = (ACCEL_TERMS[name].to_display, ACCEL_TERMS[name].display_unit) if quantity == "accel" else (
+        t.to_display, t.display_unit)
+    text = f"{t.symbol} = {conv(e.value):.4g} {unit} [{conv(e.ci68[0]):.4g}, {conv(e.ci68[1]):.4g}]"
+    if t.param:
+        text += f", {t.param} {e.param:.3g}"
+    if name == "bias_instability":
+        tau = f" at tau {tau_floor_s:.3g} s" if tau_floor_s else ""
+        text += f"; plateau 0.664 B = {conv(FLOOR_PER_B * e.value):.4g} {unit}{tau}"
+    return text
+
+
+def _draw(ax, panel: Panel) -> None:
+    scale, ylabel = Y_AXIS[panel.quantity]
+    for label, res in panel.curves:
+        few = res.n_samples / res.m < MIN_AVERAGES
+        line, = ax.loglog(res.tau_s, scale(res.adev), marker=".", lw=1.2,
                           label=f"{label} ({'overlapping' if res.overlapping else 'non-overlapping'})")
-        ax.fill_between(res.tau_s, rad_s_to_deg_h(res.adev_lo), rad_s_to_deg_h(res.adev_hi),
-                        color=line.get_color(), alpha=0.2, lw=0,
-                        label=f"{int(round(res.ci * 100))} % interval")
+        ax.fill_between(res.tau_s, scale(res.adev_lo), scale(res.adev_hi), color=line.get_color(), alpha=0.2,
+                        lw=0, label=f"{label}: {int(round(res.ci * 100))} % interval")
+        if few.any():
+            ax.plot(res.tau_s[few], scale(res.adev[few]), "o", mfc="white", mec=line.get_color(), ms=6,
+                    label=f"unreliable: < {MIN_AVERAGES} averages")
+    fit = panel.fit
     if fit is not None:
+        from gyro_allan.core.model import TERM_BY_NAME
+
         tau = np.logspace(np.log10(fit.allan.tau_s[0]), np.log10(fit.allan.tau_s[-1]), 200)
-        ax.loglog(tau, rad_s_to_deg_h(fit.model.adev(tau)), "k-", lw=1.5, label="fit: total")
-        for name in fit.model.names if show_terms else ():
-            ax.loglog(tau, rad_s_to_deg_h(fit.model.term_adev(name, tau)), "--", lw=1,
-                      label=f"fit: {name.replace('_', ' ')}")
+        ax.loglog(tau, scale(fit.model.adev(tau)), "k-", lw=1.5, label="fit: total")
+        for name in fit.model.names if panel.show_terms else ():
+            ax.loglog(tau, scale(fit.model.term_adev(name, tau)), "--", lw=1,
+                      label=term_label(name, fit.estimates[name], panel.quantity, fit.model.bias_instability_tau_s))
         kept_points = {n: p for n, p in fit.readoff_points.items() if n in fit.model.names}
-        for name, (tau_r, adev_r) in (kept_points if show_terms else {}).items():
-            ax.plot([tau_r], [rad_s_to_deg_h(adev_r)], "s", mfc="none", ms=8,
-                    label=f"read-off: {name.replace('_', ' ')}")
+        for name, (tau_r, adev_r) in (kept_points if panel.show_terms else {}).items():
+            ax.plot([tau_r], [scale(adev_r)], "s", mfc="none", ms=8, label=f"read-off: {TERM_BY_NAME[name].symbol}")
         if fit.tau_range_reason:
-            ax.axvspan(min(r.tau_s[0] for _, r in curves) * 0.8, fit.allan.tau_s[0] * 0.9, color="0.85",
+            ax.axvspan(min(r.tau_s[0] for _, r in panel.curves) * 0.8, fit.allan.tau_s[0] * 0.9, color="0.85",
                        zorder=0, label="outside the fit range")
         if fit.inadequate_taus_s:
             bad = np.isin(fit.allan.tau_s, fit.inadequate_taus_s)
-            ax.plot(fit.allan.tau_s[bad], rad_s_to_deg_h(fit.allan.adev[bad]), "rx", ms=9, mew=2,
+            ax.plot(fit.allan.tau_s[bad], scale(fit.allan.adev[bad]), "rx", ms=9, mew=2,
                     label="model outside the data's 95 % band")
         statement = fit.adequacy_statement
         if statement:
@@ -54,41 +98,29 @@ def plot_allan(path: Path, curves: list[tuple[str, AllanResult]], fit: FitResult
                     fontsize=6.5, color="darkred", va="bottom", ha="left",
                     bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "darkred"})
     ax.set_xlabel("averaging time tau (s)")
-    ax.set_ylabel("Allan deviation (deg/h)")
-    ax.set_title(title)
+    ax.set_ylabel(ylabel)
+    ax.set_title(panel.title, fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, loc="best")
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    ax.legend(fontsize=6.5, loc="best")
 
 
-def plot_axes(path: Path, curves: list[tuple[str, str, AllanResult]], title: str) -> Path:
-    """Every axis of a recording: gyro ADEV in deg/h on the left, accelerometer ADEV in ug
-    on the right (only the panels that have curves)."""
+def plot_allan(path: Path, panels: list[Panel], title: str) -> Path:
+    """Write the panels (up to three per row) as one figure."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    quantities = [q for q in ("gyro", "accel") if any(c[1] == q for c in curves)]
-    fig, axes = plt.subplots(1, len(quantities), figsize=(7 * len(quantities), 5), dpi=110, squeeze=False)
-    for ax, q in zip(axes[0], quantities):
-        scale = rad_s_to_deg_h if q == "gyro" else (lambda v: np.asarray(v) / 9.80665 * 1e6)
-        for label, quantity, res in curves:
-            if quantity != q:
-                continue
-            line, = ax.loglog(res.tau_s, scale(res.adev), marker=".", lw=1.2, label=label)
-            ax.fill_between(res.tau_s, scale(res.adev_lo), scale(res.adev_hi), color=line.get_color(),
-                            alpha=0.2, lw=0)
-        ax.set_xlabel("averaging time tau (s)")
-        ax.set_ylabel("Allan deviation (deg/h)" if q == "gyro" else "Allan deviation (ug)")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8)
+    ncols = min(3, len(panels))
+    nrows = math.ceil(len(panels) / ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(8 * ncols, 5.5 * nrows), dpi=110, squeeze=False)
+    for ax, panel in zip(axes.flat, panels):
+        _draw(ax, panel)
+    for ax in list(axes.flat)[len(panels):]:
+        ax.set_visible(False)
     fig.suptitle(title)
     fig.tight_layout()
+    path = Path(path)
     fig.savefig(path)
     plt.close(fig)
-    return Path(path)
+    return path

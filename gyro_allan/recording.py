@@ -22,7 +22,6 @@ from gyro_allan.errors import InputError
 from gyro_allan.io import imu_cdr
 
 SEGMENT_PREFIX = "segment_"
-AXES = {"x": 0, "y": 1, "z": 2}
 
 
 def segments(output_dir: str | Path) -> list[Path]:
@@ -133,17 +132,17 @@ class SegmentWriter:
         self.writer.close()
 
 
-def decode_raw(raws: list[bytes], axis: str) -> tuple[np.ndarray, np.ndarray]:
-    """Header stamps (ns) and the axis' angular velocity (rad/s) of serialised Imu messages."""
+def decode_raw(raws: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
+    """Header stamps (ns) and angular velocities (n x 3, rad/s) of serialised Imu messages."""
     if not raws:
-        return np.zeros(0, np.int64), np.zeros(0)
+        return np.zeros(0, np.int64), np.zeros((0, 3))
     size = len(raws[0])
     if all(len(r) == size for r in raws):
         buf = np.frombuffer(b"".join(raws), np.uint8).reshape(len(raws), size)
         flen = imu_cdr.frame_id_len(raws[0], False)
         st, g, _ = imu_cdr.decode_block(buf, imu_cdr.cdr_layout(flen))
-        return st, g[:, AXES[axis]]
-    out = [decode_raw([r], axis) for r in raws]
+        return st, g
+    out = [decode_raw([r]) for r in raws]
     return np.concatenate([o[0] for o in out]), np.concatenate([o[1] for o in out])
 
 

@@ -67,6 +67,9 @@ def model_dict(fit: FitResult, axis: str, extra: dict | None = None, quantity: s
                            "display_value": to_display(e.value),
                            "display_ci68": [to_display(e.ci68[0]), to_display(e.ci68[1])],
                            "display_unit": display_unit}
+        if name == "bias_instability":
+            terms[out_name]["bias_stability_floor"] = bias_stability_floor(e, fit.model, unit, display_unit,
+                                                                         to_display)
         param = TERM_BY_NAME[name].param
         if param:
             terms[out_name][param] = e.param
@@ -96,6 +99,20 @@ def model_dict(fit: FitResult, axis: str, extra: dict | None = None, quantity: s
     if extra:
         doc.update(extra)
     return doc
+
+
+#: sqrt(2 ln2 / pi): the flicker plateau of the Allan deviation is this times B (IEEE Std 952-1997, C.1.3)
+FLOOR_PER_B = math.sqrt(FLICKER_AVAR_FACTOR)
+
+
+def bias_stability_floor(e, model: NoiseModel, unit: str, display_unit: str, to_display) -> dict:
+    """What datasheets call "bias stability": the Allan-deviation floor 0.664 B, with the tau of
+    the curve's minimum where it is read (B itself is 1/0.664 = 1.5 times larger)."""
+    f = FLOOR_PER_B
+    return {"value": f * e.value, "ci68": [f * e.ci68[0], f * e.ci68[1]], "unit": unit,
+            "display_value": to_display(f * e.value),
+            "display_ci68": [to_display(f * e.ci68[0]), to_display(f * e.ci68[1])], "display_unit": display_unit,
+            "tau_s": model.bias_instability_tau_s, "factor_of_b": f}
 
 
 def ekf_summary(fit: FitResult, quantity: str = "gyro") -> dict:
@@ -209,25 +226,46 @@ def rrw_bound(res: AllanResult) -> float:
     return math.sqrt(3.0 * res.adev_hi[-1] ** 2 / res.tau_s[-1])
 
 
-def write_imu_yaml(path: Path, fit: FitResult, rostopic: str) -> Path:
-    """Kalibr's imu.yaml (gyroscope fields; N and K in rad/s/sqrt(Hz), rad/s^2/sqrt(Hz))."""
-    est = fit.estimates
-    lines = ["# Kalibr IMU noise parameters written by gyro_allan (IEEE Std 952 Allan-WLS fit)",
-             f"# recording: {fit.allan.duration_s:.1f} s at {fit.allan.sample_rate_hz:g} Hz"]
-    if "angle_random_walk" in est:
-        nd = est["angle_random_walk"].value
-    else:
-        nd = math.sqrt(fit.model.imu_rate_variance(fit.allan.sample_rate_hz) / fit.allan.sample_rate_hz)
-        lines.append("# angle random walk was omitted; noise density from the per-sample variance")
-    if "rate_random_walk" in est:
-        rw = est["rate_random_walk"].value
-    else:
-        rw = rrw_bound(fit.allan)
-        lines.append(f"# rate random walk omitted ({fit.omitted.get('rate_random_walk', 'not kept')});")
-        lines.append("# gyroscope_random_walk is the conservative bound K = sqrt(3 adev_hi(tau_max)^2 / tau_max)")
-    lines += [f"rostopic: {rostopic}", f"update_rate: {fit.allan.sample_rate_hz:.6g}",
-              f"gyroscope_noise_density: {nd:.6e}  # rad/s/sqrt(Hz)",
-              f"gyroscope_random_walk: {rw:.6e}  # rad/s^2/sqrt(Hz)"]
+#: Kalibr imu.yaml field of each (quantity, term), with its unit
+KALIBR_FIELDS = {("gyro", "angle_random_walk"): ("gyroscope_noise_density", "rad/s/sqrt(Hz)"),
+                 ("gyro", "rate_random_walk"): ("gyroscope_random_walk", "rad/s^2/sqrt(Hz)"),
+                 ("accel", "angle_random_walk"): ("accelerometer_noise_density", "m/s^2/sqrt(Hz)"),
+                 ("accel", "rate_random_walk"): ("accelerometer_random_walk", "m/s^3/sqrt(Hz)")}
+
+
+def write_kalibr_yaml(path: Path, fits: dict[tuple[str, str], FitResult], rostopic: str, source: str) -> Path:
+    """Kalibr's imu.yaml from the fits of one recording, keyed (quantity, axis).
+
+    Each field is the worst (largest) axis, every axis is listed in a comment: a kept N is
+    the noise density, else sqrt(per-sample variance / rate); a kept K is the random walk,
+    else the conservative bound K = sqrt(3 adev_hi(tau_max)^2 / tau_max) (rrw_bound), said so.
+    A quantity with no fitted axis (a gyro-only recording) has no fields.
+    """
+    rate = next(iter(fits.values())).allan.sample_rate_hz
+    lines = ["# Kalibr IMU noise parameters written by gyro_allan (IEEE Std 952 Allan fit); each field is",
+             "# the worst (largest) axis; an omitted rate random walk is replaced by its conservative bound",
+             f"# recording: {source}"]
+    values = {}
+    for (quantity, term), (key, unit) in KALIBR_FIELDS.items():
+        per_axis = {}
+        for (q, a), fit in fits.items():
+            if q != quantity:
+                continue
+            e = fit.estimates.get(term)
+            if e is not None:
+                per_axis[a] = (e.value, "fit")
+            elif term == "rate_random_walk":
+                why = fit.omitted.get(term, "not kept").split(":", 1)[-1].strip()
+                per_axis[a] = (rrw_bound(fit.allan), f"bound; omitted: {why}")
+            else:
+                per_axis[a] = (math.sqrt(fit.model.imu_rate_variance(rate) / rate), "from the per-sample variance")
+        if per_axis:
+            worst = max(per_axis, key=lambda k: per_axis[k][0])
+            values[key] = (per_axis[worst][0], unit)
+            lines.append(f"# {key} per axis ({unit}): "
+                         + ", ".join(f"{a} {v:.4e} ({how})" for a, (v, how) in per_axis.items()))
+    lines += [f"rostopic: {rostopic}", f"update_rate: {rate:.6g}"]
+    lines += [f"{key}: {v:.6e}  # {unit}" for key, (v, unit) in values.items()]
     Path(path).write_text("\n".join(lines) + "\n")
     return Path(path)
 
@@ -248,6 +286,11 @@ def fit_table(fit: FitResult, truth: NoiseModel | None = None) -> str:
         ro = fit.readoff.get(name)
         row += f" {t.to_display(ro):12.5g}" if ro is not None else f" {'n/a':>12}"
         lines.append(row)
+        if name == "bias_instability":
+            f = FLOOR_PER_B
+            lines.append(f"{'  bias stability':<20} {t.to_display(f * e.value):12.5g} {t.to_display(f * e.ci68[0]):12.5g} "
+                         f"{t.to_display(f * e.ci68[1]):12.5g}  {t.display_unit:<14} the ADEV floor 0.664 B "
+                         f"(datasheets' figure), at tau {fit.model.bias_instability_tau_s:.4g} s")
     for name, why in fit.omitted.items():
         lines.append(f"omitted  {why}")
     lines += selection_lines(selection_dict(fit))

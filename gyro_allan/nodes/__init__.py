@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import signal
 from collections.abc import Callable
 
 import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 from gyro_allan.errors import GyroAllanError
 
@@ -15,24 +19,70 @@ from gyro_allan.errors import GyroAllanError
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
 
 
+def declare_parameters(node: Node, table: dict[str, object]) -> dict[str, object]:
+    """Declare every parameter of ``table`` (name -> default) and return the values.
+
+    The default's type is the parameter's type, except that a float parameter also takes an
+    integer (``target_duration_s:=60``, as people type and launch files pass it): it is
+    declared with dynamic typing and the integer is converted. Any other type mismatch is a
+    GyroAllanError naming the parameter (one line, exit 2), not a traceback.
+    """
+    values = {}
+    for name, default in table.items():
+        is_float = isinstance(default, float)
+        try:
+            if is_float:
+                node.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True))
+            else:
+                node.declare_parameter(name, default)
+        except ParameterException as exc:
+            raise GyroAllanError(f"parameter {name}: {exc} — give a {type(default).__name__} "
+                                 f"like {default!r}") from None
+        value = node.get_parameter(name).value
+        if is_float:
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise GyroAllanError(f"parameter {name}:={value!r} must be a number (seconds, Hz, ... as "
+                                     f"config/crm100.yaml says), like {default!r}")
+            value = float(value)
+        values[name] = value
+    return values
+
+
+def _sigterm_as_interrupt(_signum, _frame) -> None:
+    raise KeyboardInterrupt
+
+
 def run_node(factory: Callable[[], Node], args: list[str] | None = None, threads: int = 1) -> None:
-    """init, spin, clean shutdown; a bad parameter (GyroAllanError) is one line and exit 2."""
-    rclpy.init(args=args)
+    """init, spin until Ctrl-C or the node sets ``exit_code``, clean shutdown.
+
+    rclpy's own signal handler is off: it would invalidate the context at the signal, while
+    a node's reader thread still publishes ("publisher's context is invalid"). Here SIGINT and
+    SIGTERM stop the spin, the node is destroyed (its threads joined) with the context still
+    valid, and only then is the context shut down. A bad parameter (GyroAllanError) is one line
+    and exit 2; a node that sets ``exit_code`` (an offline scene that finished) exits with it.
+    """
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
     node = None
     code = 0
     try:
         node = factory()
         executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        while rclpy.ok() and getattr(node, "exit_code", None) is None:
+            executor.spin_once(timeout_sec=0.1)
+        code = getattr(node, "exit_code", None) or 0
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except GyroAllanError as exc:
         print(f"error: {exc}", flush=True)
         code = 2
     finally:
-        if node is not None:
-            node.destroy_node()
+        try:
+            if node is not None:
+                node.destroy_node()
+        except KeyboardInterrupt:   # a second Ctrl-C while shutting down
+            pass
         rclpy.try_shutdown()
     if code:
         raise SystemExit(code)

@@ -1,20 +1,26 @@
 """ROS 2 analysis node: fit a recording, publish the noise model, push it to EKFs, simulate it.
 
 Inputs: the recorder's recording/done, or ``bag_path`` (offline, no driver or recorder),
-or a ``model_path`` model.json (simulation only), or ~/analyze (std_srvs/Trigger) on demand.
-The fit runs on a worker thread (gyro_allan.analysis); outputs go to ``output_dir``.
+or a ``model_path`` model.json or analysis directory (simulation only), or ~/analyze
+(std_srvs/Trigger) on demand. ``axes`` (the CLI's syntax: gyro, accel, all, x,z, accel:z)
+says which axes are fitted; the fit runs on a worker thread (gyro_allan.analysis) and writes
+per axis ``<quantity>_<axis>/model.json`` and, for all axes, ``imu.yaml`` (Kalibr) and
+``allan.png`` into ``output_dir``. With ``exit_after_analysis`` the node exits after one
+analysis (0 when published, 2 on bad input, 1 on a failure): the offline scenes end.
 
 Publishes
 - noise/parameters (diagnostic_msgs/DiagnosticStatus, transient local, so a late EKF gets
-  it): one KeyValue per field, units in the key (README, "Noise parameters topic");
-- imu/data: imu/data_raw with angular_velocity_covariance of the sensitive axis set to
-  the fitted per-sample variance (from the first fit on; nothing before, so the node adds
-  no load while the recording runs);
-- imu/simulated (sensor_msgs/Imu) at the sensor rate from the fitted model's kept terms,
-  seeded by ``simulation_seed``, stamped on the node clock.
+  it): common KeyValues, then ``<quantity>_<axis>.<field>`` per axis, units in the key
+  (README, "Noise parameters topic");
+- imu/data: imu/data_raw with the fitted per-sample variance on the covariance diagonal of
+  every analysed axis (from the first fit on; nothing before, so the node adds no load
+  while the recording runs);
+- imu/simulated (sensor_msgs/Imu) at the sensor rate from every analysed axis' kept terms
+  (noise only: no gravity, no constant bias), seeded by ``simulation_seed``, node clock.
 Pushes the kept terms to every node in ``ekf_targets`` by rcl_interfaces SetParameters,
-mapped by ``ekf_parameter_map`` entries "term:parameter_name:unit"; a failed push is
-retried every ``push_retry_period_s`` up to ``push_max_attempts`` and reported, never fatal.
+mapped by ``ekf_parameter_map`` entries "[gyro_x.]term:parameter_name:unit" (no axis: the
+worst analysed axis); a failed push is retried every ``push_retry_period_s`` up to
+``push_max_attempts`` and reported, never fatal.
 """
 
 from __future__ import annotations
@@ -34,9 +40,10 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from gyro_allan.analysis import AXES, parse_axes
 from gyro_allan.core.model import NoiseModel
 from gyro_allan.errors import GyroAllanError
-from gyro_allan.nodes import LATCHED, run_node
+from gyro_allan.nodes import LATCHED, declare_parameters, run_node
 
 PARAMETERS = {
     "bag_path": "",
@@ -44,7 +51,8 @@ PARAMETERS = {
     "model_path": "",
     "output_dir": "gyro_allan_analysis",
     "imu_topic": "imu/data_raw",
-    "axis": "z",
+    "axes": "z",
+    "exit_after_analysis": False,
     "republish_covariance": True,
     "publish_simulated": True,
     "simulated_rate_hz": 0.0,
@@ -55,34 +63,67 @@ PARAMETERS = {
     "push_retry_period_s": 2.0,
     "push_max_attempts": 10,
 }
-AXES = ("x", "y", "z")
 #: value of a term in the unit a target asks for, from the SI value (parameter map units)
 UNIT_FROM_SI = {
-    "rad/s/sqrt(Hz)": lambda v, fs: v, "rad/sqrt(s)": lambda v, fs: v,
-    "deg/sqrt(h)": lambda v, fs: math.degrees(v) * 60.0,
-    "rad/s": lambda v, fs: v, "deg/h": lambda v, fs: math.degrees(v) * 3600.0,
-    "rad/s^2/sqrt(Hz)": lambda v, fs: v, "rad": lambda v, fs: v, "rad/s^2": lambda v, fs: v,
-    "rad2/s2": lambda v, fs: v,
+    "rad/s/sqrt(Hz)": lambda v: v, "rad/sqrt(s)": lambda v: v, "deg/sqrt(h)": lambda v: math.degrees(v) * 60.0,
+    "rad/s": lambda v: v, "deg/h": lambda v: math.degrees(v) * 3600.0, "rad/s^2/sqrt(Hz)": lambda v: v,
+    "rad": lambda v: v, "rad/s^2": lambda v: v, "rad2/s2": lambda v: v,
+    "m/s": lambda v: v, "m/s^2/sqrt(Hz)": lambda v: v, "m/s^2": lambda v: v, "m/s^3/sqrt(Hz)": lambda v: v,
+    "m/s^3": lambda v: v, "m2/s4": lambda v: v,
 }
 
-#: the units each term may be pushed in
-UNITS_BY_TERM = {"quantization": ("rad",), "angle_random_walk": ("rad/s/sqrt(Hz)", "rad/sqrt(s)", "deg/sqrt(h)"),
-                 "bias_instability": ("rad/s", "deg/h"), "rate_random_walk": ("rad/s^2/sqrt(Hz)",),
-                 "rate_ramp": ("rad/s^2",), "imu_variance": ("rad2/s2",),
-                 "markov_1": ("rad/s", "deg/h"), "markov_2": ("rad/s", "deg/h"), "sinusoid": ("rad/s", "deg/h")}
+#: the units each term may be pushed in, per quantity (accelerometer terms by their own names)
+UNITS_BY_TERM = {
+    "gyro": {"quantization": ("rad",), "angle_random_walk": ("rad/s/sqrt(Hz)", "rad/sqrt(s)", "deg/sqrt(h)"),
+             "bias_instability": ("rad/s", "deg/h"), "rate_random_walk": ("rad/s^2/sqrt(Hz)",),
+             "rate_ramp": ("rad/s^2",), "imu_variance": ("rad2/s2",),
+             "markov_1": ("rad/s", "deg/h"), "markov_2": ("rad/s", "deg/h"), "sinusoid": ("rad/s", "deg/h")},
+    "accel": {"velocity_quantization": ("m/s",), "velocity_random_walk": ("m/s^2/sqrt(Hz)",),
+              "bias_instability": ("m/s^2",), "acceleration_random_walk": ("m/s^3/sqrt(Hz)",),
+              "acceleration_ramp": ("m/s^3",), "imu_variance": ("m2/s4",),
+              "markov_1": ("m/s^2",), "markov_2": ("m/s^2",), "sinusoid": ("m/s^2",)},
+}
+#: sensor_msgs/Imu covariance field of each quantity
+COVARIANCE_FIELD = {"gyro": "angular_velocity_covariance", "accel": "linear_acceleration_covariance"}
+VECTOR_FIELD = {"gyro": "angular_velocity", "accel": "linear_acceleration"}
+#: stream of each axis' simulation: the same seed gives the same samples whatever else is analysed
+SIM_STREAM = {f"{q}_{a}": i for i, (q, a) in enumerate(parse_axes("all"))}
+
+
+def axis_key(quantity: str, axis: str) -> str:
+    return f"{quantity}_{axis}"
+
+
+def per_sample_variance(doc: dict) -> float:
+    """The per-sample variance of a model.json document: (rad/s)^2 for a gyro, (m/s^2)^2 for an accelerometer."""
+    key = ("imu_linear_acceleration_variance_m2_s4" if doc.get("quantity") == "accel"
+           else "imu_angular_velocity_variance_rad2_s2")
+    return float(doc[key])
 
 
 def parameter_fields(doc: dict) -> dict[str, str]:
-    """The noise/parameters KeyValues from a model.json document."""
+    """The noise/parameters KeyValues of one axis from its model.json document (unprefixed)."""
+    variance_key = ("imu_linear_acceleration_variance_m2_s4" if doc.get("quantity") == "accel"
+                    else "imu_angular_velocity_variance_rad2_s2")
     f = {"model_json": doc.get("path", ""), "sample_rate_hz": f"{doc['sample_rate_hz']:.9g}",
-         "duration_s": f"{doc['duration_s']:.6g}", "axis": doc["axis"], "method": doc["method"],
-         "imu_angular_velocity_variance_rad2_s2": f"{doc['imu_angular_velocity_variance_rad2_s2']:.9g}"}
+         "duration_s": f"{doc['duration_s']:.6g}", "axis": doc["axis"], "quantity": doc.get("quantity", "gyro"),
+         "method": doc["method"], variance_key: f"{doc[variance_key]:.9g}"}
+
+    def unit_key(unit: str) -> str:
+        return unit.replace("/", "_per_").replace("^", "").replace("(", "").replace(")", "")
+
     for name, t in doc["terms"].items():
-        unit = t["unit"].replace("/", "_per_").replace("^", "").replace("(", "").replace(")", "")
+        unit = unit_key(t["unit"])
         f[f"{name}_{unit}"] = f"{t['value']:.9g}"
         f[f"{name}_ci68_low_{unit}"] = f"{t['ci68'][0]:.9g}"
         f[f"{name}_ci68_high_{unit}"] = f"{t['ci68'][1]:.9g}"
         f[f"{name}_display"] = f"{t['display_value']:.6g} {t['display_unit']}"
+        floor = t.get("bias_stability_floor")
+        if floor:
+            f[f"bias_stability_floor_{unit}"] = f"{floor['value']:.9g}"
+            f["bias_stability_floor_display"] = (f"{floor['display_value']:.6g} {floor['display_unit']} "
+                                                 f"(0.664 B, the Allan-deviation floor)")
+            f["bias_stability_floor_tau_s"] = f"{floor['tau_s']:.6g}"
         for param in ("correlation_time_s", "frequency_hz"):
             if param in t:
                 f[f"{name}_{param}"] = f"{t[param]:.9g}"
@@ -101,28 +142,59 @@ def parameter_fields(doc: dict) -> dict[str, str]:
     return f
 
 
+def all_parameter_fields(docs: dict[str, dict], common: dict[str, str]) -> dict[str, str]:
+    """noise/parameters of every axis: the common keys, then ``<quantity>_<axis>.<field>`` per axis."""
+    f = dict(common)
+    for key, doc in docs.items():
+        f.update({f"{key}.{k}": v for k, v in parameter_fields(doc).items()})
+    return f
+
+
+def parse_parameter_map(entries: list[str], keys: list[str]) -> list[tuple[str | None, str, str, str]]:
+    """ekf_parameter_map entries "[<quantity>_<axis>.]term:parameter:unit" -> (axis key or None, term,
+    parameter, unit); a term without an axis means the worst (largest) analysed gyro axis, or the
+    worst accelerometer axis for an accelerometer term's name."""
+    out = []
+    for entry in entries:
+        parts = entry.split(":", 2)
+        ok = len(parts) == 3
+        key, _, term = parts[0].rpartition(".") if ok else ("", "", "")
+        quantity = key.split("_")[0] if key else ("accel" if term in UNITS_BY_TERM["accel"]
+                                                   and term not in UNITS_BY_TERM["gyro"] else "gyro")
+        if ok and key and key not in keys:
+            raise GyroAllanError(f"ekf_parameter_map entry {entry!r} names axis {key!r}, which is not analysed "
+                                 f"— analysed: {', '.join(keys)} (parameter axes)")
+        if not ok or parts[2] not in UNITS_BY_TERM.get(quantity, {}).get(term, ()):
+            allowed = "; ".join(f"{t}: {', '.join(u)}" for q in UNITS_BY_TERM for t, u in UNITS_BY_TERM[q].items())
+            raise GyroAllanError(f"ekf_parameter_map entry {entry!r} must be [gyro_x.]term:parameter:unit — "
+                                 f"{allowed}")
+        out.append((key or None, term, parts[1], parts[2]))
+    return out
+
+
 class NoiseAnalysis(Node):
     """Thin adapter: parameters and topics to gyro_allan.analysis and the simulator."""
 
     def __init__(self) -> None:
         super().__init__("noise_analysis")
-        for name, default in PARAMETERS.items():
-            self.declare_parameter(name, default)
-        self.p = {n: self.get_parameter(n).value for n in PARAMETERS}
-        if self.p["axis"] not in AXES:
-            raise GyroAllanError(f"axis {self.p['axis']!r} must be x, y or z")
-        self.axis = AXES.index(self.p["axis"])
-        for entry in self.p["ekf_parameter_map"]:
-            parts = entry.split(":", 2)
-            if len(parts) != 3 or parts[2] not in UNITS_BY_TERM.get(parts[0], ()):
-                allowed = "; ".join(f"{t}: {', '.join(u)}" for t, u in UNITS_BY_TERM.items())
-                raise GyroAllanError(f"ekf_parameter_map entry {entry!r} must be term:parameter:unit — {allowed}")
-        self.doc: dict | None = None
-        self.model: NoiseModel | None = None
-        self.variance: float | None = None
+        self.exit_code: int | None = None
+        self.p = declare_parameters(self, PARAMETERS)
+        self.axes = parse_axes(self.p["axes"])
+        self.keys = [axis_key(q, a) for q, a in self.axes]
+        self.pmap = parse_parameter_map(self.p["ekf_parameter_map"], self.keys)
+        for name in ("bag_path", "recording_dir", "model_path"):
+            path = self.p[name]
+            if path and not Path(path).exists():
+                raise GyroAllanError(f"{name} {path} does not exist — give an existing "
+                                     + {"bag_path": "bag (ROS 1 .bag, rosbag2 directory, .mcap or .db3)",
+                                        "recording_dir": "imu_recorder output directory",
+                                        "model_path": "model.json, or an analysis output directory"}[name])
+        self.docs: dict[str, dict] = {}
+        self.models: dict[str, NoiseModel] = {}
         self._busy = threading.Lock()
-        self._sim = None
+        self._sims: dict | None = None
         self._pending_pushes: dict[str, int] = {}
+        self._finished = False
         self.pub_params = self.create_publisher(DiagnosticStatus, "noise/parameters", LATCHED)
         self.pub_imu = self.create_publisher(Imu, "imu/data", 100)
         self.pub_sim = self.create_publisher(Imu, "imu/simulated", 100)
@@ -130,10 +202,22 @@ class NoiseAnalysis(Node):
         self.create_subscription(String, "recording/done", self._on_recording, LATCHED)
         self.create_service(Trigger, "~/analyze", self._srv_analyze)
         self.create_timer(float(self.p["push_retry_period_s"]), self._push_all)
+        if self.p["exit_after_analysis"]:
+            self.create_timer(0.2, self._exit_when_done)
         if self.p["model_path"]:
-            self._load_model(self.p["model_path"])
+            self._load_models(self.p["model_path"])
         elif self.p["bag_path"] or self.p["recording_dir"]:
             self._start_analysis()
+
+    def _finish(self, code: int) -> None:
+        """An analysis ended (0: published; else failed): an offline scene exits with the code."""
+        self._finished = True
+        if code and self.p["exit_after_analysis"]:
+            self.exit_code = code
+
+    def _exit_when_done(self) -> None:
+        if self._finished and not self._pending_pushes and self.exit_code is None:
+            self.exit_code = 0
 
     # --- analysis ---------------------------------------------------------------------
     def _start_analysis(self, recording_dir: str | None = None) -> bool:
@@ -144,6 +228,7 @@ class NoiseAnalysis(Node):
 
     def _analyze(self, recording_dir: str | None) -> None:
         from gyro_allan import analysis
+        code = 0
         try:
             out = Path(self.p["output_dir"])
             src = recording_dir or self.p["recording_dir"]
@@ -154,47 +239,75 @@ class NoiseAnalysis(Node):
                 from gyro_allan.io.bag import read_imu
                 series = read_imu(self.p["bag_path"], "/" + self.p["imu_topic"].lstrip("/"))
                 excluded, label = {}, Path(self.p["bag_path"]).name
-            summary = analysis.analyze_series(series, [("gyro", self.p["axis"])], out, label=label)
-            key = f"gyro_{self.p['axis']}"
-            if key not in summary["axes"]:
-                raise GyroAllanError(summary["errors"].get(key, "the fit failed"))
-            doc = summary["axes"][key]
-            doc["path"] = str((out / key / "model.json").resolve())
-            doc["excluded"] = excluded.get("motion_samples_excluded", 0)
-            self._set_model(doc)
-            self.get_logger().info(
-                f"fitted {label}: " + ", ".join(f"{n} {t['display_value']:.4g} {t['display_unit']} "
-                                                 f"[{t['display_ci68'][0]:.4g}, {t['display_ci68'][1]:.4g}]"
-                                                 for n, t in doc["terms"].items())
-                + f"; omitted: {', '.join(doc['omitted']) or 'none'}; wrote {doc['path']} and "
-                  f"{out / 'allan.png'}; motion samples excluded: {doc['excluded']}")
+            summary = analysis.analyze_series(series, self.axes, out, label=label)
+            for key, why in summary["errors"].items():
+                self.get_logger().error(f"{key}: the fit failed ({why})")
+            if not summary["axes"]:
+                raise GyroAllanError("no axis could be fitted: " + "; ".join(summary["errors"].values()))
+            docs = {}
+            for key, doc in summary["axes"].items():
+                doc["path"] = str((out / key / "model.json").resolve())
+                docs[key] = doc
+                self.get_logger().info(f"fitted {label} {key}: " + report_line(doc))
+            common = {"output_dir": str(out.resolve()), "imu_yaml": str((out / "imu.yaml").resolve()),
+                      "plot": str((out / "allan.png").resolve()),
+                      "motion_samples_excluded": str(excluded.get("motion_samples_excluded", 0)),
+                      "analysed_duration_s": f"{summary['segment']['duration_s']:.6g}",
+                      "analysed_stretch": summary["segment"]["note"]}
+            self._set_models(docs, common, summary["errors"])
+            self.get_logger().info(f"wrote {out / 'imu.yaml'}, {out / 'allan.png'} and one model.json per axis "
+                                   f"({', '.join(docs)}); motion samples excluded: "
+                                   f"{common['motion_samples_excluded']}")
         except GyroAllanError as exc:
             self.get_logger().error(f"analysis failed: {exc}")
+            code = 2
         except Exception as exc:  # noqa: BLE001 - a node must report, not die
             self.get_logger().error(f"analysis failed ({type(exc).__name__}: {exc})")
+            code = 1
         finally:
             self._busy.release()
+            self._finish(code)
 
-    def _load_model(self, path: str) -> None:
-        try:
-            doc = json.loads(Path(path).read_text())
-            doc["path"] = str(Path(path).resolve())
-            self._set_model(doc)
-        except (OSError, json.JSONDecodeError, KeyError, GyroAllanError) as exc:
-            self.get_logger().error(f"cannot use model {path} ({exc}) — give a model.json from gyro-allan analyze")
+    def _load_models(self, path: str) -> None:
+        """model_path: one model.json (that axis), or an analysis output directory (every axis in it)."""
+        p = Path(path)
+        files = {p.parent.name if p.parent.name in SIM_STREAM else None: p} if p.is_file() else {
+            d.name: d / "model.json" for d in sorted(p.iterdir()) if d.name in SIM_STREAM and (d / "model.json").exists()}
+        if not files:
+            raise GyroAllanError(f"model_path {path} holds no <quantity>_<axis>/model.json — give a model.json "
+                                 f"or the output directory of gyro-allan analyze BAG / the analysis node")
+        docs = {}
+        for key, f in files.items():
+            try:
+                doc = json.loads(f.read_text())
+                doc["path"] = str(f.resolve())
+                key = key or axis_key(doc.get("quantity", "gyro"), doc["axis"])
+            except (OSError, json.JSONDecodeError, KeyError) as exc:
+                raise GyroAllanError(f"cannot use model {f} ({exc}) — give a model.json from gyro-allan analyze") from None
+            docs[key] = doc
+        self.keys = list(docs)
+        self.axes = [tuple(k.split("_")) for k in self.keys]
+        self._set_models(docs, {"model_path": str(p.resolve())}, {})
+        self._finish(0)
 
-    def _set_model(self, doc: dict) -> None:
+    def _set_models(self, docs: dict[str, dict], common: dict[str, str], errors: dict[str, str]) -> None:
         from gyro_allan.report import load_model_json
-        self.model = load_model_json(doc["path"])
-        self.doc = doc
-        self.variance = float(doc["imu_angular_velocity_variance_rad2_s2"])
-        statement = doc.get("fit_statement")
+        self.models = {k: load_model_json(d["path"]) for k, d in docs.items()}
+        self.docs = docs
+        #: (Imu covariance field, diagonal index, per-sample variance) of every analysed axis
+        self._cov = [(COVARIANCE_FIELD[k.split("_")[0]], 4 * AXES[k.split("_")[1]], per_sample_variance(d))
+                     for k, d in docs.items()]
+        statements = [f"{k}: {d['fit_statement']}" for k, d in docs.items() if d.get("fit_statement")]
+        statements += [f"{k}: the fit failed ({why})" for k, why in errors.items()]
         msg = DiagnosticStatus(name="gyro_allan: noise model", hardware_id=self.p["simulated_frame_id"],
-                               level=DiagnosticStatus.WARN if statement else DiagnosticStatus.OK,
-                               message=statement or f"{len(doc['terms'])} terms kept")
-        if statement:
-            self.get_logger().warning(statement)
-        msg.values = [KeyValue(key=k, value=v) for k, v in parameter_fields(doc).items()]
+                               level=DiagnosticStatus.WARN if statements else DiagnosticStatus.OK,
+                               message="; ".join(statements) or
+                               f"{sum(len(d['terms']) for d in docs.values())} terms kept on {len(docs)} axes")
+        for line in statements:
+            self.get_logger().warning(line)
+        fields = all_parameter_fields(docs, {"axes": ",".join(docs), **common})
+        fields.update({f"{k}.error": why for k, why in errors.items()})
+        msg.values = [KeyValue(key=k, value=v) for k, v in fields.items()]
         self.pub_params.publish(msg)
         if self.p["republish_covariance"] and self._imu_sub is None:
             # subscribed only once there is a covariance to add (no load while recording)
@@ -202,10 +315,25 @@ class NoiseAnalysis(Node):
                                                      QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
         self._pending_pushes = {t: 0 for t in self.p["ekf_targets"] if t}
         self._push_all()
-        if self.p["publish_simulated"] and self._sim is None:
+        if self.p["publish_simulated"] and self._sims is None:
             self._start_simulation()
 
     # --- EKF push ---------------------------------------------------------------------
+    def _push_value(self, key: str | None, term: str, unit: str) -> float | None:
+        """The SI value of a map entry, or None when the term was omitted (it is not pushed)."""
+        if key is None:
+            quantity = "accel" if term in UNITS_BY_TERM["accel"] and term not in UNITS_BY_TERM["gyro"] else "gyro"
+            values = [v for k in self.docs if k.startswith(quantity) and (v := self._push_value(k, term, unit))
+                      is not None]
+            return max(values) if values else None    # the worst axis, as Kalibr's imu.yaml
+        doc = self.docs.get(key)
+        if doc is None:
+            return None
+        if term == "imu_variance":
+            return per_sample_variance(doc)
+        t = doc["terms"].get(term)
+        return UNIT_FROM_SI[unit](t["value"]) if t else None
+
     def _push_all(self) -> None:
         for target in list(self._pending_pushes):
             self._push(target)
@@ -226,14 +354,9 @@ class NoiseAnalysis(Node):
             self.destroy_client(client)
             return
         req = SetParameters.Request()
-        fs = float(self.doc["sample_rate_hz"])
-        for entry in self.p["ekf_parameter_map"]:
-            term, pname, unit = entry.split(":", 2)
-            if term == "imu_variance":
-                value = self.variance
-            elif term in self.model.coefficients:
-                value = UNIT_FROM_SI[unit](self.model.coefficients[term], fs)
-            else:
+        for key, term, pname, unit in self.pmap:
+            value = self._push_value(key, term, unit)
+            if value is None:
                 continue   # an omitted term is not pushed
             req.parameters.append(Parameter(name=pname, value=ParameterValue(
                 type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))))
@@ -252,21 +375,31 @@ class NoiseAnalysis(Node):
 
     # --- republish and simulate -----------------------------------------------------------
     def _on_imu(self, msg: Imu) -> None:
-        cov = list(msg.angular_velocity_covariance)
-        cov[4 * self.axis] = self.variance
-        msg.angular_velocity_covariance = cov
+        for field, index, variance in self._cov:
+            getattr(msg, field)[index] = variance
         self.pub_imu.publish(msg)
 
     def _start_simulation(self) -> None:
         from gyro_allan.core.simulate import Simulator
-        rate = float(self.p["simulated_rate_hz"]) or float(self.doc["sample_rate_hz"])
+        rate = float(self.p["simulated_rate_hz"]) or float(next(iter(self.docs.values()))["sample_rate_hz"])
+        seed = int(self.p["simulation_seed"])
         self._sim_rate = rate
-        self._sim = Simulator(self.model, rate, np.random.default_rng(int(self.p["simulation_seed"])))
+        self._sims = {k: Simulator(m, rate, np.random.default_rng([seed, SIM_STREAM[k]]))
+                      for k, m in self.models.items()}
         self._sim_k = 0
         self._sim_t0 = self.get_clock().now().nanoseconds
+        self._sim_template = Imu()
+        self._sim_template.header.frame_id = self.p["simulated_frame_id"]
+        self._sim_template.orientation_covariance[0] = -1.0
+        for quantity in ("gyro", "accel"):
+            if not any(k.startswith(quantity) for k in self._sims):
+                getattr(self._sim_template, COVARIANCE_FIELD[quantity])[0] = -1.0   # not simulated
+        for key, doc in self.docs.items():
+            quantity, axis = key.split("_")
+            getattr(self._sim_template, COVARIANCE_FIELD[quantity])[4 * AXES[axis]] = per_sample_variance(doc)
         self.create_timer(0.02, self._publish_simulated)
-        self.get_logger().info(f"publishing imu/simulated at {rate:g} Hz from {', '.join(self.model.names)} "
-                               f"(seed {self.p['simulation_seed']})")
+        self.get_logger().info(f"publishing imu/simulated at {rate:g} Hz on {', '.join(self._sims)} "
+                               f"(noise only: no gravity, no constant bias; seed {seed})")
 
     def _publish_simulated(self) -> None:
         now = self.get_clock().now().nanoseconds
@@ -274,17 +407,15 @@ class NoiseAnalysis(Node):
         n = due - self._sim_k
         if n <= 0:
             return
-        y = self._sim.generate(n)
+        ys = {k: sim.generate(n) for k, sim in self._sims.items()}
+        m = self._sim_template
         for j in range(n):
-            m = Imu()
             t = self._sim_t0 + int((self._sim_k + j) / self._sim_rate * 1e9)
             m.header.stamp.sec, m.header.stamp.nanosec = t // 1_000_000_000, t % 1_000_000_000
-            m.header.frame_id = self.p["simulated_frame_id"]
-            m.orientation_covariance[0] = -1.0
-            m.linear_acceleration_covariance[0] = -1.0
-            setattr(m.angular_velocity, AXES[self.axis], float(y[j]))
-            m.angular_velocity_covariance[4 * self.axis] = self.variance
-            self.pub_sim.publish(m)
+            for key, y in ys.items():
+                quantity, axis = key.split("_")
+                setattr(getattr(m, VECTOR_FIELD[quantity]), axis, float(y[j]))
+            self.pub_sim.publish(m)    # serialised at once: one message object is refilled
         self._sim_k = due
 
     # --- triggers ---------------------------------------------------------------------
@@ -304,6 +435,19 @@ class NoiseAnalysis(Node):
             resp.success = self._start_analysis()
             resp.message = "analysis started" if resp.success else "an analysis is already running"
         return resp
+
+
+def report_line(doc: dict) -> str:
+    """The kept terms of one axis with their intervals, the floor beside B, and what was omitted."""
+    parts = []
+    for n, t in doc["terms"].items():
+        parts.append(f"{n} {t['display_value']:.4g} {t['display_unit']} "
+                     f"[{t['display_ci68'][0]:.4g}, {t['display_ci68'][1]:.4g}]")
+        floor = t.get("bias_stability_floor")
+        if floor:
+            parts[-1] += (f" (bias stability, the ADEV floor 0.664 B: {floor['display_value']:.4g} "
+                          f"{floor['display_unit']} at tau {floor['tau_s']:.3g} s)")
+    return ", ".join(parts) + f"; omitted: {', '.join(doc['omitted']) or 'none'}"
 
 
 def main(args: list[str] | None = None) -> None:

@@ -25,7 +25,7 @@ from sensor_msgs.msg import Imu, Temperature
 
 from gyro_allan.crm100 import RANGE_BY_COMMAND, scale_lsb_per_dps, temperature_degc
 from gyro_allan.errors import GyroAllanError
-from gyro_allan.nodes import run_node
+from gyro_allan.nodes import declare_parameters, run_node
 from gyro_allan.io.bridge import BridgeParser, Frame
 from gyro_allan.io.clock import DeviceClock
 from gyro_allan.io.serial_link import SerialLink
@@ -55,9 +55,8 @@ class Crm100Driver(Node):
 
     def __init__(self) -> None:
         super().__init__("crm100_driver")
-        for name, default in PARAMETERS.items():
-            self.declare_parameter(name, default)
-        p = {n: self.get_parameter(n).value for n in PARAMETERS}
+        self._running = False
+        p = declare_parameters(self, PARAMETERS)
         if p["axis"] not in AXES:
             raise GyroAllanError(f"axis {p['axis']!r} must be x, y or z")
         if p["timestamp_source"] not in ("device", "host", "device_unanchored"):
@@ -223,9 +222,11 @@ class Crm100Driver(Node):
         self.pub_diag.publish(arr)
 
     def destroy_node(self) -> None:
+        # run_node keeps the context valid until here: stop the reader before anything is torn down
         self._running = False
-        self._thread.join(timeout=2.0)
-        self.link.close()
+        if hasattr(self, "_thread"):
+            self._thread.join(timeout=2.0)
+            self.link.close()
         super().destroy_node()
 
 

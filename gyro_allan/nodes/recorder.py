@@ -27,15 +27,16 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from gyro_allan.analysis import AXES, parse_axes
 from gyro_allan.errors import GyroAllanError
-from gyro_allan.nodes import LATCHED, run_node
+from gyro_allan.nodes import LATCHED, declare_parameters, run_node
 from gyro_allan.recording import Quality, SegmentWriter, StaticCheck, decode_raw, segments, write_quality
 
 PARAMETERS = {
     "output_dir": "gyro_allan_recording",
     "target_duration_s": 3600.0,
     "topic": "imu/data_raw",
-    "axis": "z",
+    "axes": "z",
     "flush_period_s": 1.0,
     "auto_start": True,
     "motion_threshold_sigma": 10.0,
@@ -50,12 +51,14 @@ class ImuRecorder(Node):
 
     def __init__(self) -> None:
         super().__init__("imu_recorder")
-        for name, default in PARAMETERS.items():
-            self.declare_parameter(name, default)
-        self.p = {n: self.get_parameter(n).value for n in PARAMETERS}
+        self.recording = False
+        self.p = declare_parameters(self, PARAMETERS)
         self.out = Path(self.p["output_dir"])
         self.quality = Quality()
-        self.check = StaticCheck(k_sigma=float(self.p["motion_threshold_sigma"]))
+        # motion shows on the gyros: every analysed gyro axis is checked (all three when only
+        # accelerometer axes are analysed)
+        gyro_axes = [AXES[a] for q, a in parse_axes(self.p["axes"]) if q == "gyro"] or [0, 1, 2]
+        self.checks = {k: StaticCheck(k_sigma=float(self.p["motion_threshold_sigma"])) for k in gyro_axes}
         self.writer: SegmentWriter | None = None
         self.recording = False
         self.finished = False
@@ -137,7 +140,7 @@ class ImuRecorder(Node):
         if not self._buf or self.writer is None:
             return
         raws, self._buf = self._buf, []
-        stamps, rate = decode_raw(raws, self.p["axis"])
+        stamps, gyro = decode_raw(raws)
         try:
             self.writer.write(stamps, raws)
             self.writer.commit()
@@ -147,12 +150,12 @@ class ImuRecorder(Node):
             self.get_logger().error(self.failed)
             self.recording = False
             return
-        self._check(stamps, rate)
+        self._check(stamps, gyro)
         write_quality(self.out, self.quality, {"segments": [str(s) for s in segments(self.out)]})
         if self.quality.recorded_s >= float(self.p["target_duration_s"]):
             self._stop(done=True)
 
-    def _check(self, stamps: np.ndarray, rate: np.ndarray) -> None:
+    def _check(self, stamps: np.ndarray, gyro: np.ndarray) -> None:
         q = self.quality
         prev = q.last_ns
         seq = stamps if prev is None else np.concatenate(([prev], stamps))
@@ -168,14 +171,16 @@ class ImuRecorder(Node):
         q.samples += stamps.size
         q.first_ns = int(stamps.min()) if q.first_ns is None else min(q.first_ns, int(stamps.min()))
         q.last_ns = int(stamps.max()) if q.last_ns is None else max(q.last_ns, int(stamps.max()))
-        moving = self.check.update(stamps * 1e-9, rate)
+        flags = {k: c.update(stamps * 1e-9, gyro[:, k]) for k, c in self.checks.items()}
+        moving = np.logical_or.reduce(list(flags.values()))
         q.motion_samples += int(moving.sum())
         # motion intervals: contiguous flagged runs, merged across flushes
         for i in range(stamps.size):
             if moving[i] and self._in_motion_since is None:
                 self._in_motion_since = int(stamps[i])
-                self.get_logger().warning(f"motion at stamp {stamps[i] * 1e-9:.3f} s: rate "
-                                          f"{rate[i]:.4g} rad/s is beyond {self.check.k_sigma:g} sigma of "
+                k = next(k for k, f in flags.items() if f[i])
+                self.get_logger().warning(f"motion at stamp {stamps[i] * 1e-9:.3f} s: gyro {'xyz'[k]} rate "
+                                          f"{gyro[i, k]:.4g} rad/s is beyond {self.p['motion_threshold_sigma']:g} sigma of "
                                           f"the static reference; the interval is excluded from the analysis")
             elif not moving[i] and self._in_motion_since is not None:
                 q.motion_intervals_ns.append([self._in_motion_since, int(stamps[i])])

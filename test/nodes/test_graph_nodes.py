@@ -77,15 +77,19 @@ def test_analysis_node_latches_parameters_pushes_them_and_simulates(spawn, liste
     listener.spin_for(15.0, until=lambda: got["params"] is not None)
     assert got["params"] is not None, "the late subscriber got no latched parameters"
     p = got["params"]
-    n_fit = float(p["angle_random_walk_rad_per_s_per_sqrtHz"])
+    assert p["axes"] == "gyro_z"      # the default axes: z, as the CRM100
+    n_fit = float(p["gyro_z.angle_random_walk_rad_per_s_per_sqrtHz"])
     assert abs(n_fit / truth.coefficients["angle_random_walk"] - 1) < 0.02
-    assert "omitted_rate_random_walk" in p and "bias_instability_ci68_low_rad_per_s" in p
+    assert "gyro_z.omitted_rate_random_walk" in p and "gyro_z.bias_instability_ci68_low_rad_per_s" in p
+    floor = float(p["gyro_z.bias_stability_floor_rad_per_s"])
+    assert abs(floor / float(p["gyro_z.bias_instability_rad_per_s"]) - 0.6643) < 1e-3
+    assert float(p["gyro_z.bias_stability_floor_tau_s"]) > 1.0
     got["sim"].clear()
     got["stamps"].clear()
     listener.spin_for(20.0)
     rate = len(got["sim"]) / (got["stamps"][-1] - got["stamps"][0])
     assert abs(rate - 100.0) < 5.0
-    model = load_model_json(p["model_json"])
+    model = load_model_json(p["gyro_z.model_json"])
     assert closed_loop_fraction(model, allan_deviation(np.array(got["sim"]), 100.0, "octave")) >= 0.95
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline and "imu0_angular_velocity_variance" not in ekf.text():
@@ -108,7 +112,7 @@ def test_analysis_node_latches_parameters_pushes_them_and_simulates(spawn, liste
         listener.spin_for(0.1, until=lambda: bool(live))
     assert live, "nothing on imu/data"
     assert live[0].angular_velocity.z == 0.01 and live[0].angular_velocity_covariance[0] == 1e6
-    assert abs(live[0].angular_velocity_covariance[8] / float(p["imu_angular_velocity_variance_rad2_s2"]) - 1) < 1e-6
+    assert abs(live[0].angular_velocity_covariance[8] / float(p["gyro_z.imu_angular_velocity_variance_rad2_s2"]) - 1) < 1e-6
 
     # ~/analyze on demand answers through std_srvs/Trigger
     from std_srvs.srv import Trigger
