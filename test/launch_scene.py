@@ -227,6 +227,16 @@ class Scene:
         return next(p for p in self.processes if p.name == name)
 
     # --- running ------------------------------------------------------------------------
+    def _start(self, p: Process, env: dict[str, str]) -> None:
+        p.log = self.workdir / f"{p.name}.log"
+        p.proc = subprocess.Popen(p.cmd, env=env, cwd=self.workdir, stdout=open(p.log, "w"),
+                                  stderr=subprocess.STDOUT, start_new_session=True)
+
+    def start(self, env: dict[str, str]) -> None:
+        """Start every process and return (stop() ends them)."""
+        for p in self.processes:
+            self._start(p, env)
+
     def run(self, env: dict[str, str], timeout_s: float, delays_s: dict[str, float] | None = None) -> dict[str, int]:
         """Start every process (in order, after its delay), wait until all exit or a Shutdown;
         returns the exit codes. Processes still running after timeout_s are stopped and the
@@ -239,9 +249,7 @@ class Scene:
             while True:
                 for p in list(pending):
                     if time.monotonic() - t0 >= delays_s.get(p.name, 0.0):
-                        p.log = self.workdir / f"{p.name}.log"
-                        p.proc = subprocess.Popen(p.cmd, env=env, cwd=self.workdir, stdout=open(p.log, "w"),
-                                                  stderr=subprocess.STDOUT, start_new_session=True)
+                        self._start(p, env)
                         pending.remove(p)
                 started = [p for p in self.processes if p.proc is not None]
                 if not pending and all(p.proc.poll() is not None for p in started):

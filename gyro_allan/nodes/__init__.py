@@ -48,41 +48,38 @@ def declare_parameters(node: Node, table: dict[str, object]) -> dict[str, object
     return values
 
 
-def _sigterm_as_interrupt(_signum, _frame) -> None:
-    raise KeyboardInterrupt
-
-
 def run_node(factory: Callable[[], Node], args: list[str] | None = None, threads: int = 1) -> None:
-    """init, spin until Ctrl-C or the node sets ``exit_code``, clean shutdown.
+    """init, spin until Ctrl-C / SIGTERM or the node sets ``exit_code``, clean shutdown.
 
     rclpy's own signal handler is off: it would invalidate the context at the signal, while
     a node's reader thread still publishes ("publisher's context is invalid"). Here SIGINT and
-    SIGTERM stop the spin, the node is destroyed (its threads joined) with the context still
-    valid, and only then is the context shut down. A bad parameter (GyroAllanError) is one line
-    and exit 2; a node that sets ``exit_code`` (an offline scene that finished) exits with it.
+    SIGTERM only ask the spin loop to stop (a second signal, as a terminal and ros2 launch
+    both send one, changes nothing); the node is destroyed (its threads joined) with the
+    context still valid, and only then is the context shut down. A bad parameter
+    (GyroAllanError) is one line and exit 2; a node that sets ``exit_code`` (an offline scene
+    that finished) exits with it.
     """
+    stop = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, _frame: stop.append(signum))
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
     node = None
     code = 0
     try:
         node = factory()
         executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
         executor.add_node(node)
-        while rclpy.ok() and getattr(node, "exit_code", None) is None:
+        while not stop and rclpy.ok() and getattr(node, "exit_code", None) is None:
             executor.spin_once(timeout_sec=0.1)
         code = getattr(node, "exit_code", None) or 0
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except ExternalShutdownException:
         pass
     except GyroAllanError as exc:
         print(f"error: {exc}", flush=True)
         code = 2
     finally:
-        try:
-            if node is not None:
-                node.destroy_node()
-        except KeyboardInterrupt:   # a second Ctrl-C while shutting down
-            pass
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown()
     if code:
         raise SystemExit(code)

@@ -25,7 +25,8 @@ class Proc:
                                   start_new_session=True)
 
     def text(self) -> str:
-        self._fh.flush()
+        if not self._fh.closed:
+            self._fh.flush()
         return self.log.read_text(errors="replace")
 
     def events(self, name: str | None = None) -> list[dict]:

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import os
+import signal
 import time
 
 import numpy as np
@@ -135,3 +137,20 @@ def test_missing_port_and_wrong_baud_give_a_clear_line_and_no_crash(spawn, liste
     assert drv.alive()
     assert "check baud (configured 115200)" in drv.text()
     assert emu.events("done")[0]["scrambled_bytes"] > 0
+
+
+def test_ctrl_c_while_streaming_stops_cleanly_without_publish_errors(spawn, listener, tmp_path):
+    got = collect(listener)
+    port = tmp_path / "ttyCRM"
+    drv = start_driver(spawn, listener, port, "-p", "rate_hz:=1000")     # an integer for a float parameter
+    spawn("emulator", "gyro_allan.emulator", "--link", str(port), "--rate-hz", "1000", "--speed", "1",
+          "--duration-s", "60", "--range-dps", "300")
+    listener.spin_for(15.0, until=lambda: len(got["imu"]) > 2000)
+    assert len(got["imu"]) > 2000, drv.text()
+    os.killpg(drv.p.pid, signal.SIGINT)     # the terminal's Ctrl-C, then ros2 launch's own SIGINT
+    time.sleep(0.05)
+    code = drv.stop()
+    text = drv.text()
+    assert code == 0, text
+    for bad in ("reader error", "context is invalid", "Failed to publish", "Traceback"):
+        assert bad not in text, text

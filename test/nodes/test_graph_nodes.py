@@ -4,6 +4,7 @@ topic, a SIGKILLed recorder, and a motion burst."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import time
@@ -23,6 +24,7 @@ rclpy.init()
 n = Node("dummy_ekf")
 n.declare_parameter("gyro_noise_density", 0.0)
 n.declare_parameter("imu0_angular_velocity_variance", 0.0)
+n.declare_parameter("gyro_z_arw_deg_sqrt_h", 0.0)
 def cb(params):
     for p in params:
         print(f"SET {p.name}={p.value!r}", flush=True)
@@ -62,7 +64,8 @@ def test_analysis_node_latches_parameters_pushes_them_and_simulates(spawn, liste
     ana = spawn("analysis", "gyro_allan.nodes.analysis", "--ros-args", "-p", f"bag_path:={tmp_path / 'static'}",
                 "-p", f"output_dir:={tmp_path / 'out'}", "-p", "ekf_targets:=[dummy_ekf]",
                 "-p", "ekf_parameter_map:=['angle_random_walk:gyro_noise_density:rad/s/sqrt(Hz)',"
-                      "'imu_variance:imu0_angular_velocity_variance:rad2/s2']",
+                      "'imu_variance:imu0_angular_velocity_variance:rad2/s2',"
+                      "'gyro_z.angle_random_walk:gyro_z_arw_deg_sqrt_h:deg/sqrt(h)']",
                 "-p", "push_retry_period_s:=1.0", "-p", "simulation_seed:=5")
     wait_for(ana, "fitted static", 90)
     # the EKF starts after the fit: the push must be retried until it is there
@@ -92,11 +95,14 @@ def test_analysis_node_latches_parameters_pushes_them_and_simulates(spawn, liste
     model = load_model_json(p["gyro_z.model_json"])
     assert closed_loop_fraction(model, allan_deviation(np.array(got["sim"]), 100.0, "octave")) >= 0.95
     deadline = time.monotonic() + 30
-    while time.monotonic() < deadline and "imu0_angular_velocity_variance" not in ekf.text():
+    while time.monotonic() < deadline and "SET gyro_z_arw_deg_sqrt_h" not in ekf.text():
         listener.spin_for(0.5)
     sent = float(ekf.text().split("SET gyro_noise_density=")[1].split()[0])
     assert abs(sent / n_fit - 1) < 1e-6
-    assert "pushed 2 noise parameters to dummy_ekf" in ana.text()
+    assert "pushed 3 noise parameters to dummy_ekf" in ana.text()
+    # an axis-prefixed map entry, in the unit it asks for
+    arw = float(ekf.text().split("SET gyro_z_arw_deg_sqrt_h=")[1].split()[0])
+    assert abs(arw / (math.degrees(n_fit) * 60.0) - 1) < 1e-6
     assert "not available (attempt 1)" in ana.text()
 
     # imu/data: the live imu/data_raw with the fitted variance on the sensitive axis
@@ -209,3 +215,24 @@ def test_a_bad_parameter_map_is_refused_at_start_in_one_line(spawn):
     errors = [ln for ln in ana.text().splitlines() if ln.startswith("error:")]
     assert len(errors) == 1 and "bias_instability: rad/s, deg/h" in errors[0]
     assert "Traceback" not in ana.text()
+
+
+def test_the_parameter_map_takes_axis_prefixed_terms_and_refuses_axes_not_analysed():
+    import pytest
+
+    from gyro_allan.errors import GyroAllanError
+    from gyro_allan.nodes.analysis import parse_parameter_map
+
+    keys = ["gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z"]
+    got = parse_parameter_map(["gyro_x.angle_random_walk:gx:rad/s/sqrt(Hz)",
+                               "accel_z.velocity_random_walk:az:m/s^2/sqrt(Hz)",
+                               "accel_y.imu_variance:ay_var:m2/s4",
+                               "rate_random_walk:k:rad/s^2/sqrt(Hz)"], keys)
+    assert got == [("gyro_x", "angle_random_walk", "gx", "rad/s/sqrt(Hz)"),
+                   ("accel_z", "velocity_random_walk", "az", "m/s^2/sqrt(Hz)"),
+                   ("accel_y", "imu_variance", "ay_var", "m2/s4"),
+                   (None, "rate_random_walk", "k", "rad/s^2/sqrt(Hz)")]
+    with pytest.raises(GyroAllanError, match="not analysed"):
+        parse_parameter_map(["gyro_x.angle_random_walk:gx:rad/s/sqrt(Hz)"], ["gyro_z"])
+    with pytest.raises(GyroAllanError, match="must be"):
+        parse_parameter_map(["accel_x.angle_random_walk:gx:rad/s/sqrt(Hz)"], keys)   # a gyro name on an accel axis
