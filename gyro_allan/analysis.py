@@ -18,31 +18,11 @@ from pathlib import Path
 import numpy as np
 
 from gyro_allan import report
+from gyro_allan.axes import AXES, parse_axes
 from gyro_allan.core.allan import allan_deviation
 from gyro_allan.core.fit import FitResult, fit_noise_model
 from gyro_allan.errors import GyroAllanError, InputError
 from gyro_allan.io.bag import ImuSeries, read_imu
-
-AXES = {"x": 0, "y": 1, "z": 2}
-
-
-def parse_axes(spec: str) -> list[tuple[str, str]]:
-    """'gyro', 'accel', 'all' or 'x,y,z' (gyro axes) -> [(quantity, axis)]."""
-    if spec == "gyro":
-        return [("gyro", a) for a in AXES]
-    if spec == "accel":
-        return [("accel", a) for a in AXES]
-    if spec == "all":
-        return [("gyro", a) for a in AXES] + [("accel", a) for a in AXES]
-    out = []
-    for part in spec.split(","):
-        q, _, a = part.strip().rpartition(":")
-        q = q or "gyro"
-        if a not in AXES or q not in ("gyro", "accel"):
-            raise InputError(f"axes {spec!r}: use gyro, accel, all or a list like x,z or accel:z")
-        out.append((q, a))
-    return out
-
 
 def _one_axis(series: ImuSeries, seg: slice, quantity: str, axis: str, out: Path) -> tuple[dict, FitResult]:
     data = series.gyro_rad_s if quantity == "gyro" else series.accel_m_s2

@@ -173,6 +173,12 @@ def listen(g: Graph, args, out: Path) -> bool:
         tv_s = f"{TERM_BY_NAME[name].to_display(tv):10.4g}" if tv else f"{'(none)':>10}"
         ci = f"[{t['display_ci68'][0]:.4g}, {t['display_ci68'][1]:.4g}]"
         print(f"{name:<20} {t['display_value']:10.4g} {ci:>22} {tv_s}  {t['display_unit']}")
+        floor = t.get("bias_stability_floor")
+        if floor:
+            fci = f"[{floor['display_ci68'][0]:.4g}, {floor['display_ci68'][1]:.4g}]"
+            ftv = f"{TERM_BY_NAME[name].to_display(tv) * floor['factor_of_b']:10.4g}" if tv else f"{'(none)':>10}"
+            print(f"{'  bias stability':<20} {floor['display_value']:10.4g} {fci:>22} {ftv}  {floor['display_unit']}"
+                  f"  (the ADEV floor 0.664 B, at tau {floor['tau_s']:.4g} s: the datasheet's figure)")
     for name, why in doc["omitted"].items():
         print(f"omitted  {why}")
     for line in selection_lines(doc.get("selection", {}), with_statement=False):

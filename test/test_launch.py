@@ -216,7 +216,7 @@ def test_demo_scene_gives_duration_to_the_recorder_and_ends_by_itself_after_the_
     assert scene.ended_by_shutdown and codes["noise_analysis"] == 0, logs
     assert "target 110 s" in logs["imu_recorder"] and "target reached" in logs["imu_recorder"], logs["imu_recorder"]
     model = yaml.safe_load((tmp_path / "demo_out" / "analysis" / "gyro_z" / "model.json").read_text())
-    assert 100 < model["duration_s"] <= 112.0     # the target, plus at most one flush period (1 s)
+    assert 100 < model["duration_s"] <= 110.02    # the target exactly: later messages are not recorded
     for name, text in logs.items():
         assert "Traceback" not in text and "context is invalid" not in text, f"{name}:\n{text}"
     assert all(code in (0, None) or name == "crm100_emulator" for name, code in codes.items()), codes

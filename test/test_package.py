@@ -30,6 +30,29 @@ def test_setup_cfg_puts_scripts_in_lib_gyro_allan():
     assert cfg["develop"]["script_dir"] == "$base/lib/gyro_allan"
 
 
+def test_colcon_build_puts_every_launched_executable_in_lib_gyro_allan_and_it_runs(tmp_path):
+    import shutil
+    colcon = shutil.which("colcon")
+    assert colcon, "colcon is in requirements-dev.txt: run through scripts/test"
+    src = tmp_path / "ws" / "src" / "gyro_allan"
+    files = subprocess.run(["git", "ls-files"], cwd=REPO, capture_output=True, text=True, check=True).stdout.split()
+    for f in files:
+        (src / f).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(REPO / f, src / f)
+    out = subprocess.run([colcon, "build", "--base-paths", "src"], cwd=tmp_path / "ws", capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stdout + out.stderr
+    install = tmp_path / "ws" / "install" / "gyro_allan"
+    lib = install / "lib" / "gyro_allan"
+    for exe in ("crm100_driver", "crm100_emulator", "imu_recorder", "noise_analysis", "crm100_demo"):
+        assert os.access(lib / exe, os.X_OK), f"colcon build left no {lib / exe}"
+    site = next(install.glob("lib/python3*/site-packages"))
+    env = dict(os.environ, PYTHONPATH=f"{site}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
+    run = subprocess.run([str(lib / "noise_analysis"), "--ros-args", "-p", f"bag_path:={tmp_path / 'nope'}"],
+                         env=env, capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert run.returncode == 2 and run.stdout.startswith("error: bag_path"), run.stdout + run.stderr
+
+
 def test_ament_index_finds_the_installed_share_directory():
     if "AMENT_PREFIX_PATH" not in os.environ:
         pytest.skip("AMENT_PREFIX_PATH is not set: run through scripts/test")

@@ -40,7 +40,7 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from gyro_allan.analysis import AXES, parse_axes
+from gyro_allan.axes import AXES, parse_axes
 from gyro_allan.core.model import NoiseModel
 from gyro_allan.errors import GyroAllanError
 from gyro_allan.nodes import LATCHED, declare_parameters, run_node

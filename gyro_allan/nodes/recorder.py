@@ -27,7 +27,7 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from gyro_allan.analysis import AXES, parse_axes
+from gyro_allan.axes import AXES, parse_axes
 from gyro_allan.errors import GyroAllanError
 from gyro_allan.nodes import LATCHED, declare_parameters, run_node
 from gyro_allan.recording import Quality, SegmentWriter, StaticCheck, decode_raw, segments, write_quality
@@ -141,6 +141,19 @@ class ImuRecorder(Node):
             return
         raws, self._buf = self._buf, []
         stamps, gyro = decode_raw(raws)
+        # the target is a duration of sensor time: messages stamped beyond it are not recorded
+        # (a flush covers flush_period_s of wall time, i.e. many seconds of an emulator's time)
+        first = self.quality.first_ns if self.quality.first_ns is not None else int(stamps[0])
+        beyond = stamps > first + round(float(self.p["target_duration_s"]) * 1e9)
+        reached = bool(beyond.any())
+        if reached:
+            k = int(np.argmax(beyond))
+            self.get_logger().info(f"target {self.p['target_duration_s']:g} s reached within this flush: "
+                                   f"{len(raws) - k} later message(s) not recorded")
+            raws, stamps, gyro = raws[:k], stamps[:k], gyro[:k]
+        if not raws:
+            self._stop(done=True)
+            return
         try:
             self.writer.write(stamps, raws)
             self.writer.commit()
@@ -152,7 +165,7 @@ class ImuRecorder(Node):
             return
         self._check(stamps, gyro)
         write_quality(self.out, self.quality, {"segments": [str(s) for s in segments(self.out)]})
-        if self.quality.recorded_s >= float(self.p["target_duration_s"]):
+        if reached or self.quality.recorded_s >= float(self.p["target_duration_s"]):
             self._stop(done=True)
 
     def _check(self, stamps: np.ndarray, gyro: np.ndarray) -> None:
