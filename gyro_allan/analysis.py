@@ -23,38 +23,46 @@ from gyro_allan.core.allan import allan_deviation
 from gyro_allan.core.fit import FitResult, fit_noise_model
 from gyro_allan.errors import GyroAllanError, InputError
 from gyro_allan.io.bag import ImuSeries, read_imu
+from gyro_allan.outputs import Outputs
 
-def _one_axis(series: ImuSeries, seg: slice, quantity: str, axis: str, out: Path) -> tuple[dict, FitResult]:
+def _one_axis(series: ImuSeries, seg: slice, quantity: str, axis: str, o: Outputs,
+              taus: str | list[float], overlapping: bool, ci: float) -> tuple[dict, FitResult]:
     data = series.gyro_rad_s if quantity == "gyro" else series.accel_m_s2
     y = np.ascontiguousarray(data[seg, AXES[axis]])
     t0 = time.perf_counter()
-    res = allan_deviation(y, series.sample_rate_hz, "log:10", with_octaves=True)
+    res = allan_deviation(y, series.sample_rate_hz, taus, overlapping=overlapping, ci=ci, with_octaves=True)
     t_allan = time.perf_counter() - t0
     t1 = time.perf_counter()
     fit = fit_noise_model(res.octave())
     t_fit = time.perf_counter() - t1
-    d = out / f"{quantity}_{axis}"
-    d.mkdir(parents=True, exist_ok=True)
-    report.write_allan_csv(d / "allan.csv", res)
+    key = f"{quantity}_{axis}"
+    report.write_allan_csv(o.path(f"{key}/allan.csv"), res)
     doc = report.model_dict(fit, axis, {"timing_s": {"allan": t_allan, "fit": t_fit}, "topic": series.topic},
                             quantity=quantity)
-    report.write_model_json(d / "model.json", doc)
+    report.write_model_json(o.path(f"{key}/model.json"), doc)
     return doc, fit
 
 
 def analyze_series(series: ImuSeries, axes: list[tuple[str, str]], out: Path, *, plot: bool = True,
-                   workers: int | None = None, label: str = "") -> dict:
-    """Fit every axis of an Imu series; write the per-axis and summary files into out."""
+                   workers: int | None = None, label: str = "", taus: str | list[float] = "log:10",
+                   overlapping: bool = True, ci: float = 0.68) -> dict:
+    """Fit every axis of an Imu series; write the per-axis and summary files into out (all
+    of them or, on a failure, none: outputs.Outputs)."""
+    with Outputs(out) as o:
+        return _analyze_series(series, axes, o, plot, workers, label, taus, overlapping, ci)
+
+
+def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, plot: bool, workers: int | None,
+                    label: str, taus: str | list[float], overlapping: bool, ci: float) -> dict:
     if series.sample_rate_hz <= 0:
         raise InputError(f"{series.topic}: stamps do not advance — cannot estimate a sample rate")
     seg = slice(*series.timing["longest_segment"])
     n_used = seg.stop - seg.start
     if n_used < 100:
         raise InputError(f"{series.topic}: the longest gap-free stretch has only {n_used} samples — record longer")
-    out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     with ThreadPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
-        jobs = {(q, a): pool.submit(_one_axis, series, seg, q, a, out) for q, a in axes}
+        jobs = {(q, a): pool.submit(_one_axis, series, seg, q, a, o, taus, overlapping, ci) for q, a in axes}
         results = {}
         errors = {}
         for key, job in jobs.items():
@@ -71,17 +79,17 @@ def analyze_series(series: ImuSeries, axes: list[tuple[str, str]], out: Path, *,
                "read_s": series.read_s, "axes_s": t_axes, "decoded_fast": series.decoded_fast,
                "decoded_slow": series.decoded_slow, "axes": {f"{q}_{a}": doc for (q, a), (doc, _) in results.items()},
                "errors": errors}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+    o.path("summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
     if results:
-        report.write_kalibr_yaml(out / "imu.yaml", {k: fit for k, (_, fit) in results.items()}, series.topic,
+        report.write_kalibr_yaml(o.path("imu.yaml"), {k: fit for k, (_, fit) in results.items()}, series.topic,
                                  f"{label or series.topic}, topic {series.topic}, frame {series.frame_id}, "
                                  f"{n_used / series.sample_rate_hz:.1f} s at {series.sample_rate_hz:.6g} Hz")
     if plot and results:
         from gyro_allan.plot import Panel, plot_allan
-        plot_allan(out / "allan.png", [Panel(f"{q} {a}", [(f"{q} {a}", fit.allan)], fit, q)
-                                       for (q, a), (_, fit) in results.items()],
+        plot_allan(o.path("allan.png"), [Panel(f"{q} {a}", [(f"{q} {a}", fit.allan)], fit, q)
+                                         for (q, a), (_, fit) in results.items()],
                    title=f"{label or series.topic}: {n_used / series.sample_rate_hz / 3600:.2f} h at "
-                        f"{series.sample_rate_hz:.4g} Hz")
+                         f"{series.sample_rate_hz:.4g} Hz")
     return summary
 
 
@@ -102,10 +110,13 @@ def summary_table(summary: dict) -> str:
     return "\n".join(rows)
 
 
-def analyze_bag(path: str | Path, topic: str, axes: str, stamps: str, out: Path, plot: bool = True) -> dict:
+def analyze_bag(path: str | Path, topic: str, axes: str, stamps: str, out: Path, plot: bool = True,
+                taus: str | list[float] = "log:10", overlapping: bool = True, ci: float = 0.68,
+                progress=None) -> dict:
     """read_imu + analyze_series for one bag."""
-    series = read_imu(path, topic, stamps)
-    return analyze_series(series, parse_axes(axes), out, plot=plot, label=Path(path).name)
+    series = read_imu(path, topic, stamps, progress=progress)
+    return analyze_series(series, parse_axes(axes), out, plot=plot, label=Path(path).name, taus=taus,
+                          overlapping=overlapping, ci=ci)
 
 
 def load_recording(output_dir: str | Path, topic: str) -> tuple[ImuSeries, dict]:

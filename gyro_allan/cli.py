@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from gyro_allan.errors import GyroAllanError, InputError
+from gyro_allan.outputs import Outputs, check_writable
 
 EXIT_USAGE = 2
 
@@ -23,8 +24,9 @@ EXIT_USAGE = 2
 class Progress:
     """Prints ``label: i/n`` to stderr, but only once a run has taken more than ``after_s``."""
 
-    def __init__(self, label: str, after_s: float = 2.0) -> None:
+    def __init__(self, label: str, after_s: float = 2.0, unit: str = "taus") -> None:
         self.label = label
+        self.unit = unit
         self.after_s = after_s
         self.t0 = time.monotonic()
         self.shown = False
@@ -36,7 +38,7 @@ class Progress:
         if elapsed >= self.after_s or self.shown:
             self.shown = True
             end = "\n" if done >= total else ""
-            print(f"\r{self.label}: {done}/{total} taus, {elapsed:.1f} s", end=end, file=sys.stderr, flush=True)
+            print(f"\r{self.label}: {done}/{total} {self.unit}, {elapsed:.1f} s", end=end, file=sys.stderr, flush=True)
 
 
 def _parse_taus(spec: str) -> str | list[float]:
@@ -49,12 +51,8 @@ def _parse_taus(spec: str) -> str | list[float]:
 
 
 def _out_dir(path: str) -> Path:
-    out = Path(path)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"cannot create output directory {out} ({exc.strerror}) — choose a writable --out") from None
-    return out
+    """--out checked, not created: outputs.Outputs creates it when every file is complete."""
+    return check_writable(Path(path))
 
 
 def analyze_samples(rate_rad_s: np.ndarray, sample_rate_hz: float, out: Path, *, taus: str | list[float],
@@ -78,15 +76,18 @@ def analyze_samples(rate_rad_s: np.ndarray, sample_rate_hz: float, out: Path, *,
     t1 = time.perf_counter()
     fit = fit_noise_model(res.octave())
     t_fit = time.perf_counter() - t1
-    report.write_allan_csv(out / "allan.csv", display)
     doc = report.model_dict(fit, axis, {"timing_s": {"allan": t_allan, "fit": t_fit}})
-    report.write_model_json(out / "model.json", doc)
-    report.write_kalibr_yaml(out / "imu.yaml", {("gyro", axis): fit}, rostopic,
-                             f"{label}, {res.duration_s:.1f} s at {sample_rate_hz:g} Hz")
-    if plot:
-        from gyro_allan.plot import Panel, plot_allan
-        plot_allan(out / "allan.png", [Panel(f"gyro {axis}", [(label, display)], fit)],
-                   title=f"{label}: {res.duration_s / 3600:.2f} h at {sample_rate_hz:g} Hz")
+    with Outputs(out) as o:
+        report.write_allan_csv(o.path("allan.csv"), display)
+        report.write_model_json(o.path("model.json"), doc)
+        report.write_kalibr_yaml(o.path("imu.yaml"), {("gyro", axis): fit}, rostopic,
+                                 f"{label}, {res.duration_s:.1f} s at {sample_rate_hz:g} Hz")
+        written = ["allan.csv", "model.json", "imu.yaml"]
+        if plot:
+            from gyro_allan.plot import Panel, plot_allan
+            if plot_allan(o.path("allan.png"), [Panel(f"gyro {axis}", [(label, display)], fit)],
+                          title=f"{label}: {res.duration_s / 3600:.2f} h at {sample_rate_hz:g} Hz"):
+                written.append("allan.png")
     if not quiet:
         print(f"{label}: {res.n_samples} samples, {res.duration_s:.1f} s at {sample_rate_hz:g} Hz; "
               f"Allan {t_allan:.2f} s, fit {t_fit:.2f} s")
@@ -94,25 +95,48 @@ def analyze_samples(rate_rad_s: np.ndarray, sample_rate_hz: float, out: Path, *,
         print()
         print(report.fit_table(fit, truth))
         print()
-        print(f"wrote {out / 'allan.csv'}, {out / 'model.json'}, {out / 'imu.yaml'}"
-              + (f", {out / 'allan.png'}" if plot else ""))
+        print("wrote " + ", ".join(str(out / f) for f in written))
     return doc
 
 
+#: a sample file's unit: a physical rate, or raw sensor counts with --scale
+UNITS = ["rad/s", "deg/s", "deg/h", "counts"]
+
+
 def _load_rate(args: argparse.Namespace) -> tuple[np.ndarray, float, str]:
-    """Rate samples in rad/s, their rate in Hz and a label, from INPUT --units --rate."""
+    """Rate samples in rad/s, their rate in Hz and a label, from INPUT --units [--scale] --rate."""
     from gyro_allan.io.series import load_series
     from gyro_allan.units import rate_unit_factor
 
-    factor = rate_unit_factor(args.units)
+    if args.units == "counts":
+        if not (args.scale and math.isfinite(args.scale) and args.scale > 0):
+            raise InputError("--units counts needs --scale LSB_PER_UNIT, the sensor's sensitivity "
+                             "(e.g. --scale 96 --scale-unit deg/s for a CRM100 at +-75 deg/s)")
+        factor = rate_unit_factor(args.scale_unit) / args.scale
+    else:
+        if args.scale is not None:
+            raise InputError(f"--scale applies to --units counts only; the samples are already in {args.units}")
+        factor = rate_unit_factor(args.units)
     series = load_series(args.input, column=args.column, key=args.key)
     rate = args.rate if args.rate is not None else series.sample_rate_hz
     if rate is None:
         raise InputError(f"{args.input} does not state its sample rate — pass --rate HZ")
     values = np.asarray(series.values)
-    if not np.issubdtype(values.dtype, np.number):
-        raise InputError(f"{series.source} is not numeric — give rate samples")
+    if not np.issubdtype(values.dtype, np.number) or np.iscomplexobj(values):
+        raise InputError(f"{series.source} is not real numbers — give rate samples")
+    if args.units != "counts" and values.size and _looks_like_counts(values):
+        print(f"warning: every sample of {series.source} is an integer (up to {np.max(np.abs(values)):.0f}) — "
+              f"if these are raw sensor counts, give --units counts --scale LSB_PER_UNIT; analysing them as "
+              f"{args.units}", file=sys.stderr)
     return values.astype(np.float64) * factor, float(rate), Path(series.source).name
+
+
+def _looks_like_counts(values: np.ndarray) -> bool:
+    """Integer dtype, or float samples that are all whole numbers with more than a few levels."""
+    if np.issubdtype(values.dtype, np.integer):
+        return True
+    v = values[: 100_000]
+    return bool(np.all(v == np.round(v)) and np.unique(v).size > 3)
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:
@@ -125,13 +149,18 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         raise InputError(f"{len(args.input)} inputs given — several inputs must all be bags")
     args.input = args.input[0]
     if args.units is None:
-        raise InputError(f"{args.input} is a sample file — say its unit with --units rad/s|deg/s|deg/h")
-    y, rate, label = _load_rate(args)
+        raise InputError(f"{args.input} is a sample file — say its unit with --units rad/s|deg/s|deg/h|counts")
     out = _out_dir(args.out)
+    y, rate, label = _load_rate(args)
     analyze_samples(y, rate, out, taus=_parse_taus(args.taus), overlapping=args.overlap,
                     ci=args.ci, axis=args.axis, rostopic=args.rostopic, label=label,
                     plot=not args.no_plot)
     return 0
+
+
+#: sample-file options a bag cannot use: its stamps give the rate, its message type the units
+_NOT_FOR_BAGS = {"rate": "--rate (a bag's stamps give the rate)", "units": "--units (sensor_msgs/Imu is SI)",
+                 "scale": "--scale", "column": "--column (use --axes)", "key": "--key"}
 
 
 def _analyze_bags(args: argparse.Namespace) -> int:
@@ -141,33 +170,58 @@ def _analyze_bags(args: argparse.Namespace) -> int:
     not_bags = [p for p in args.input if not is_bag(p)]
     if not_bags:
         raise InputError(f"{not_bags[0]} is not a bag — give only bags (.bag, rosbag2 directories, .mcap/.db3)")
+    given = [why for name, why in _NOT_FOR_BAGS.items() if getattr(args, name) is not None]
+    if given:
+        raise InputError(f"{given[0]} does not apply to bags — drop it")
+    from gyro_allan.axes import parse_axes
+    parse_axes(args.axes)                     # a bad --axes is refused before any bag is read
     out = _out_dir(args.out)
-    fleet = []
+    fleet, failed = [], []
     for path in args.input:
         where = out if len(args.input) == 1 else out / Path(path).name.replace(".", "_")
         t0 = time.perf_counter()
-        summary = analyze_bag(path, args.topic, args.axes, args.stamps, where, plot=not args.no_plot)
+        try:
+            summary = analyze_bag(path, args.topic, args.axes, args.stamps, where, plot=not args.no_plot,
+                                  taus=_parse_taus(args.taus), overlapping=args.overlap, ci=args.ci,
+                                  progress=Progress(f"reading {Path(path).name}", unit="messages"))
+        except GyroAllanError as exc:
+            if len(args.input) == 1:
+                raise
+            print(f"error: {exc}", file=sys.stderr)
+            failed.append((path, str(exc)))
+            continue
         tm = summary["timing_check"]
         print(f"{path}: {summary['topic']} [{summary['frame_id']}], {tm['messages']} messages, "
               f"{summary['sample_rate_hz']:.6g} Hz ({args.stamps} stamps); read {summary['read_s']:.2f} s, "
               f"axes {summary['axes_s']:.2f} s, total {time.perf_counter() - t0:.2f} s")
         print(f"timing: {tm['out_of_order']} out of order (first at {tm['out_of_order_at']}), "
               f"{tm['duplicates_dropped']} duplicates dropped (at {tm['duplicates_at']}), {tm['gaps']} gaps "
-              f"({tm['gap_seconds']:.3f} s, first at {tm['gaps_at']}), step jitter {tm['step_jitter_relative']:.2%}"
+              f"({tm['gap_seconds']:.3f} s, first at {tm['gaps_at']}), "
+              + (f"{tm['corrupt_messages']} corrupt messages skipped as gaps (first at {tm['corrupt_at']}), "
+                 if tm.get("corrupt_messages") else "")
+              + f"step jitter between gaps {tm['step_jitter_relative']:.2%}"
               + ("; NON-UNIFORM sampling" if tm["non_uniform"] else "")
               + f"; analysed: {summary['segment']['note']}, {summary['segment']['duration_s']:.1f} s")
         print(summary_table(summary))
         print(f"wrote {where}/summary.json, imu.yaml" + ("" if args.no_plot else ", allan.png")
               + " and one model.json per axis")
         fleet.append((path, summary))
-    if len(fleet) > 1:
+    if len(args.input) > 1:
         lines = ["| recording | axis | term | value | unit |", "|---|---|---|---|---|"]
         for path, summary in fleet:
             for key, doc in summary["axes"].items():
                 for name, t in doc["terms"].items():
                     lines.append(f"| {Path(path).name} | {key} | {name} | {t['display_value']:.4g} | {t['display_unit']} |")
-        (out / "fleet_summary.md").write_text("\n".join(lines) + "\n")
-        print(f"wrote {out / 'fleet_summary.md'} ({len(fleet)} recordings)")
+        for path, why in failed:
+            lines.append(f"| {Path(path).name} | — | not analysed | {why} | |")
+        with Outputs(out) as o:
+            o.path("fleet_summary.md").write_text("\n".join(lines) + "\n")
+        print(f"wrote {out / 'fleet_summary.md'} ({len(fleet)} recordings analysed, {len(failed)} failed)")
+        if failed:
+            print(f"error: {len(failed)} of {len(args.input)} bags could not be analysed "
+                  f"({', '.join(Path(p).name for p, _ in failed)}) — see the lines above; the others are written",
+                  file=sys.stderr)
+            return EXIT_USAGE
     return 0
 
 
@@ -192,8 +246,16 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from gyro_allan.core.simulate import simulate
     from gyro_allan.report import load_model_json
 
+    out = Path(args.out)
+    if out.suffix not in (".npy", ".csv", ".txt"):
+        raise InputError(f"output {out} must end in .npy, .csv or .txt")
+    if not out.parent.is_dir():
+        raise InputError(f"the directory of --out {out} does not exist — create it or choose another path")
+    if out.is_dir():
+        raise InputError(f"--out {out} is a directory — give a file name ending in .npy or .csv")
+    check_writable(out.parent)
     model = load_model_json(args.model)
-    if not (args.duration > 0 and args.rate > 0):
+    if not (math.isfinite(args.duration) and math.isfinite(args.rate) and args.duration > 0 and args.rate > 0):
         raise InputError(f"--duration {args.duration} s and --rate {args.rate} Hz must be positive")
     rate_needed = 1.0 / model.tau_range_s[0] if model.tau_range_s else None
     if rate_needed and args.rate < 0.999 * rate_needed and "quantization" in model.coefficients:
@@ -201,16 +263,19 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                          f"tau {model.tau_range_s[0]:g} s — use at least {rate_needed:g} Hz")
     if args.duration * args.rate > 5e8:
         raise InputError(f"{args.duration:g} s at {args.rate:g} Hz is over 5e8 samples — write shorter pieces")
+    if args.duration * args.rate < 1:
+        raise InputError(f"{args.duration:g} s at {args.rate:g} Hz is not one sample — simulate longer")
+    t0 = time.monotonic()
     y = simulate(model, args.duration, args.rate, np.random.default_rng(args.seed),
                  bias_instability=args.bias_instability, rate_ramp=args.rate_ramp,
                  ramp_omega0_rad_s=args.ramp_omega0)
-    out = Path(args.out)
-    if out.suffix == ".npy":
-        np.save(out, y)
-    elif out.suffix in (".csv", ".txt"):
-        np.savetxt(out, y, header="rate_rad_s", comments="", fmt="%.12e")
-    else:
-        raise InputError(f"output {out} must end in .npy or .csv")
+    if time.monotonic() - t0 > 2.0:
+        print(f"simulate: {y.size} samples in {time.monotonic() - t0:.1f} s", file=sys.stderr)
+    with Outputs(out.parent) as o:
+        if out.suffix == ".npy":
+            np.save(o.path(out.name), y)
+        else:
+            np.savetxt(o.path(out.name), y, header="rate_rad_s", comments="", fmt="%.12e")
     print(f"wrote {y.size} samples ({args.duration:g} s at {args.rate:g} Hz, rad/s) to {out}; "
           f"terms: {', '.join(model.names)}")
     return 0
@@ -227,7 +292,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     y = simulate(truth, args.duration, args.rate, rng)
     y = quantize_lsb(y + math.radians(args.bias_dps), range_dps=75.0)
     rec = out / "crm100_like_rad_s.npy"
-    np.save(rec, y)
+    with Outputs(out) as o:
+        np.save(o.path(rec.name), y)
     print(f"generated {rec}: {args.duration:g} s at {args.rate:g} Hz, CRM100-like "
           f"(N = 0.2209 deg/sqrt(h), B = 24.4691 deg/h, bias {args.bias_dps} deg/s, 16-bit output)")
     analyze_samples(y, args.rate, out, taus="log:10", overlapping=True, ci=0.68, axis="z",
@@ -238,21 +304,40 @@ def cmd_demo(args: argparse.Namespace) -> int:
 def _input_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("input", help="CSV/TXT, .npy or .npz file of rate samples")
     p.add_argument("--rate", type=float, help="sample rate, Hz (an .npz fs_hz array is used if absent)")
-    p.add_argument("--units", required=True, choices=["rad/s", "deg/s", "deg/h"], help="unit of the samples")
+    p.add_argument("--units", required=True, choices=UNITS, help="unit of the samples (counts: raw, with --scale)")
+    _scale_args(p)
     p.add_argument("--column", help="column index (0-based) or header name")
     p.add_argument("--key", help="array name inside an .npz")
 
 
+def _scale_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scale", type=float, help="--units counts: the sensitivity, LSB per --scale-unit")
+    p.add_argument("--scale-unit", default="deg/s", choices=UNITS[:3],
+                   help="the unit --scale is per (default deg/s, as datasheets give LSB/(deg/s))")
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with the package's error contract: one line ``error: ... — ...``, exit 2."""
+
+    def error(self, message: str):  # noqa: D102 - argparse's hook
+        print(f"error: {message} — see {self.prog} --help", file=sys.stderr)
+        raise SystemExit(EXIT_USAGE)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
-    p = argparse.ArgumentParser(prog="gyro-allan", description="Allan-deviation noise identification for gyros (IEEE Std 952).")
+    from gyro_allan import __version__
+
+    p = Parser(prog="gyro-allan", description="Allan-deviation noise identification for gyros (IEEE Std 952).")
+    p.add_argument("--version", action="version", version=f"gyro-allan {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
     a = sub.add_parser("analyze", help="Allan curve, noise terms and Kalibr yaml from a recording or bags")
     a.add_argument("input", nargs="+", help="CSV/TXT, .npy or .npz file of rate samples; or one or more bags "
                    "(ROS 1 .bag, rosbag2 directory, .mcap, .db3)")
     a.add_argument("--rate", type=float, help="sample rate, Hz (an .npz fs_hz array is used if absent)")
-    a.add_argument("--units", choices=["rad/s", "deg/s", "deg/h"], help="unit of the samples (sample files)")
+    a.add_argument("--units", choices=UNITS, help="unit of the samples (sample files; counts: raw, with --scale)")
+    _scale_args(a)
     a.add_argument("--column", help="column index (0-based) or header name")
     a.add_argument("--key", help="array name inside an .npz")
     a.add_argument("--topic", default="/imu/data_raw", help="bags: the sensor_msgs/Imu topic")

@@ -131,14 +131,16 @@ def write_comparison(out: Path, found: dict[str, Identified], arma: ArmaFit, lab
                      plot: bool = True) -> dict:
     """Write compare.json, compare.md and compare.png into out; returns the JSON document."""
     doc = comparison_dict(found, arma, label)
-    (out / "compare.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
-    (out / "compare.md").write_text(comparison_markdown(doc) + "\n")
-    if plot:
-        from gyro_allan.plot import Panel, plot_allan
-        plot_allan(out / "compare.png", [Panel("raw data, the Allan model's and the ARMA model's simulations",
-                                               [("raw data", found["raw"].allan),
-                                                ("Allan-model simulation", found["allan-model"].allan),
-                                                (f"ARMA{arma.order} simulation", found["arma"].allan)],
-                                               found["raw"].fit, show_terms=False)],
-                   title=f"{label}: raw vs Allan model vs ARMA")
+    from gyro_allan.outputs import Outputs
+    with Outputs(out) as o:
+        o.path("compare.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+        o.path("compare.md").write_text(comparison_markdown(doc) + "\n")
+        if plot:
+            from gyro_allan.plot import Panel, plot_allan
+            plot_allan(o.path("compare.png"), [Panel("raw data, the Allan model's and the ARMA model's simulations",
+                                                     [("raw data", found["raw"].allan),
+                                                      ("Allan-model simulation", found["allan-model"].allan),
+                                                      (f"ARMA{arma.order} simulation", found["arma"].allan)],
+                                                     found["raw"].fit, show_terms=False)],
+                       title=f"{label}: raw vs Allan model vs ARMA")
     return doc

@@ -104,9 +104,16 @@ def _draw(ax, panel: Panel) -> None:
     ax.legend(fontsize=6.5, loc="best")
 
 
-def plot_allan(path: Path, panels: list[Panel], title: str) -> Path:
-    """Write the panels (up to three per row) as one figure."""
-    import matplotlib
+def plot_allan(path: Path, panels: list[Panel], title: str) -> Path | None:
+    """Write the panels (up to three per row) as one figure; None (and one note on stderr)
+    when matplotlib is missing: every other output is still written."""
+    try:
+        import matplotlib
+    except ImportError:
+        import sys
+        print(f"note: {Path(path).name} not written: matplotlib is not installed — pip install matplotlib",
+              file=sys.stderr)
+        return None
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -196,29 +196,54 @@ def write_model_json(path: Path, doc: dict) -> Path:
 def load_model_json(path: str | Path) -> NoiseModel:
     """Read the kept terms of a model.json into a NoiseModel; one-line errors on bad files."""
     p = Path(path)
+    if p.is_dir():
+        if not (p / "model.json").is_file():
+            axes = sorted(d.name for d in p.iterdir() if (d / "model.json").is_file())
+            hint = f"; per-axis models here: {', '.join(str(p / a / 'model.json') for a in axes)}" if axes else ""
+            raise FitError(f"model {p} is a directory without model.json — give a model.json file{hint}")
+        p = p / "model.json"
     try:
         doc = json.loads(p.read_text())
     except FileNotFoundError:
         raise FitError(f"model file {p} does not exist — run gyro-allan analyze --out DIR first") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise FitError(f"model file {p} cannot be read ({exc}) — give a model.json from gyro-allan analyze") from None
     except json.JSONDecodeError as exc:
         raise FitError(f"model file {p} is not JSON ({exc.msg} at line {exc.lineno})") from None
     terms = doc.get("terms") if isinstance(doc, dict) else None
     if not isinstance(terms, dict) or not terms:
         raise FitError(f"model file {p} has no 'terms' — it must come from gyro-allan analyze")
+    def number(v, what: str, positive: bool = False) -> float:
+        ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and (
+            v > 0 if positive else v >= 0)
+        if not ok:
+            raise FitError(f"model file {p}: {what} is {v!r}, not a {'positive' if positive else 'non-negative'} "
+                           f"finite number — give a model.json from gyro-allan analyze")
+        return float(v)
+
     coeffs, params = {}, {}
     accel_names = {a.name: n for n, a in ACCEL_TERMS.items()}
     for name, entry in terms.items():
-        value = entry.get("value") if isinstance(entry, dict) else None
-        if value is None:
-            raise FitError(f"model file {p}: term {name!r} has no 'value'")
         key = accel_names.get(name, name) if doc.get("quantity") == "accel" else name
-        coeffs[key] = value
-        param = TERM_BY_NAME[key].param if key in TERM_BY_NAME else None
+        if key not in TERM_BY_NAME:
+            raise FitError(f"model file {p}: unknown term {name!r} — terms are {', '.join(ALL_TERM_NAMES)}")
+        if not isinstance(entry, dict) or entry.get("value") is None:
+            raise FitError(f"model file {p}: term {name!r} has no 'value'")
+        coeffs[key] = number(entry["value"], f"term {name!r} value")
+        param = TERM_BY_NAME[key].param
         if param:
-            params[key] = entry.get(param)
+            params[key] = number(entry.get(param), f"term {name!r} {param}", positive=True)
     tau_range = doc.get("tau_range_s") or None
-    return NoiseModel(coeffs, bias_instability_tau_s=doc.get("bias_instability_tau_s"),
-                      tau_range_s=tuple(tau_range) if tau_range else None, parameters=params)
+    if tau_range is not None:
+        if not (isinstance(tau_range, list) and len(tau_range) == 2):
+            raise FitError(f"model file {p}: tau_range_s is {tau_range!r}, not [low, high] in s")
+        tau_range = tuple(number(t, "tau_range_s", positive=True) for t in tau_range)
+    tau_b = doc.get("bias_instability_tau_s")
+    tau_b = None if tau_b is None else number(tau_b, "bias_instability_tau_s", positive=True)
+    try:
+        return NoiseModel(coeffs, bias_instability_tau_s=tau_b, tau_range_s=tau_range, parameters=params)
+    except ValueError as exc:
+        raise FitError(f"model file {p}: {exc}") from None
 
 
 def rrw_bound(res: AllanResult) -> float:

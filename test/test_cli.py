@@ -72,8 +72,8 @@ def _model_file(tmp_path, terms, **extra):
 
 
 @pytest.mark.parametrize("terms, extra, rate, message", [
-    ({"angle_random_walk": -1e-4}, {}, 100, "must be a finite number >= 0"),
-    ({"angle_random_wobble": 1e-4}, {}, 100, "unknown noise term 'angle_random_wobble'"),
+    ({"angle_random_walk": -1e-4}, {}, 100, "not a non-negative finite number"),
+    ({"angle_random_wobble": 1e-4}, {}, 100, "unknown term 'angle_random_wobble'"),
     ({"angle_random_walk": None}, {}, 100, "has no 'value'"),
     ({"quantization": 1e-6, "angle_random_walk": 1e-4}, {"tau_range_s": [0.01, 100]}, 10,
      "cannot resolve quantization"),

@@ -31,6 +31,10 @@ _CHUNK = 1 << 16
 _ID_MAX_AVERAGES = 100_000
 
 ProgressFn = Callable[[int, int], None]
+#: sample rates accepted: taus (1/rate .. record length) then stay within 1e-12..1e15 s, where
+#: every term's basis (tau^-2 .. tau^2) and its square in the fit's covariance stay finite
+MIN_RATE_HZ = 1e-6
+MAX_RATE_HZ = 1e12
 
 
 @dataclass(frozen=True)
@@ -77,6 +81,9 @@ def validate_rate(rate: np.ndarray, sample_rate_hz: float) -> np.ndarray:
             and sample_rate_hz > 0):
         raise InputError(f"sample rate {sample_rate_hz!r} Hz must be a positive number — "
                          "pass --rate HZ")
+    if not MIN_RATE_HZ <= sample_rate_hz <= MAX_RATE_HZ:
+        raise InputError(f"sample rate {sample_rate_hz:g} Hz is outside {MIN_RATE_HZ:g}..{MAX_RATE_HZ:g} Hz, where "
+                         f"the noise terms' tau^-2..tau^2 stay finite — give the rate in Hz (not the period)")
     y = np.asarray(rate)
     if y.ndim != 1:
         raise InputError(f"rate samples must be one-dimensional, got shape {y.shape} — "
@@ -280,7 +287,11 @@ def allan_deviation(rate: np.ndarray, sample_rate_hz: float,
         raise InputError(f"confidence level {ci=} must lie strictly between 0 and 1 — e.g. 0.68")
     y = validate_rate(rate, sample_rate_hz)
     ms = tau_grid(taus, y.size, sample_rate_hz, with_octaves)
-    x = angle_from_rate(y)
+    # any finite scale: far from 1, the samples are divided by a power of two (exact, the
+    # same digits) so that squared differences neither overflow nor underflow
+    peak = float(np.max(np.abs(y)))
+    k = math.ldexp(1.0, math.frexp(peak)[1]) if peak > 0 and not 2.0**-60 < peak < 2.0**60 else 1.0
+    x = angle_from_rate(y / k if k != 1.0 else y)
     sums, counts = second_difference_sums(x, ms, overlapping, progress)
     m_f = ms.astype(float)
     avar = sums / (2.0 * m_f**2 * counts)
@@ -291,7 +302,7 @@ def allan_deviation(rate: np.ndarray, sample_rate_hz: float,
                     for a, m in zip(alphas, ms)])
     lo, hi = chi2_interval(avar, edf, ci)
     tau0 = 1.0 / sample_rate_hz
-    return AllanResult(tau_s=m_f * tau0, adev=np.sqrt(avar), adev_lo=np.sqrt(lo),
-                       adev_hi=np.sqrt(hi), n_terms=counts, edf=edf, alpha=alphas, m=ms,
+    return AllanResult(tau_s=m_f * tau0, adev=np.sqrt(avar) * k, adev_lo=np.sqrt(lo) * k,
+                       adev_hi=np.sqrt(hi) * k, n_terms=counts, edf=edf, alpha=alphas, m=ms,
                        sample_rate_hz=float(sample_rate_hz), n_samples=int(y.size), ci=ci,
                        overlapping=overlapping)

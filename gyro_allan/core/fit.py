@@ -22,6 +22,7 @@ on the -1 line, R at tau = sqrt(2) s on the +1 line.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -97,6 +98,9 @@ class FitResult:
     inadequate_taus_s: tuple[float, ...] = ()
     #: why allan (the fit range) starts above the shortest measured tau, or None
     tau_range_reason: str | None = None
+    #: the power of two the curve was divided by for the fit (fit_noise_model): the GLS
+    #: coefficients inside ``selection`` are in units of it; every other amplitude is not
+    internal_scale: float = 1.0
 
     @property
     def adequate(self) -> bool:
@@ -722,9 +726,25 @@ def readoff(res: AllanResult, tolerance: float = 0.15) -> tuple[dict[str, float 
     return values, points
 
 
+def power_of_two_scale(values: np.ndarray) -> float:
+    """2^e nearest the median of the positive values (1.0 if none): dividing by it is exact
+    in binary floating point, so a scaled computation gives the same digits, without the
+    overflow of squares beyond 1e154 or the underflow below 1e-154."""
+    pos = values[np.isfinite(values) & (values > 0)]
+    return 1.0 if pos.size == 0 else math.ldexp(1.0, int(round(math.log2(float(np.median(pos))))))
+
+
+def _scaled_allan(res: AllanResult, k: float) -> AllanResult:
+    return dataclasses.replace(res, adev=res.adev * k, adev_lo=res.adev_lo * k, adev_hi=res.adev_hi * k)
+
+
 def fit_noise_model(res: AllanResult, candidates: tuple[str, ...] = TERM_NAMES,
                     parametric: bool = True) -> FitResult:
     """Select and fit the terms the Allan curve supports, with 68 % intervals.
+
+    Any finite scale works: the curve is divided by a power of two near its median ADEV
+    (power_of_two_scale), fitted, and every amplitude of the result multiplied back;
+    chi2, p-values, BIC (a likelihood of log AVAR) and the texts do not depend on it.
 
     Args:
         res: an Allan result (the octave grid is recommended; see the module docstring).
@@ -736,6 +756,21 @@ def fit_noise_model(res: AllanResult, candidates: tuple[str, ...] = TERM_NAMES,
     if not np.any(res.adev > 0):
         raise FitError("the Allan deviation is zero at every tau — the signal is constant; "
                        "check the sensor output")
+    k = power_of_two_scale(res.adev)
+    fit = _fit_unit_scale(_scaled_allan(res, 1.0 / k), candidates, parametric)
+    if k == 1.0:
+        return fit
+    est = {n: dataclasses.replace(e, value=e.value * k, ci68=(e.ci68[0] * k, e.ci68[1] * k))
+           for n, e in fit.estimates.items()}
+    model = dataclasses.replace(fit.model, coefficients={n: v * k for n, v in fit.model.coefficients.items()})
+    return dataclasses.replace(
+        fit, model=model, estimates=est, allan=_scaled_allan(fit.allan, k),
+        readoff={n: (None if v is None else v * k) for n, v in fit.readoff.items()},
+        readoff_points={n: (t, a * k) for n, (t, a) in fit.readoff_points.items()}, internal_scale=k)
+
+
+def _fit_unit_scale(res: AllanResult, candidates: tuple[str, ...], parametric: bool) -> FitResult:
+    """fit_noise_model on a curve of order one."""
     full = res
     sel = select_model(res, candidates, parametric)
     range_reason = None

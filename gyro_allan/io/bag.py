@@ -72,8 +72,9 @@ def _open(path: Path):
     return reader
 
 
-def read_imu(path: str | Path, topic: str, stamps: str = "header") -> ImuSeries:
-    """All sensor_msgs/Imu messages of ``topic`` in the bag at ``path``."""
+def read_imu(path: str | Path, topic: str, stamps: str = "header", progress=None) -> ImuSeries:
+    """All sensor_msgs/Imu messages of ``topic`` in the bag at ``path``; ``progress(done,
+    total)`` is called after every block of messages."""
     import time
 
     if stamps not in ("header", "receive"):
@@ -100,10 +101,17 @@ def read_imu(path: str | Path, topic: str, stamps: str = "header") -> ImuSeries:
         accel = np.empty((cap, 3))
         frame_id = ""
         n_fast = n_slow = 0
-        count = 0
+        count = corrupt = 0
+        corrupt_at = None
         try:
             for log, payload in _blocks(path, topic, reader, conns, stamps == "receive"):
-                h, g, a, fid, nf, ns = _decode(payload, ros1, deserialize, msgtype)
+                h, g, a, fid, nf, ns, bad = _decode(payload, ros1, deserialize, msgtype)
+                if bad.size:
+                    if not corrupt:
+                        corrupt_at = count + int(bad[0])      # message index in the topic
+                    corrupt += int(bad.size)
+                    if want_log:
+                        log = np.delete(log, bad)
                 k = len(h)
                 if count + k > cap:
                     cap = max(2 * cap, count + k)
@@ -118,13 +126,18 @@ def read_imu(path: str | Path, topic: str, stamps: str = "header") -> ImuSeries:
                 n_fast += nf
                 n_slow += ns
                 count += k
+                if progress is not None:
+                    progress(count + corrupt, max(expected, count + corrupt))
         except InputError:
             raise
         except Exception as exc:  # noqa: BLE001 - a truncated chunk surfaces as any error
             raise InputError(f"bag {path} is corrupt after {count} messages of {topic} "
                              f"({type(exc).__name__}: {exc}) — re-record or reindex it") from None
+        if progress is not None and count:
+            progress(count + corrupt, count + corrupt)
         if not count:
-            raise InputError(f"topic {topic} in {path} has no messages")
+            raise InputError(f"topic {topic} in {path} has no " + (f"readable messages ({corrupt} corrupt)"
+                                                                   if corrupt else "messages"))
     finally:
         if reader is not None:
             reader.close()
@@ -134,6 +147,8 @@ def read_imu(path: str | Path, topic: str, stamps: str = "header") -> ImuSeries:
     stamp = header_ns if stamps == "header" else receive
     del receive, header_ns
     stamp, gyro, accel, timing = check_timing(stamp, gyro, accel)
+    # corrupt messages are skipped: their stamps are missing, so they are gaps to the analysis
+    timing["corrupt_messages"], timing["corrupt_at"] = corrupt, corrupt_at
     rate = 1e9 / timing["median_step_ns"] if timing["median_step_ns"] > 0 else 0.0
     return ImuSeries(topic, frame_id, stamp, gyro, accel, rate, stamps, timing,
                      time.perf_counter() - t0, n_fast, n_slow)
@@ -161,6 +176,9 @@ def _bag_info(path: Path):
         except (yaml.YAMLError, KeyError, TypeError) as exc:
             raise InputError(f"{meta} is not a rosbag2 metadata file ({type(exc).__name__}) — "
                              f"repair it with 'ros2 bag reindex'") from None
+        if info.get("compression_format") and str(info.get("compression_mode", "")).upper() in ("FILE", "MESSAGE"):
+            # zstd-compressed files or messages: rosbags' reader decompresses them
+            return topics, _open(path)
         return topics, None
     db3 = path if path.suffix == ".db3" and path.is_file() else None
     if db3 is None and path.is_dir() and not (path / "metadata.yaml").exists():
@@ -264,6 +282,7 @@ def _decode(payload, ros1: bool, deserialize, msgtype: str):
     header_ns = np.empty(n, np.int64)
     gyro = np.empty((n, 3))
     accel = np.empty((n, 3))
+    valid = np.ones(n, bool)
     frame_id = ""
     n_fast = n_slow = 0
     for size, idx in rows.items():
@@ -293,14 +312,20 @@ def _decode(payload, ros1: bool, deserialize, msgtype: str):
         for i in rest:
             # fallback: a layout the fast path does not know (big-endian CDR, odd sizes)
             raw = bytes(payload[i]) if isinstance(payload, np.ndarray) else payload[i]
-            msg = deserialize(raw, msgtype)
+            try:
+                msg = deserialize(raw, msgtype)
+            except Exception:  # noqa: BLE001 - a corrupt message (any deserialiser error) is counted, not fatal
+                valid[i] = False
+                continue
             stamp = msg.header.stamp
             header_ns[i] = stamp.sec * 1_000_000_000 + getattr(stamp, "nanosec", getattr(stamp, "nsec", 0))
             gyro[i] = (msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z)
             accel[i] = (msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z)
             frame_id = frame_id or msg.header.frame_id
             n_slow += 1
-    return header_ns, gyro, accel, frame_id, n_fast, n_slow
+    if not valid.all():
+        header_ns, gyro, accel = header_ns[valid], gyro[valid], accel[valid]
+    return header_ns, gyro, accel, frame_id, n_fast, n_slow, np.flatnonzero(~valid)
 
 
 def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, gap_factor: float = 1.5, show: int = 5):
@@ -328,7 +353,10 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, gap_factor: float 
         d = np.diff(s)
     median = float(np.median(d)) if d.size else 0.0
     gaps = np.flatnonzero(d > gap_factor * median) if median > 0 else np.zeros(0, int)
-    jitter = float(np.std(d) / median) if median > 0 else 0.0
+    # the jitter of the steps that are not gaps: a gap is reported as a gap, and the analysed
+    # stretch lies between gaps, so its steps are what the Allan estimator sees
+    steady = np.delete(d, gaps) if gaps.size else d
+    jitter = float(np.std(steady) / median) if median > 0 and steady.size else 0.0
     report = {
         "messages": int(n), "used": int(s.size), "median_step_ns": median,
         "out_of_order": int(back.size), "out_of_order_at": (back + 1)[:show].tolist(),
@@ -345,9 +373,12 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, gap_factor: float 
 
 
 def write_imu_bag(path: str | Path, topic: str, stamp_ns: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
-                  frame_id: str = "imu_link", storage: str = "sqlite3", chunk: int = 100_000) -> Path:
+                  frame_id: str = "imu_link", storage: str = "sqlite3", chunk: int = 100_000,
+                  compression: str = "") -> Path:
     """Write sensor_msgs/Imu messages as a rosbag2 (storage sqlite3 or mcap) or, for a
-    ``.bag`` path, a ROS 1 bag; log time = header stamp. For tests, benchmarks and demos."""
+    ``.bag`` path, a ROS 1 bag; log time = header stamp. For tests, benchmarks and demos.
+
+    compression (rosbag2, zstd): ``file``, ``message`` or ``storage`` (MCAP's zstd chunks)."""
     from rosbags.typesys import Stores, get_typestore
 
     path = Path(path)
@@ -366,7 +397,11 @@ def write_imu_bag(path: str | Path, topic: str, stamp_ns: np.ndarray, gyro: np.n
     from rosbags.rosbag2 import StoragePlugin, Writer
     plugin = {"sqlite3": StoragePlugin.SQLITE3, "mcap": StoragePlugin.MCAP}[storage]
     store = get_typestore(Stores.ROS2_KILTED)
-    with Writer(path, version=9, storage_plugin=plugin) as w:
+    from rosbags.rosbag2 import CompressionFormat, CompressionMode
+    w = Writer(path, version=9, storage_plugin=plugin)
+    if compression:
+        w.set_compression(CompressionMode[compression.upper()], CompressionFormat.ZSTD)
+    with w:
         conn = w.add_connection(topic, "sensor_msgs/msg/Imu", typestore=store)
         for a in range(0, n, chunk):
             b = min(n, a + chunk)

@@ -4,7 +4,7 @@ sqlite3: the stdlib sqlite3 module fetches (timestamp, data) rows in batches.
 MCAP: the file's records are walked (MCAP spec, mcap.dev/spec: opcode u8, length u64);
 inside a chunk, messages of one fixed size sit at a fixed stride, so a whole chunk is one
 numpy view; any other record mix is walked record by record. Chunks compressed with lz4
-use lz4.frame (rosbags' own dependency); zstd needs the stdlib's compression.zstd.
+use lz4.frame (rosbags' own dependency); zstd the stdlib's compression.zstd (3.14) or backports.zstd.
 
 Written by hand (no well-kept library reads MCAP without per-message Python objects);
 each yields blocks of (log_time_ns int64 array, list of payloads or an (n, size) uint8 array).
@@ -88,10 +88,13 @@ def _decompress(kind: str, data: bytes, size: int) -> bytes:
         return decompress(data)
     if kind == "zstd":
         try:
-            from compression import zstd  # type: ignore[import-not-found]
+            from compression import zstd  # type: ignore[import-not-found]  # Python >= 3.14
         except ImportError:
-            raise InputError("this MCAP uses zstd chunks and no zstd module is installed — "
-                             "pip install backports.zstd or re-record with lz4") from None
+            try:
+                from backports import zstd  # type: ignore[no-redef]  # the same API before 3.14 (rosbags' dependency)
+            except ImportError:
+                raise InputError("this MCAP uses zstd chunks and no zstd module is installed — "
+                                 "pip install backports.zstd or re-record with lz4") from None
         return zstd.decompress(data)
     raise InputError(f"MCAP chunk compression {kind!r} is not supported")
 

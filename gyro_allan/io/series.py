@@ -5,6 +5,7 @@ Only parsing lives here; units are converted by the caller, once.
 
 from __future__ import annotations
 
+import gzip
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,7 +14,6 @@ import numpy as np
 
 from gyro_allan.errors import InputError
 
-_SPLIT = re.compile(r"[,;\s]+")
 
 
 @dataclass(frozen=True)
@@ -27,69 +27,131 @@ class Series:
 
 def _pick_column(data: np.ndarray, column: str | int | None, names: list[str] | None,
                  where: str) -> np.ndarray:
+    if np.iscomplexobj(data):
+        raise InputError(f"{where} holds complex numbers — give real rate samples (the imaginary part "
+                         f"would be dropped)")
+    if not (np.issubdtype(data.dtype, np.number) or data.dtype == bool):
+        raise InputError(f"{where} holds {data.dtype} values, not numbers — give rate samples")
     if data.ndim == 1:
         if column not in (None, 0, "0"):
             raise InputError(f"{where} has one column, --column {column} does not exist — drop --column")
         return data
     if data.ndim != 2:
         raise InputError(f"{where} holds a {data.ndim}-D array — give a 1-D or 2-D array")
-    ncol = data.shape[1]
+    return data[:, _column_index(column, names, data.shape[1], where)]
+
+
+#: text sample files (also gzip-compressed, ``.csv.gz``); any other suffix is refused by name
+TEXT_SUFFIXES = (".csv", ".txt", ".tsv", ".dat")
+_DECIMAL_COMMA = re.compile(r"^[+-]?(\d+,\d*|,\d+)([eE][+-]?\d+)?$")
+
+
+def _read_text(path: Path) -> str:
+    """The file as text: gunzipped when it ends in .gz, UTF-8 with an optional BOM (stripped)."""
+    try:
+        raw = gzip.decompress(path.read_bytes()) if path.suffix.lower() == ".gz" else path.read_bytes()
+    except (OSError, EOFError, gzip.BadGzipFile) as exc:
+        raise InputError(f"{path} is not a readable gzip file ({exc}) — give a .csv.gz written by gzip") from None
+    if b"\0" in raw[:65536]:
+        raise InputError(f"{path} holds binary data (a NUL byte), not text — give a CSV/TXT, .npy or .npz")
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path} is not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start}) — "
+                         f"save it as UTF-8 CSV, or give .npy/.npz") from None
+
+
+def _delimiter(lines: list[str]) -> str | None:
+    """';', tab or ',' when the first lines use it (cells may then be empty); None: whitespace."""
+    head = lines[:20]
+    for d in (";", "\t", ","):
+        if any(d in ln for ln in head):
+            return d
+    return None
+
+
+def _is_number(cell: str) -> bool:
+    try:
+        float(cell)
+    except ValueError:
+        return False
+    return True
+
+
+def _is_complex(cell: str) -> bool:
+    try:
+        complex(cell)
+    except ValueError:
+        return False
+    return not _is_number(cell)
+
+
+def _load_text(path: Path, column: str | int | None) -> Series:
+    """One column of a delimited text file.
+
+    The delimiter is ';', tab or ',' (empty cells stay empty and are refused where they are
+    read, never collapsed into the next column) or else whitespace. With ';' or tab, a
+    decimal comma (``0,003456``) is read as a decimal point. A first row with a non-number is
+    the header. Only the chosen column has to be numeric: text columns elsewhere are allowed.
+    """
+    lines = []
+    for lineno, raw in enumerate(_read_text(path).splitlines(), start=1):
+        line = raw.split("#", 1)[0].strip()
+        if line:
+            lines.append((lineno, line))
+    if not lines:
+        raise InputError(f"{path} holds no rows — give one sample per line")
+    delim = _delimiter([ln for _, ln in lines])
+    rows = [([c.strip() for c in ln.split(delim)] if delim else ln.split()) for _, ln in lines]
+    decimal_comma = delim in (";", "\t") and any(_DECIMAL_COMMA.match(c) for r in rows[:20] for c in r)
+
+    def number(cell: str) -> str:
+        return cell.replace(",", ".") if decimal_comma else cell
+
+    header = None
+    if not all(_is_number(number(c)) or _is_complex(c) or (delim and c == "") for c in rows[0]):
+        header = rows[0]
+        rows, lines = rows[1:], lines[1:]
+    if not rows:
+        raise InputError(f"{path} has a header but no data rows — give one sample per line")
+    ncol = len(header) if header else len(rows[0])
+    for (lineno, _), r in zip(lines, rows):
+        if len(r) != ncol:
+            what = "the header" if header else "the first row"
+            raise InputError(f"{path}: line {lineno} has {len(r)} cells, {what} has {ncol} — "
+                             f"make every row the same width")
+    k = _column_index(column, header, ncol, str(path))
+    cells = [r[k] for r in rows]
+    values = np.empty(len(cells))
+    for i, c in enumerate(cells):
+        try:
+            values[i] = float(number(c))
+        except ValueError:
+            lineno = lines[i][0]
+            what = ("is empty" if c == "" else f"holds the complex number {c!r}, not a real rate sample"
+                    if _is_complex(c) else f"holds {c!r}, not a number")
+            name = f" ({header[k]!r})" if header else ""
+            raise InputError(f"{path}: line {lineno}, column {k}{name} {what} — fix the cell, pick another "
+                             f"--column, or comment the line out with #") from None
+    return Series(values, None, str(path))
+
+
+def _column_index(column: str | int | None, names: list[str] | None, ncol: int, where: str) -> int:
+    """The 0-based column chosen by --column (index or header name)."""
     if column is None:
         if ncol == 1:
-            return data[:, 0]
+            return 0
         hint = f" ({', '.join(names)})" if names else ""
         raise InputError(f"{where} has {ncol} columns{hint} — pick one with --column K (0-based) or a header name")
     if isinstance(column, str) and not column.lstrip("-").isdigit():
         if not names or column not in names:
             known = ", ".join(names) if names else "none (the file has no header)"
             raise InputError(f"column {column!r} is not in {where}; header names: {known}")
-        return data[:, names.index(column)]
+        return names.index(column)
     k = int(column)
     if not 0 <= k < ncol:
         raise InputError(f"--column {k} is out of range: {where} has columns 0..{ncol - 1}")
-    return data[:, k]
-
-
-def _load_text(path: Path, column: str | int | None) -> Series:
-    header: list[str] | None = None
-    rows: list[list[str]] = []
-    first_line = 0
-    with path.open("r", encoding="utf-8", errors="replace") as fh:
-        for lineno, raw in enumerate(fh, start=1):
-            line = raw.split("#", 1)[0].strip()
-            if not line:
-                continue
-            tokens = [t for t in _SPLIT.split(line) if t]
-            if header is None and not rows:
-                try:
-                    [float(t) for t in tokens]
-                except ValueError:
-                    header = tokens
-                    continue
-                first_line = lineno
-            rows.append(tokens)
-            if len(rows) == 1 and not first_line:
-                first_line = lineno
-    if not rows:
-        raise InputError(f"{path} holds no numeric rows — give one sample per line")
-    ncol = len(rows[0])
-    try:
-        data = np.array(rows, dtype=np.float64)
-    except ValueError:
-        for i, r in enumerate(rows):
-            if len(r) != ncol:
-                raise InputError(f"{path}: data row {i + 1} has {len(r)} cells, the first has {ncol} — "
-                                 "make every row the same width") from None
-            for j, t in enumerate(r):
-                try:
-                    float(t)
-                except ValueError:
-                    raise InputError(f"{path}: data row {i + 1}, column {j} holds {t!r}, not a number — "
-                                     "fix or comment out that line with #") from None
-        raise
-    if data.ndim == 2 and data.shape[1] == 1:
-        data = data[:, 0]
-    return Series(_pick_column(data, column, header, str(path)), None, str(path))
+    return k
 
 
 def load_series(path: str | Path, column: str | int | None = None, key: str | None = None) -> Series:
@@ -110,7 +172,7 @@ def load_series(path: str | Path, column: str | int | None = None, key: str | No
     if suffix == ".npy":
         try:
             data = np.load(p, allow_pickle=False)
-        except ValueError as exc:
+        except (ValueError, OSError, EOFError) as exc:
             raise InputError(f"{p} is not a readable .npy file ({exc}) — re-save it with numpy.save") from None
         return Series(_pick_column(data, column, None, str(p)), None, str(p))
     if suffix == ".npz":
@@ -118,16 +180,24 @@ def load_series(path: str | Path, column: str | int | None = None, key: str | No
             archive = np.load(p, allow_pickle=False)
         except (ValueError, OSError) as exc:
             raise InputError(f"{p} is not a readable .npz file ({exc}) — re-save it with numpy.savez") from None
-        with archive:
-            keys = list(archive.keys())
-            rate = float(archive["fs_hz"]) if "fs_hz" in keys else None
-            arrays = [k for k in keys if archive[k].ndim >= 1 and archive[k].size > 1]
-            if key is None:
-                if len(arrays) != 1:
-                    raise InputError(f"{p} holds arrays {', '.join(arrays)} — pick one with --key NAME")
-                key = arrays[0]
-            if key not in keys:
-                raise InputError(f"--key {key!r} is not in {p}; it holds {', '.join(keys)}")
-            data = archive[key]
+        try:
+            with archive:
+                keys = list(archive.keys())
+                rate = float(archive["fs_hz"]) if "fs_hz" in keys else None
+                arrays = [k for k in keys if archive[k].ndim >= 1 and archive[k].size > 1]
+                if key is None:
+                    if len(arrays) != 1:
+                        raise InputError(f"{p} holds arrays {', '.join(arrays)} — pick one with --key NAME")
+                    key = arrays[0]
+                if key not in keys:
+                    raise InputError(f"--key {key!r} is not in {p}; it holds {', '.join(keys)}")
+                data = archive[key]
+        except (ValueError, OSError, TypeError) as exc:   # object arrays need pickle, which is refused
+            raise InputError(f"{p} holds an array numpy cannot load without pickle ({exc}) — "
+                             f"save plain numeric arrays with numpy.savez") from None
         return Series(_pick_column(data, column, None, f"{p}[{key}]"), rate, f"{p}[{key}]")
-    return _load_text(p, column)
+    name = p.name.lower()
+    if any(name.endswith(t) or name.endswith(t + ".gz") for t in TEXT_SUFFIXES):
+        return _load_text(p, column)
+    raise InputError(f"{p}: unknown file type {''.join(p.suffixes) or '(no suffix)'} — give .csv, .txt, .tsv or "
+                     f".dat (or .gz of them), .npy or .npz; a bag: .bag, .mcap, .db3 or a rosbag2 directory")

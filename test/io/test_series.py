@@ -24,12 +24,15 @@ def test_whitespace_single_column_txt(tmp_path):
 
 
 @pytest.mark.parametrize("text, column, message", [
-    ("a,b\n1,2\n3,x\n", "b", r"row 2, column 1 holds 'x'"),
+    ("a,b\n1,2\n3,x\n", "b", r"line 3, column 1 \('b'\) holds 'x'"),
     ("a,b\n1,2\n3,4\n", "c", r"column 'c' is not in"),
     ("1,2\n3,4\n", "5", r"--column 5 is out of range"),
     ("1,2\n3,4\n", None, r"has 2 columns"),
-    ("1,2\n3\n", "0", r"row 2 has 1 cells"),
-    ("# nothing\n", None, r"no numeric rows"),
+    ("1,2\n3\n", "0", r"line 2 has 1 cells, the first row has 2"),
+    ("# nothing\n", None, r"holds no rows"),
+    ("t,x\n1\n", "x", r"line 2 has 1 cells, the header has 2"),           # a header wider than the data
+    ("t,x,y\n1,,3\n2,,4\n", "x", r"line 2, column 1 \('x'\) is empty"),    # never the next column
+    ("1+2j\n3+4j\n", None, r"holds the complex number '1\+2j'"),
 ])
 def test_bad_text_files_give_one_line_errors(tmp_path, text, column, message):
     p = tmp_path / "bad.csv"
@@ -54,3 +57,44 @@ def test_npy_and_npz(tmp_path):
 def test_missing_file(tmp_path):
     with pytest.raises(InputError, match="does not exist"):
         load_series(tmp_path / "nope.csv")
+
+
+@pytest.mark.parametrize("text, column, expected", [
+    ("t;x\n0,01;0,003456\n0,02;-0,5\n", "x", [0.003456, -0.5]),        # decimal comma, ';' separated
+    ("0,01;0,003456\n0,02;-0,5\n", "1", [0.003456, -0.5]),
+    ("\ufefftime_s,x\n0,1.5\n1,2.5\n", "time_s", [0.0, 1.0]),          # a UTF-8 BOM is not part of the name
+    ("\ufeff1.5\n2.5\n", None, [1.5, 2.5]),                               # nor makes the first sample a header
+    ("name,x\nabc,1\ndef,2\n", "x", [1.0, 2.0]),                          # a text column elsewhere is fine
+    ("a\tb\n1,5\t2,5\n", "b", [2.5]),                                     # tab separated, decimal comma
+])
+def test_odd_but_valid_text_files_give_the_right_column(tmp_path, text, column, expected):
+    p = tmp_path / "odd.csv"
+    p.write_bytes(text.encode("utf-8"))
+    assert load_series(p, column=column).values.tolist() == expected
+
+
+def test_gzip_text_is_read_and_unknown_or_binary_files_are_refused_by_name(tmp_path):
+    import gzip
+    (tmp_path / "r.csv.gz").write_bytes(gzip.compress(b"x\n1.5\n2.5\n"))
+    assert load_series(tmp_path / "r.csv.gz").values.tolist() == [1.5, 2.5]
+    (tmp_path / "r.bin").write_bytes(b"1.5\n")
+    with pytest.raises(InputError, match=r"unknown file type \.bin"):
+        load_series(tmp_path / "r.bin")
+    (tmp_path / "g.csv").write_bytes(bytes(range(256)))
+    with pytest.raises(InputError, match="binary data"):
+        load_series(tmp_path / "g.csv")
+    (tmp_path / "l.csv").write_bytes("1.5\n\xe9\n".encode("latin-1"))
+    with pytest.raises(InputError, match="not UTF-8 text"):
+        load_series(tmp_path / "l.csv")
+    (tmp_path / "bad.csv.gz").write_bytes(b"not gzip")
+    with pytest.raises(InputError, match="not a readable gzip file"):
+        load_series(tmp_path / "bad.csv.gz")
+
+
+def test_complex_and_object_arrays_are_refused(tmp_path):
+    np.save(tmp_path / "c.npy", np.array([1 + 2j, 3 + 0j]))
+    with pytest.raises(InputError, match="complex"):
+        load_series(tmp_path / "c.npy")
+    np.savez(tmp_path / "o.npz", x=np.array([1, "a", None], dtype=object))
+    with pytest.raises(InputError, match="without pickle"):
+        load_series(tmp_path / "o.npz")
