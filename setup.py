@@ -20,8 +20,10 @@ setup(
         (f"lib/{PACKAGE}", sorted(glob("libexec/*"))),
     ],
     python_requires=">=3.10",
-    install_requires=["numpy>=1.24", "scipy>=1.10", "numba>=0.58", "pyserial>=3.5", "rosbags>=0.10", "PyYAML>=6"],
-    extras_require={"plot": ["matplotlib>=3.6"], "arma": ["statsmodels>=0.14"]},
+    # matplotlib is a dependency, not an extra: the CLI writes allan.png by default
+    install_requires=["numpy>=1.24", "scipy>=1.10", "numba>=0.58", "pyserial>=3.5", "rosbags>=0.10", "PyYAML>=6",
+                      "matplotlib>=3.6"],
+    extras_require={"arma": ["statsmodels>=0.14"]},
     zip_safe=True,
     maintainer="gyro_allan developers",
     maintainer_email="gyro-allan@example.com",

@@ -71,6 +71,10 @@ def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, 
             except GyroAllanError as exc:
                 errors[f"{key[0]}_{key[1]}"] = str(exc)
     t_axes = time.perf_counter() - t0
+    if not results:
+        key, why = next(iter(errors.items())) if errors else ("", "no axes selected")
+        raise InputError(f"no axis of {series.topic} could be analysed ({key}: {why.split(' — ')[0]}) — "
+                         f"{why.split(' — ')[-1] if ' — ' in why else 'check the recording'}")
     summary = {"recording": label or series.topic, "topic": series.topic, "frame_id": series.frame_id,
                "stamps": series.stamps, "sample_rate_hz": series.sample_rate_hz, "timing_check": series.timing,
                "segment": {"first": seg.start, "samples": n_used,

@@ -21,7 +21,7 @@ def parse_axes(spec: str) -> list[tuple[str, str]]:
         q, _, a = part.strip().rpartition(":")
         q = q or "gyro"
         if a not in AXES or q not in QUANTITIES:
-            raise InputError(f"axes {spec!r}: use gyro, accel, all or a list like x,z or accel:z")
+            raise InputError(f"axes {spec!r} is not an axis list — use gyro, accel, all or a list like x,z or accel:z")
         if (q, a) not in out:
             out.append((q, a))
     return out

@@ -46,7 +46,7 @@ def _parse_taus(spec: str) -> str | list[float]:
         try:
             return [float(t) for t in spec.split(",") if t.strip()]
         except ValueError:
-            raise InputError(f"--taus {spec!r} is neither a grid name nor a list of seconds") from None
+            raise InputError(f"--taus {spec!r} is neither a grid name nor a list of seconds — use octave, decade, log:K or e.g. 0.1,1,10") from None
     return spec
 
 
@@ -57,8 +57,10 @@ def _out_dir(path: str) -> Path:
 
 def analyze_samples(rate_rad_s: np.ndarray, sample_rate_hz: float, out: Path, *, taus: str | list[float],
                     overlapping: bool, ci: float, axis: str, rostopic: str, label: str,
-                    plot: bool = True, truth=None, quiet: bool = False) -> dict:
-    """Allan curve, fit and every output file for one channel; returns the model.json dict."""
+                    plot: bool = True, truth=None, quiet: bool = False, also=None) -> dict:
+    """Allan curve, fit and every output file for one channel; returns the model.json dict.
+
+    ``also(outputs)`` writes further files into the same all-or-nothing set (the demo's recording)."""
     from gyro_allan import report
     from gyro_allan.core.allan import allan_deviation
     from gyro_allan.core.fit import fit_noise_model
@@ -83,6 +85,8 @@ def analyze_samples(rate_rad_s: np.ndarray, sample_rate_hz: float, out: Path, *,
         report.write_kalibr_yaml(o.path("imu.yaml"), {("gyro", axis): fit}, rostopic,
                                  f"{label}, {res.duration_s:.1f} s at {sample_rate_hz:g} Hz")
         written = ["allan.csv", "model.json", "imu.yaml"]
+        if also is not None:
+            written.append(also(o))
         if plot:
             from gyro_allan.plot import Panel, plot_allan
             if plot_allan(o.path("allan.png"), [Panel(f"gyro {axis}", [(label, display)], fit)],
@@ -110,12 +114,12 @@ def _load_rate(args: argparse.Namespace) -> tuple[np.ndarray, float, str]:
 
     if args.units == "counts":
         if not (args.scale and math.isfinite(args.scale) and args.scale > 0):
-            raise InputError("--units counts needs --scale LSB_PER_UNIT, the sensor's sensitivity "
+            raise InputError("--units counts needs the sensor's sensitivity — give --scale LSB_PER_UNIT "
                              "(e.g. --scale 96 --scale-unit deg/s for a CRM100 at +-75 deg/s)")
         factor = rate_unit_factor(args.scale_unit) / args.scale
     else:
         if args.scale is not None:
-            raise InputError(f"--scale applies to --units counts only; the samples are already in {args.units}")
+            raise InputError(f"--scale applies to --units counts only — drop it (the samples are in {args.units})")
         factor = rate_unit_factor(args.units)
     series = load_series(args.input, column=args.column, key=args.key)
     rate = args.rate if args.rate is not None else series.sample_rate_hz
@@ -248,7 +252,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     if out.suffix not in (".npy", ".csv", ".txt"):
-        raise InputError(f"output {out} must end in .npy, .csv or .txt")
+        raise InputError(f"output {out} must end in .npy, .csv or .txt — rename --out")
     if not out.parent.is_dir():
         raise InputError(f"the directory of --out {out} does not exist — create it or choose another path")
     if out.is_dir():
@@ -256,7 +260,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     check_writable(out.parent)
     model = load_model_json(args.model)
     if not (math.isfinite(args.duration) and math.isfinite(args.rate) and args.duration > 0 and args.rate > 0):
-        raise InputError(f"--duration {args.duration} s and --rate {args.rate} Hz must be positive")
+        raise InputError(f"--duration {args.duration} s and --rate {args.rate} Hz must be positive — give finite positive numbers")
     rate_needed = 1.0 / model.tau_range_s[0] if model.tau_range_s else None
     if rate_needed and args.rate < 0.999 * rate_needed and "quantization" in model.coefficients:
         raise InputError(f"--rate {args.rate} Hz cannot resolve quantization identified at "
@@ -286,18 +290,30 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from gyro_allan.core.simulate import simulate
     from gyro_allan.crm100 import crm100_truth, quantize_lsb
 
+    from gyro_allan.core.allan import MAX_RATE_HZ, MIN_RATE_HZ
+
     out = _out_dir(args.out)
+    if not (math.isfinite(args.duration) and math.isfinite(args.rate) and args.duration > 0
+            and MIN_RATE_HZ <= args.rate <= MAX_RATE_HZ and args.duration * args.rate >= 100):
+        raise InputError(f"--duration {args.duration:g} s at --rate {args.rate:g} Hz must be finite, positive and "
+                         f"give at least 100 samples — e.g. --duration 3600 --rate 100")
+    if args.duration * args.rate > 5e8:
+        raise InputError(f"--duration {args.duration:g} s at {args.rate:g} Hz is over 5e8 samples — shorten it")
+    if not math.isfinite(args.bias_dps):
+        raise InputError(f"--bias-dps {args.bias_dps} is not a number — give deg/s, e.g. 0.35")
     truth = crm100_truth()
     rng = np.random.default_rng(args.seed)
     y = simulate(truth, args.duration, args.rate, rng)
     y = quantize_lsb(y + math.radians(args.bias_dps), range_dps=75.0)
     rec = out / "crm100_like_rad_s.npy"
-    with Outputs(out) as o:
-        np.save(o.path(rec.name), y)
-    print(f"generated {rec}: {args.duration:g} s at {args.rate:g} Hz, CRM100-like "
+    print(f"generated {rec.name}: {args.duration:g} s at {args.rate:g} Hz, CRM100-like "
           f"(N = 0.2209 deg/sqrt(h), B = 24.4691 deg/h, bias {args.bias_dps} deg/s, 16-bit output)")
+
+    def recording(o: Outputs) -> str:
+        np.save(o.path(rec.name), y)
+        return rec.name
     analyze_samples(y, args.rate, out, taus="log:10", overlapping=True, ci=0.68, axis="z",
-                    rostopic="/imu/data_raw", label="CRM100-like", truth=truth)
+                    rostopic="/imu/data_raw", label="CRM100-like", truth=truth, also=recording)
     return 0
 
 

@@ -92,9 +92,9 @@ class Crm100Emulator:
 
     def __init__(self, cfg: EmulatorConfig) -> None:
         if cfg.rate_hz <= 0 or not math.isfinite(cfg.rate_hz):
-            raise InputError(f"--rate-hz {cfg.rate_hz} must be positive")
+            raise InputError(f"--rate-hz {cfg.rate_hz} must be positive — e.g. --rate-hz 100")
         if float(cfg.range_dps) not in RANGES:
-            raise InputError(f"--range-dps {cfg.range_dps} is not a CRM100 range; use one of {sorted(RANGES)}")
+            raise InputError(f"--range-dps {cfg.range_dps} is not a CRM100 range — use one of {sorted(RANGES)}")
         self.cfg = cfg
         self.rng = np.random.default_rng(cfg.seed)
         sim_rng, self._fault_rng = self.rng.spawn(2)
@@ -298,7 +298,7 @@ def _motion(spec: str) -> tuple[float, float, float]:
     try:
         start, dur, dps = (float(v) for v in spec.split(":"))
     except ValueError:
-        raise InputError(f"--motion {spec!r} must be START_S:DURATION_S:RATE_DPS") from None
+        raise InputError(f"--motion {spec!r} is not a motion burst — write START_S:DURATION_S:RATE_DPS, e.g. 20:3:5") from None
     return start, dur, dps
 
 

@@ -188,8 +188,14 @@ def selection_lines(selection: dict, with_statement: bool = True) -> list[str]:
 
 
 def write_model_json(path: Path, doc: dict) -> Path:
-    """Write model.json; refuses NaN or infinity anywhere."""
-    Path(path).write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    """Write model.json; refuses NaN or infinity anywhere (FitError: one line, nothing written)."""
+    try:
+        text = json.dumps(doc, indent=2, allow_nan=False)
+    except ValueError:
+        bad = [k for k, v in doc.items() if isinstance(v, float) and not math.isfinite(v)]
+        raise FitError(f"the model has a non-finite value ({', '.join(bad) or 'in a term'}): the samples' scale "
+                       f"squared exceeds float64 (about 1e308) — give the samples in a larger unit") from None
+    Path(path).write_text(text + "\n")
     return Path(path)
 
 
@@ -209,7 +215,7 @@ def load_model_json(path: str | Path) -> NoiseModel:
     except (OSError, UnicodeDecodeError) as exc:
         raise FitError(f"model file {p} cannot be read ({exc}) — give a model.json from gyro-allan analyze") from None
     except json.JSONDecodeError as exc:
-        raise FitError(f"model file {p} is not JSON ({exc.msg} at line {exc.lineno})") from None
+        raise FitError(f"model file {p} is not JSON ({exc.msg} at line {exc.lineno}) — give a model.json from gyro-allan analyze") from None
     terms = doc.get("terms") if isinstance(doc, dict) else None
     if not isinstance(terms, dict) or not terms:
         raise FitError(f"model file {p} has no 'terms' — it must come from gyro-allan analyze")
@@ -228,7 +234,7 @@ def load_model_json(path: str | Path) -> NoiseModel:
         if key not in TERM_BY_NAME:
             raise FitError(f"model file {p}: unknown term {name!r} — terms are {', '.join(ALL_TERM_NAMES)}")
         if not isinstance(entry, dict) or entry.get("value") is None:
-            raise FitError(f"model file {p}: term {name!r} has no 'value'")
+            raise FitError(f"model file {p}: term {name!r} has no 'value' — give a model.json from gyro-allan analyze")
         coeffs[key] = number(entry["value"], f"term {name!r} value")
         param = TERM_BY_NAME[key].param
         if param:
@@ -236,19 +242,19 @@ def load_model_json(path: str | Path) -> NoiseModel:
     tau_range = doc.get("tau_range_s") or None
     if tau_range is not None:
         if not (isinstance(tau_range, list) and len(tau_range) == 2):
-            raise FitError(f"model file {p}: tau_range_s is {tau_range!r}, not [low, high] in s")
+            raise FitError(f"model file {p}: tau_range_s is {tau_range!r}, not [low, high] in s — fix it or drop the key")
         tau_range = tuple(number(t, "tau_range_s", positive=True) for t in tau_range)
     tau_b = doc.get("bias_instability_tau_s")
     tau_b = None if tau_b is None else number(tau_b, "bias_instability_tau_s", positive=True)
     try:
         return NoiseModel(coeffs, bias_instability_tau_s=tau_b, tau_range_s=tau_range, parameters=params)
     except ValueError as exc:
-        raise FitError(f"model file {p}: {exc}") from None
+        raise FitError(f"model file {p}: {exc} — give a model.json from gyro-allan analyze") from None
 
 
 def rrw_bound(res: AllanResult) -> float:
     """Largest K the curve allows: K^2 tau/3 at the upper bound of the longest tau, rad/s^2/sqrt(Hz)."""
-    return math.sqrt(3.0 * res.adev_hi[-1] ** 2 / res.tau_s[-1])
+    return float(res.adev_hi[-1]) * math.sqrt(3.0 / float(res.tau_s[-1]))     # no square: any finite scale
 
 
 #: Kalibr imu.yaml field of each (quantity, term), with its unit

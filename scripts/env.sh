@@ -1,21 +1,30 @@
-# Sourced by scripts/demo and scripts/test: a venv with the pinned ROS 2 wheels and this
-# package (plain `pip install .`, so launch/ and config/ land in share/), and an
-# environment that keeps DDS on loopback.
-set -euo pipefail
-ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-VENV="${GYRO_ALLAN_VENV:-$ROOT/.venv}"
-PY="${PYTHON:-python3}"
-if [ ! -x "$VENV/bin/python" ]; then
-  echo "creating $VENV" >&2
-  "$PY" -m venv "$VENV"
-fi
-stamp="$VENV/.requirements.sha256"
-want="$(cat "$ROOT"/requirements*.txt | sha256sum | cut -d' ' -f1)"
-if [ "$(cat "$stamp" 2>/dev/null || true)" != "$want" ]; then
-  "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -r "$ROOT/requirements-dev.txt"
-  echo "$want" > "$stamp"
-fi
-"$VENV/bin/python" -m pip install --quiet --disable-pip-version-check --no-deps --force-reinstall "$ROOT" >/dev/null
+# Sourced by scripts/demo and scripts/test (and by hand: `source scripts/env.sh`): a venv with
+# the pinned ROS 2 wheels and this package (plain `pip install .`, so launch/ and config/ land
+# in share/), and an environment that keeps DDS on loopback. It changes no shell option of
+# the caller (no `set -e` left behind); a failing step returns 1.
+_gyro_allan_env() {
+  local root venv py stamp want
+  root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)" || return 1
+  venv="${GYRO_ALLAN_VENV:-$root/.venv}"
+  py="${PYTHON:-python3}"
+  if [ ! -x "$venv/bin/python" ]; then
+    echo "creating $venv" >&2
+    "$py" -m venv "$venv" || return 1
+  fi
+  stamp="$venv/.requirements.sha256"
+  want="$(cat "$root"/requirements*.txt | sha256sum | cut -d' ' -f1)" || return 1
+  if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+    "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r "$root/requirements-dev.txt" \
+      || return 1
+    echo "$want" > "$stamp"
+  fi
+  "$venv/bin/python" -m pip install --quiet --disable-pip-version-check --no-deps --force-reinstall "$root" \
+    >/dev/null || return 1
+  ROOT="$root"
+  VENV="$venv"
+}
+_gyro_allan_env || return 1
+unset -f _gyro_allan_env
 export PATH="$VENV/bin:$PATH"
 export AMENT_PREFIX_PATH="$VENV"
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST

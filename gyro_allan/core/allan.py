@@ -155,7 +155,7 @@ def tau_grid(spec: str | Sequence[float], n_samples: int, sample_rate_hz: float,
                 raise InputError(f"tau grid {spec!r} is not log:K with an integer K — "
                                  "write e.g. log:10") from None
             if k < 1:
-                raise InputError(f"tau grid {spec!r} needs K >= 1 points per decade")
+                raise InputError(f"tau grid {spec!r} needs K >= 1 points per decade — e.g. log:10")
             exps = np.arange(0, math.log10(m_max) * k + 1) / k
             ms = np.unique(np.round(10.0**exps).astype(np.int64))
         else:
@@ -163,7 +163,7 @@ def tau_grid(spec: str | Sequence[float], n_samples: int, sample_rate_hz: float,
     else:
         taus = np.asarray(list(spec), dtype=float)
         if taus.size == 0 or not np.all(np.isfinite(taus)) or np.any(taus <= 0):
-            raise InputError("explicit taus must be positive finite seconds")
+            raise InputError("explicit taus must be positive finite seconds — e.g. --taus 0.1,1,10")
         ms = np.unique(np.maximum(1, np.round(taus * sample_rate_hz)).astype(np.int64))
         if ms[-1] > m_max:
             raise InputError(f"tau {ms[-1] / sample_rate_hz:g} s is beyond the longest tau "

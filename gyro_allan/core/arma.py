@@ -111,7 +111,7 @@ def simulate_arma(fit: ArmaFit, duration_s: float, rng: np.random.Generator) -> 
 
     n = int(round(duration_s * fit.sample_rate_hz))
     if n < 1:
-        raise FitError(f"duration {duration_s} s at {fit.sample_rate_hz} Hz gives no sample")
+        raise FitError(f"duration {duration_s} s at {fit.sample_rate_hz} Hz gives no sample — simulate longer")
     process = ArmaProcess(np.r_[1.0, -np.array(fit.ar)], np.r_[1.0, np.array(fit.ma)])
     if not process.isstationary:
         raise FitError(f"the fitted ARMA{fit.order} is not stationary — it cannot be simulated")

@@ -109,7 +109,7 @@ def term_basis(name: str, tau_s: np.ndarray, params: Mapping[str, float] | None 
     if term.param is None:
         return term.basis(t)
     if not params or name not in params:
-        raise FitError(f"term {name} needs its {term.param}")
+        raise FitError(f"term {name} needs its {term.param} — give it in the model")
     return term.basis(t, params[name])
 
 
@@ -136,12 +136,12 @@ class NoiseModel:
             if name not in TERM_BY_NAME:
                 raise FitError(f"unknown noise term {name!r} — use one of {', '.join(ALL_TERM_NAMES)}")
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise FitError(f"noise term {name} = {value!r} must be a finite number >= 0")
+                raise FitError(f"noise term {name} = {value!r} must be a finite number >= 0 — fix the model")
             term = TERM_BY_NAME[name]
             if term.param is not None:
                 p = self.parameters.get(name)
                 if not (isinstance(p, (int, float)) and math.isfinite(p) and p > 0):
-                    raise FitError(f"noise term {name} needs a positive finite {term.param}, got {p!r}")
+                    raise FitError(f"noise term {name} needs a positive finite {term.param}, got {p!r} — fix the model")
 
     @property
     def names(self) -> tuple[str, ...]:

@@ -191,7 +191,7 @@ def flicker_gm_sum(b_rad_s: float, tau_min_s: float, tau_max_s: float) -> tuple[
     kept time constants span at least three decades beyond the tau range on both sides.
     """
     if not (0 < tau_min_s < tau_max_s):
-        raise FitError(f"tau range {tau_min_s}..{tau_max_s} s must be increasing and positive")
+        raise FitError(f"tau range {tau_min_s}..{tau_max_s} s must be increasing and positive — fix tau_range_s")
     t_lo = math.log10(tau_min_s) - _GM_MARGIN_DECADES
     t_hi = math.log10(tau_max_s) + _GM_MARGIN_DECADES
     lo, hi = t_lo - 1.0, t_hi + 1.0
@@ -224,7 +224,7 @@ class Simulator:
                  tau_range_s: tuple[float, float] | None = None,
                  rate_ramp: str = "deterministic", ramp_omega0_rad_s: float | None = None) -> None:
         if not (sample_rate_hz > 0 and math.isfinite(sample_rate_hz)):
-            raise FitError(f"sample rate {sample_rate_hz!r} Hz must be positive")
+            raise FitError(f"sample rate {sample_rate_hz!r} Hz must be positive — give a rate in Hz")
         if bias_instability not in BIAS_INSTABILITY_MODES:
             raise FitError(f"bias instability mode {bias_instability!r} — use gm-sum or first-order")
         if rate_ramp not in RATE_RAMP_MODES:
@@ -248,7 +248,7 @@ class Simulator:
         if self._r > 0 and rate_ramp == "second-order":
             w0 = ramp_omega0_rad_s if ramp_omega0_rad_s is not None else ramp_omega0_auto(hi)
             if not (w0 > 0 and math.isfinite(w0)):
-                raise FitError(f"rate-ramp corner {w0!r} rad/s must be positive")
+                raise FitError(f"rate-ramp corner {w0!r} rad/s must be positive — give --ramp-omega0 > 0")
             q = self._r * math.sqrt(4.0 * RAMP_ZETA * w0)
             self._ramp = SecondOrderStep.build(w0, self.dt, q)
             sd = self._ramp.stationary_state(w0, q)
@@ -345,7 +345,7 @@ def simulate(model: NoiseModel, duration_s: float, sample_rate_hz: float,
     """Rate samples in rad/s for duration_s at sample_rate_hz from the kept terms."""
     n = int(round(duration_s * sample_rate_hz))
     if n < 1:
-        raise FitError(f"duration {duration_s} s at {sample_rate_hz} Hz gives no sample")
+        raise FitError(f"duration {duration_s} s at {sample_rate_hz} Hz gives no sample — simulate longer")
     if tau_range_s is None and model.tau_range_s is None:
         tau_range_s = (1.0 / sample_rate_hz, max(duration_s / 2.0, 2.0 / sample_rate_hz))
     sim = Simulator(model, sample_rate_hz, rng, bias_instability, tau_range_s, rate_ramp, ramp_omega0_rad_s)

@@ -78,7 +78,7 @@ def read_imu(path: str | Path, topic: str, stamps: str = "header", progress=None
     import time
 
     if stamps not in ("header", "receive"):
-        raise InputError(f"--stamps {stamps!r} must be header or receive")
+        raise InputError(f"--stamps {stamps!r} is not a stamp source — give header or receive")
     path = Path(path)
     t0 = time.perf_counter()
     topics, reader = _bag_info(path)

@@ -33,7 +33,7 @@ def storage_files(path: Path) -> tuple[str, list[Path]]:
     if path.is_file():
         kind = {".db3": "sqlite3", ".mcap": "mcap"}.get(path.suffix)
         if kind is None:
-            raise InputError(f"{path} is not a .db3 or .mcap file")
+            raise InputError(f"{path} is not a .db3 or .mcap file — give a rosbag2 storage file")
         return kind, [path]
     files = sorted(path.glob("*.db3")) or sorted(path.glob("*.mcap"))
     if not files:
@@ -96,7 +96,7 @@ def _decompress(kind: str, data: bytes, size: int) -> bytes:
                 raise InputError("this MCAP uses zstd chunks and no zstd module is installed — "
                                  "pip install backports.zstd or re-record with lz4") from None
         return zstd.decompress(data)
-    raise InputError(f"MCAP chunk compression {kind!r} is not supported")
+    raise InputError(f"MCAP chunk compression {kind!r} is not supported — re-record with zstd, lz4 or none")
 
 
 def _string(buf: bytes, pos: int) -> tuple[str, int]:

@@ -146,11 +146,11 @@ def _column_index(column: str | int | None, names: list[str] | None, ncol: int, 
     if isinstance(column, str) and not column.lstrip("-").isdigit():
         if not names or column not in names:
             known = ", ".join(names) if names else "none (the file has no header)"
-            raise InputError(f"column {column!r} is not in {where}; header names: {known}")
+            raise InputError(f"column {column!r} is not in {where} — header names: {known}")
         return names.index(column)
     k = int(column)
     if not 0 <= k < ncol:
-        raise InputError(f"--column {k} is out of range: {where} has columns 0..{ncol - 1}")
+        raise InputError(f"--column {k} is out of range — {where} has columns 0..{ncol - 1}")
     return k
 
 
@@ -186,11 +186,14 @@ def load_series(path: str | Path, column: str | int | None = None, key: str | No
                 rate = float(archive["fs_hz"]) if "fs_hz" in keys else None
                 arrays = [k for k in keys if archive[k].ndim >= 1 and archive[k].size > 1]
                 if key is None:
+                    if not arrays:
+                        raise InputError(f"{p} holds no array of samples (only {', '.join(keys) or 'nothing'}) — "
+                                         f"save the samples with numpy.savez")
                     if len(arrays) != 1:
                         raise InputError(f"{p} holds arrays {', '.join(arrays)} — pick one with --key NAME")
                     key = arrays[0]
                 if key not in keys:
-                    raise InputError(f"--key {key!r} is not in {p}; it holds {', '.join(keys)}")
+                    raise InputError(f"--key {key!r} is not in {p} — it holds {', '.join(keys)}")
                 data = archive[key]
         except (ValueError, OSError, TypeError) as exc:   # object arrays need pickle, which is refused
             raise InputError(f"{p} holds an array numpy cannot load without pickle ({exc}) — "

@@ -41,8 +41,8 @@ def declare_parameters(node: Node, table: dict[str, object]) -> dict[str, object
         value = node.get_parameter(name).value
         if is_float:
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise GyroAllanError(f"parameter {name}:={value!r} must be a number (seconds, Hz, ... as "
-                                     f"config/crm100.yaml says), like {default!r}")
+                raise GyroAllanError(f"parameter {name}:={value!r} is not a number — give one in the unit "
+                                     f"config/crm100.yaml states, like {default!r}")
             value = float(value)
         values[name] = value
     return values

@@ -58,9 +58,9 @@ class Crm100Driver(Node):
         self._running = False
         p = declare_parameters(self, PARAMETERS)
         if p["axis"] not in AXES:
-            raise GyroAllanError(f"axis {p['axis']!r} must be x, y or z")
+            raise GyroAllanError(f"axis {p['axis']!r} is not an axis — give x, y or z")
         if p["timestamp_source"] not in ("device", "host", "device_unanchored"):
-            raise GyroAllanError(f"timestamp_source {p['timestamp_source']!r} must be device, host or "
+            raise GyroAllanError(f"timestamp_source {p['timestamp_source']!r} is unknown — give device, host or "
                                  f"device_unanchored")
         self.p = p
         self.axis = AXES.index(p["axis"])

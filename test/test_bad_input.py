@@ -1,0 +1,301 @@
+"""The bad-input contract, case by case (README, "Bad input"): exit 0 with the right answer,
+or exit 2 with one line ``error: <what> — <fix>``; no traceback, nothing half-written."""
+
+from __future__ import annotations
+
+import errno
+import gzip
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gyro_allan.io.bag import write_imu_bag
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def run(*args, cwd=None, env=None, timeout=300):
+    return subprocess.run([sys.executable, "-m", "gyro_allan.cli", *map(str, args)], capture_output=True,
+                          text=True, cwd=cwd, env=env, timeout=timeout)
+
+
+def one_error_line(r) -> str:
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert "Traceback" not in r.stderr + r.stdout
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: ") and " — " in lines[0], r.stderr
+    return lines[0]
+
+
+def n_of(out: Path) -> float:
+    return json.loads((out / "model.json").read_text())["terms"]["angle_random_walk"]["value"]
+
+
+@pytest.fixture(scope="module")
+def white(tmp_path_factory):
+    """20 000 white-noise samples at 100 Hz, rad/s, and their analysis as a reference."""
+    d = tmp_path_factory.mktemp("white")
+    y = np.random.default_rng(4).standard_normal(20_000) * 0.01
+    np.save(d / "y.npy", y)
+    r = run("analyze", d / "y.npy", "--units", "rad/s", "--rate", 100, "--out", d / "ref", "--no-plot")
+    assert r.returncode == 0, r.stderr
+    return d, y, n_of(d / "ref")
+
+
+# --- silent wrong answers ------------------------------------------------------------------
+def test_a_decimal_comma_csv_gives_the_same_answer_as_the_dot_file(white, tmp_path):
+    d, y, n_ref = white
+    p = tmp_path / "comma.csv"
+    p.write_text("time_s;rate\n" + "".join(f"{i / 100:.2f};{v:.17g}\n".replace(".", ",") for i, v in enumerate(y)))
+    r = run("analyze", p, "--units", "rad/s", "--rate", 100, "--column", "rate", "--out", tmp_path / "o", "--no-plot")
+    assert r.returncode == 0, r.stderr
+    assert n_of(tmp_path / "o") == pytest.approx(n_ref, rel=1e-12)
+
+
+def test_an_empty_column_is_refused_not_replaced_by_the_next(tmp_path):
+    p = tmp_path / "gap.csv"
+    p.write_text("t,x,y\n" + "".join(f"{i},,{i * 0.1}\n" for i in range(200)))
+    line = one_error_line(run("analyze", p, "--units", "rad/s", "--rate", 100, "--column", "x", "--out", tmp_path / "o"))
+    assert "is empty" in line and not (tmp_path / "o").exists()
+
+
+def test_a_bom_is_neither_a_header_nor_part_of_a_name(white, tmp_path):
+    d, y, n_ref = white
+    p = tmp_path / "bom.csv"
+    p.write_bytes(("\ufeff" + "".join(f"{v:.17g}\n" for v in y)).encode())
+    r = run("analyze", p, "--units", "rad/s", "--rate", 100, "--out", tmp_path / "o", "--no-plot")
+    assert r.returncode == 0 and "20000 samples" in r.stdout, r.stdout + r.stderr
+    assert n_of(tmp_path / "o") == pytest.approx(n_ref, rel=1e-12)
+
+
+def test_raw_counts_get_a_scale_and_integer_input_in_a_physical_unit_a_warning(white, tmp_path):
+    d, y, n_ref = white
+    counts = np.round(np.degrees(y) * 96).astype(np.int16)       # 96 LSB/(deg/s)
+    np.save(tmp_path / "c.npy", counts)
+    r = run("analyze", tmp_path / "c.npy", "--units", "counts", "--scale", 96, "--rate", 100, "--out",
+            tmp_path / "o", "--no-plot")
+    assert r.returncode == 0 and "warning" not in r.stderr, r.stderr
+    assert n_of(tmp_path / "o") == pytest.approx(n_ref, rel=0.01)
+    r = run("analyze", tmp_path / "c.npy", "--units", "rad/s", "--rate", 100, "--out", tmp_path / "o2", "--no-plot")
+    assert r.returncode == 0 and "warning: every sample" in r.stderr and "--units counts" in r.stderr
+    line = one_error_line(run("analyze", tmp_path / "c.npy", "--units", "counts", "--rate", 100, "--out", tmp_path / "o3"))
+    assert "--scale" in line
+
+
+# --- any finite scale ----------------------------------------------------------------------
+@pytest.mark.parametrize("scale", [1e100, 1e150, 1e-80, 1e-200, 2.0**-1000])
+def test_any_finite_amplitude_gives_the_same_digits(white, tmp_path, scale):
+    d, y, n_ref = white
+    np.save(tmp_path / "s.npy", y * scale)
+    r = run("analyze", tmp_path / "s.npy", "--units", "rad/s", "--rate", 100, "--out", tmp_path / "o", "--no-plot")
+    assert r.returncode == 0, r.stderr
+    assert n_of(tmp_path / "o") / scale == pytest.approx(n_ref, rel=1e-9)
+
+
+@pytest.mark.parametrize("rate", ["1e-300", "1e300", "0", "-5", "nan", "inf"])
+def test_an_absurd_sample_rate_is_one_line(white, tmp_path, rate):
+    d, _, _ = white
+    line = one_error_line(run("analyze", d / "y.npy", "--units", "rad/s", "--rate", rate, "--out", tmp_path / "o"))
+    assert "Hz" in line and not (tmp_path / "o").exists()
+
+
+# --- outputs: one line, nothing half-written -----------------------------------------------
+@pytest.mark.parametrize("out", ["/proc/gyro_allan_out", "/sys/kernel/gyro_allan_out", "/dev/null/x"])
+def test_an_unwritable_out_is_one_line(white, out):
+    d, _, _ = white
+    one_error_line(run("analyze", d / "y.npy", "--units", "rad/s", "--rate", 100, "--out", out, "--no-plot"))
+
+
+def test_an_output_name_taken_by_a_directory_leaves_every_file_as_it_was(white, tmp_path):
+    d, _, _ = white
+    out = tmp_path / "o"
+    (out / "allan.png").mkdir(parents=True)
+    line = one_error_line(run("analyze", d / "y.npy", "--units", "rad/s", "--rate", 100, "--out", out))
+    assert "allan.png is a directory" in line
+    assert sorted(p.name for p in out.iterdir()) == ["allan.png"]       # no allan.csv, model.json, imu.yaml
+    assert not [p for p in tmp_path.iterdir() if ".partial-" in p.name]
+
+
+def test_bad_input_found_after_the_out_check_creates_no_directory(tmp_path):
+    p = tmp_path / "t.csv"
+    p.write_text("a,b\n1,2\n3,4\n")
+    one_error_line(run("analyze", p, "--units", "rad/s", "--rate", 100, "--column", "c", "--out", tmp_path / "o"))
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_full_disk_leaves_nothing(tmp_path, monkeypatch):
+    from gyro_allan import report
+    from gyro_allan.cli import analyze_samples
+    from gyro_allan.errors import InputError
+
+    def full(path, doc):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    monkeypatch.setattr(report, "write_model_json", full)
+    y = np.random.default_rng(0).standard_normal(5000)
+    with pytest.raises(InputError, match="No space left on device"):
+        analyze_samples(y, 100.0, tmp_path / "o", taus="octave", overlapping=True, ci=0.68, axis="z",
+                        rostopic="/imu", label="x", plot=False, quiet=True)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_simulate_checks_its_output_before_simulating_and_takes_a_model_directory(tmp_path, white):
+    d, _, _ = white
+    t0 = time.monotonic()
+    line = one_error_line(run("simulate", "--model", d / "ref", "--duration", 4e8, "--rate", 1, "--out",
+                              tmp_path / "missing" / "y.npy"))
+    assert "does not exist" in line and time.monotonic() - t0 < 30
+    r = run("simulate", "--model", d / "ref", "--duration", 10, "--rate", 100, "--out", tmp_path / "y.npy")
+    assert r.returncode == 0 and np.load(tmp_path / "y.npy").size == 1000, r.stderr
+    line = one_error_line(run("simulate", "--model", tmp_path, "--duration", 10, "--rate", 100, "--out",
+                              tmp_path / "z.npy"))
+    assert "directory without model.json" in line
+
+
+def test_the_plot_is_skipped_in_one_line_without_matplotlib(white, tmp_path):
+    d, _, _ = white
+    code = ("import sys; sys.modules['matplotlib'] = None; from gyro_allan.cli import main; "
+            f"sys.exit(main(['analyze', '{d / 'y.npy'}', '--units', 'rad/s', '--rate', '100', '--out', '{tmp_path / 'o'}']))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert [ln for ln in r.stderr.splitlines() if ln.strip()] == [
+        "note: allan.png not written: matplotlib is not installed — pip install matplotlib"]
+    assert {p.name for p in (tmp_path / "o").iterdir()} == {"allan.csv", "model.json", "imu.yaml"}
+
+
+@pytest.mark.slow
+def test_a_plain_pip_install_without_ros_gives_the_cli_and_its_plot(tmp_path, white):
+    d, _, _ = white
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=120)
+    r = subprocess.run([str(venv / "bin" / "pip"), "install", "--quiet", "--disable-pip-version-check", str(REPO)],
+                       capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "AMENT_PREFIX_PATH")}
+    r = subprocess.run([str(venv / "bin" / "gyro-allan"), "analyze", str(d / "y.npy"), "--units", "rad/s",
+                        "--rate", "100", "--out", str(tmp_path / "o")], capture_output=True, text=True,
+                       timeout=300, env=env, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "o" / "allan.png").stat().st_size > 10_000
+    probe = subprocess.run([str(venv / "bin" / "python"), "-c", "import rclpy"], capture_output=True, env=env)
+    assert probe.returncode != 0          # truly without the ROS wheels
+
+
+def test_version_and_one_line_argparse_errors():
+    r = run("--version")
+    assert r.returncode == 0 and r.stdout.startswith("gyro-allan ")
+    line = one_error_line(run("analyze", "x.npy", "--units", "furlongs", "--out", "o"))
+    assert "invalid choice" in line
+
+
+def test_sourcing_env_sh_leaves_the_callers_shell_options_alone():
+    r = subprocess.run(["bash", "-c", f"source {REPO / 'scripts' / 'env.sh'} && echo \"$-\" && set -o"],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    flags, *options = r.stdout.splitlines()
+    assert "e" not in flags and "u" not in flags
+    assert any(o.split() == ["pipefail", "off"] for o in options)
+
+
+# --- bags -----------------------------------------------------------------------------------
+def six_axis(n=20_000, seed=0):
+    rng = np.random.default_rng(seed)
+    st = 1_700_000_000_000_000_000 + np.arange(n, dtype=np.int64) * 10_000_000
+    return st, rng.standard_normal((n, 3)) * 0.01, rng.standard_normal((n, 3)) * 0.02
+
+
+@pytest.mark.parametrize("storage, compression", [("mcap", "storage"), ("mcap", "file"), ("mcap", "message"),
+                                                  ("sqlite3", "file"), ("sqlite3", "message")])
+def test_zstd_compressed_bags_are_read(tmp_path, storage, compression):
+    from gyro_allan.io.bag import read_imu
+    st, g, a = six_axis(5000)
+    write_imu_bag(tmp_path / "b", "/imu/data_raw", st, g, a, storage=storage, compression=compression)
+    s = read_imu(tmp_path / "b", "/imu/data_raw")
+    assert np.array_equal(s.gyro_rad_s, g) and np.array_equal(s.stamp_ns, st)
+
+
+def test_corrupt_messages_are_skipped_counted_and_gaps(tmp_path):
+    import sqlite3
+    st, g, a = six_axis()
+    write_imu_bag(tmp_path / "b", "/imu/data_raw", st, g, a)
+    db = next((tmp_path / "b").glob("*.db3"))
+    con = sqlite3.connect(db)
+    ids = [r[0] for r in con.execute("SELECT id FROM messages ORDER BY id")]
+    for i in ids[500::1000]:
+        data = bytearray(con.execute("SELECT data FROM messages WHERE id=?", (i,)).fetchone()[0])
+        data[12:16] = (2**31).to_bytes(4, "little")          # a string length of 2^31
+        con.execute("UPDATE messages SET data=? WHERE id=?", (bytes(data), i))
+    con.commit()
+    con.close()
+    r = run("analyze", tmp_path / "b", "--out", tmp_path / "o", "--no-plot")
+    assert r.returncode == 0, r.stderr
+    assert "20 corrupt messages skipped as gaps (first at 500)" in r.stdout
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["timing_check"]["corrupt_messages"] == 20 and summary["timing_check"]["gaps"] == 20
+
+
+def test_one_corrupt_bag_does_not_stop_the_others(tmp_path):
+    st, g, a = six_axis(5000)
+    write_imu_bag(tmp_path / "good1", "/imu/data_raw", st, g, a)
+    write_imu_bag(tmp_path / "good2", "/imu/data_raw", st, g * 2, a)
+    (tmp_path / "bad.mcap").write_bytes(b"\x89MCAP0\r\n" + os.urandom(4000))
+    r = run("analyze", tmp_path / "good1", tmp_path / "bad.mcap", tmp_path / "good2", "--out", tmp_path / "o",
+            "--no-plot")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    errors = [ln for ln in r.stderr.splitlines() if ln.startswith("error:")]
+    assert len(errors) == 2 and "bad.mcap" in errors[0] and "1 of 3 bags" in errors[1]
+    table = (tmp_path / "o" / "fleet_summary.md").read_text()
+    assert "good1" in table and "good2" in table and "| bad.mcap | — | not analysed |" in table
+    assert (tmp_path / "o" / "good2" / "gyro_z" / "model.json").exists()
+
+
+def test_bag_options_are_honoured_or_refused(tmp_path):
+    st, g, a = six_axis(5000)
+    write_imu_bag(tmp_path / "b", "/imu/data_raw", st, g, a)
+    for opt in (["--rate", "200"], ["--units", "deg/s"], ["--column", "1"]):
+        line = one_error_line(run("analyze", tmp_path / "b", *opt, "--out", tmp_path / "o"))
+        assert "does not apply to bags" in line
+    r = run("analyze", tmp_path / "b", "--taus", "octave", "--no-overlap", "--ci", "0.9", "--out", tmp_path / "o1",
+            "--no-plot", "--axes", "x")
+    assert r.returncode == 0, r.stderr
+    rows = np.loadtxt(tmp_path / "o1" / "gyro_x" / "allan.csv", delimiter=",", skiprows=1)
+    m = np.round(rows[:, 0] * 100).astype(int)
+    assert np.all((m & (m - 1)) == 0)                           # octave taus only
+    assert rows[0, 4] == 4999                                   # non-overlapping: N - 1 differences at m = 1
+    r = run("analyze", tmp_path / "b", "--out", tmp_path / "o2", "--no-plot", "--axes", "x")
+    lo68 = np.loadtxt(tmp_path / "o2" / "gyro_x" / "allan.csv", delimiter=",", skiprows=1)[0, 2]
+    assert rows[0, 2] < lo68                                    # the 90 % interval is wider than 68 %
+
+
+def test_a_gap_is_reported_as_a_gap_not_as_step_jitter(tmp_path):
+    st, g, a = six_axis(6000)
+    st[3000:] += 10_000_000_000                                 # a 10 s gap
+    write_imu_bag(tmp_path / "b", "/imu/data_raw", st, g, a)
+    r = run("analyze", tmp_path / "b", "--out", tmp_path / "o", "--no-plot", "--axes", "z")
+    assert r.returncode == 0, r.stderr
+    assert "1 gaps (10.000 s" in r.stdout and "step jitter between gaps 0.00%" in r.stdout
+    assert "NON-UNIFORM" not in r.stdout
+
+
+def test_gz_csv_through_the_cli(white, tmp_path):
+    d, y, n_ref = white
+    (tmp_path / "y.csv.gz").write_bytes(gzip.compress("".join(f"{v:.17g}\n" for v in y).encode()))
+    r = run("analyze", tmp_path / "y.csv.gz", "--units", "rad/s", "--rate", 100, "--out", tmp_path / "o", "--no-plot")
+    assert r.returncode == 0, r.stderr
+    assert n_of(tmp_path / "o") == pytest.approx(n_ref, rel=1e-12)
+    assert math.isfinite(n_ref)
+
+
+def test_bag_reading_reports_progress_to_the_end(tmp_path):
+    from gyro_allan.io.bag import read_imu
+    st, g, a = six_axis(5000)
+    write_imu_bag(tmp_path / "b", "/imu/data_raw", st, g, a)
+    calls = []
+    read_imu(tmp_path / "b", "/imu/data_raw", progress=lambda done, total: calls.append((done, total)))
+    assert calls and calls[-1] == (5000, 5000) and all(d <= t for d, t in calls)
