@@ -100,10 +100,16 @@ def main(argv: list[str] | None = None) -> int:
     try:
         g.start("analysis", "noise_analysis", "--ros-args", "--params-file", cfg,
                 "-p", f"output_dir:={out / 'analysis'}", "-p", f"simulation_seed:={args.seed}")
+        # faster than real time, the DDS queues must hold as many seconds of *wall* time as at
+        # real time: a reliable writer overwrites what its history cannot keep while the
+        # recorder commits a flush, and those messages are lost (gaps in the recording)
+        depth = int(max(1000, 2 * args.rate_hz * args.speed))
         g.start("recorder", "imu_recorder", "--ros-args", "--params-file", cfg,
-                "-p", f"output_dir:={out / 'recording'}", "-p", f"target_duration_s:={args.duration_s - 1.0}")
+                "-p", f"output_dir:={out / 'recording'}", "-p", f"target_duration_s:={args.duration_s - 1.0}",
+                "-p", f"subscriber_depth:={4 * depth}")
         g.start("driver", "crm100_driver", "--ros-args", "--params-file", cfg, "-p", f"port:={port}",
-                "-p", "timestamp_source:=device_unanchored", "-p", f"rate_hz:={args.rate_hz}", "-p", "range_dps:=75.0")
+                "-p", "timestamp_source:=device_unanchored", "-p", f"rate_hz:={args.rate_hz}", "-p", "range_dps:=75.0",
+                "-p", f"publisher_depth:={4 * depth}")
         time.sleep(3.0)   # let discovery settle before the first frame
         g.start("emulator", "crm100_emulator", "--link", port, "--rate-hz", str(args.rate_hz), "--speed",
                 str(args.speed), "--duration-s", str(args.duration_s), "--range-dps", "75", "--seed", str(args.seed))

@@ -19,6 +19,7 @@ def generate_launch_description():
     config = LaunchConfiguration("config")
     port = LaunchConfiguration("port")
     duration = LaunchConfiguration("duration_s")
+    depth = PythonExpression(["int(max(4000, 800 * float(", LaunchConfiguration("speed"), ")))"])
     analysis = Node(package="gyro_allan", executable="noise_analysis", name="noise_analysis", output="screen",
                     parameters=[config, {"output_dir": "demo_out/analysis", "exit_after_analysis": True}])
     return LaunchDescription([
@@ -32,10 +33,12 @@ def generate_launch_description():
                             "--link", port, "--rate-hz", "100", "--speed", LaunchConfiguration("speed"),
                             "--duration-s", duration, "--range-dps", "75", "--start-delay-s", "3"],
                        output="screen"),
+        # faster than real time the DDS queues must hold as much wall time as at real time (as crm100_demo)
         Node(package="gyro_allan", executable="crm100_driver", name="crm100_driver", output="screen",
-             parameters=[config, {"port": port, "timestamp_source": "device_unanchored", "range_dps": 75.0}]),
+             parameters=[config, {"port": port, "timestamp_source": "device_unanchored", "range_dps": 75.0,
+                                  "publisher_depth": depth}]),
         Node(package="gyro_allan", executable="imu_recorder", name="imu_recorder", output="screen",
-             parameters=[config, {"output_dir": "demo_out/recording",
+             parameters=[config, {"output_dir": "demo_out/recording", "subscriber_depth": depth,
                                   "target_duration_s": PythonExpression(["max(1.0, float(", duration, ") - 10.0)"])}]),
         analysis,
         RegisterEventHandler(OnProcessExit(target_action=analysis,

@@ -8,7 +8,8 @@ from collections.abc import Callable
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -67,7 +68,9 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, threads
     code = 0
     try:
         node = factory()
-        executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
+        # one thread: rclpy's EventsExecutor (C++), about ten times less overhead per message than the
+        # Python SingleThreadedExecutor: the recorder takes an emulator's 4 kHz without falling behind
+        executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else EventsExecutor()
         executor.add_node(node)
         while not stop and rclpy.ok() and getattr(node, "exit_code", None) is None:
             executor.spin_once(timeout_sec=0.1)
