@@ -125,9 +125,7 @@ def _load_rate(args: argparse.Namespace) -> tuple[np.ndarray, float, str]:
     rate = args.rate if args.rate is not None else series.sample_rate_hz
     if rate is None:
         raise InputError(f"{args.input} does not state its sample rate — pass --rate HZ")
-    values = np.asarray(series.values)
-    if not np.issubdtype(values.dtype, np.number) or np.iscomplexobj(values):
-        raise InputError(f"{series.source} is not real numbers — give rate samples")
+    values = np.asarray(series.values)      # real numbers: load_series refuses the rest
     if args.units != "counts" and values.size and _looks_like_counts(values):
         print(f"warning: every sample of {series.source} is an integer (up to {np.max(np.abs(values)):.0f}) — "
               f"if these are raw sensor counts, give --units counts --scale LSB_PER_UNIT; analysing them as "

@@ -18,14 +18,18 @@ from pathlib import Path
 from gyro_allan.errors import InputError
 
 
+def _existing_ancestor(path: Path) -> Path:
+    while not path.exists():
+        path = path.parent
+    return path
+
+
 def check_writable(out: Path) -> Path:
     """Refuse an ``out`` that cannot become a directory, without creating anything."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise InputError(f"output {out} exists and is not a directory — choose another --out")
-    base = out
-    while not base.exists():
-        base = base.parent
+    base = _existing_ancestor(out)
     if not base.is_dir():
         raise InputError(f"output {out}: {base} is a file — choose another --out")
     if not os.access(base, os.W_OK | os.X_OK):
@@ -41,9 +45,7 @@ class Outputs:
         self.stage: Path | None = None
 
     def __enter__(self) -> Outputs:
-        base = self.out
-        while not base.exists():
-            base = base.parent
+        base = _existing_ancestor(self.out)
         try:
             self.stage = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.partial-", dir=base))
         except OSError as exc:
@@ -61,12 +63,11 @@ class Outputs:
 
     def __exit__(self, exc_type, exc, tb) -> bool:
         try:
+            if isinstance(exc, OSError):
+                raise exc
             if exc_type is None:
                 self._commit()
-            elif isinstance(exc, OSError):
-                raise InputError(f"cannot write {self.out} ({exc.strerror or exc}) — free disk space or "
-                                 f"choose another --out; nothing was written") from None
-        except OSError as err:
+        except OSError as err:      # while writing (exc) or moving in (_commit)
             raise InputError(f"cannot write {self.out} ({err.strerror or err}) — free disk space or choose "
                              f"another --out; nothing was written") from None
         finally:

@@ -46,8 +46,7 @@ class Panel:
 
 def term_label(name: str, e, quantity: str, tau_floor_s: float | None) -> str:
     """Legend text of a kept term: symbol = value [ci68] in datasheet units (and its parameter)."""
-    from gyro_allan.core.model import ACCEL_TERMS, TERM_BY_NAME
-    from gyro_allan.report import FLOOR_PER_B
+    from gyro_allan.core.model import ACCEL_TERMS, FLICKER_ADEV_FACTOR, TERM_BY_NAME
 
     t = TERM_BY_NAME[name]
     conv, unit = (ACCEL_TERMS[name].to_display, ACCEL_TERMS[name].display_unit) if quantity == "accel" else (
@@ -57,7 +56,7 @@ def term_label(name: str, e, quantity: str, tau_floor_s: float | None) -> str:
         text += f", {t.param} {e.param:.3g}"
     if name == "bias_instability":
         tau = f" at tau {tau_floor_s:.3g} s" if tau_floor_s else ""
-        text += f"; plateau 0.664 B = {conv(FLOOR_PER_B * e.value):.4g} {unit}{tau}"
+        text += f"; plateau 0.664 B = {conv(FLICKER_ADEV_FACTOR * e.value):.4g} {unit}{tau}"
     return text
 
 

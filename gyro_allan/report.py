@@ -14,7 +14,7 @@ import numpy as np
 from gyro_allan import __version__
 from gyro_allan.core.allan import AllanResult
 from gyro_allan.core.fit import DOMINANCE_SHARE, P_FIT, SELECTION_CRITERION, FitResult
-from gyro_allan.core.model import (ACCEL_TERMS, ALL_TERM_NAMES, FLICKER_AVAR_FACTOR, TERM_BY_NAME, TERM_NAMES,
+from gyro_allan.core.model import (ACCEL_TERMS, ALL_TERM_NAMES, FLICKER_ADEV_FACTOR, FLICKER_AVAR_FACTOR, TERM_BY_NAME, TERM_NAMES,
                                    NoiseModel)
 from gyro_allan.errors import FitError
 from gyro_allan.units import rad_s_to_deg_h
@@ -101,14 +101,11 @@ def model_dict(fit: FitResult, axis: str, extra: dict | None = None, quantity: s
     return doc
 
 
-#: sqrt(2 ln2 / pi): the flicker plateau of the Allan deviation is this times B (IEEE Std 952-1997, C.1.3)
-FLOOR_PER_B = math.sqrt(FLICKER_AVAR_FACTOR)
-
-
 def bias_stability_floor(e, model: NoiseModel, unit: str, display_unit: str, to_display) -> dict:
     """What datasheets call "bias stability": the Allan-deviation floor 0.664 B, with the tau of
-    the curve's minimum where it is read (B itself is 1/0.664 = 1.5 times larger)."""
-    f = FLOOR_PER_B
+    the curve's minimum where it is read (B itself is 1/0.664 = 1.5 times larger); the factor
+    is model.FLICKER_ADEV_FACTOR = sqrt(2 ln2 / pi) (IEEE Std 952-1997, C.1.3)."""
+    f = FLICKER_ADEV_FACTOR
     return {"value": f * e.value, "ci68": [f * e.ci68[0], f * e.ci68[1]], "unit": unit,
             "display_value": to_display(f * e.value),
             "display_ci68": [to_display(f * e.ci68[0]), to_display(f * e.ci68[1])], "display_unit": display_unit,
@@ -318,10 +315,10 @@ def fit_table(fit: FitResult, truth: NoiseModel | None = None) -> str:
         row += f" {t.to_display(ro):12.5g}" if ro is not None else f" {'n/a':>12}"
         lines.append(row)
         if name == "bias_instability":
-            f = FLOOR_PER_B
-            lines.append(f"{'  bias stability':<20} {t.to_display(f * e.value):12.5g} {t.to_display(f * e.ci68[0]):12.5g} "
-                         f"{t.to_display(f * e.ci68[1]):12.5g}  {t.display_unit:<14} the ADEV floor 0.664 B "
-                         f"(datasheets' figure), at tau {fit.model.bias_instability_tau_s:.4g} s")
+            fl = bias_stability_floor(e, fit.model, t.unit, t.display_unit, t.to_display)
+            lines.append(f"{'  bias stability':<20} {fl['display_value']:12.5g} {fl['display_ci68'][0]:12.5g} "
+                         f"{fl['display_ci68'][1]:12.5g}  {t.display_unit:<14} the ADEV floor 0.664 B "
+                         f"(datasheets' figure), at tau {fl['tau_s']:.4g} s")
     for name, why in fit.omitted.items():
         lines.append(f"omitted  {why}")
     lines += selection_lines(selection_dict(fit))

@@ -70,20 +70,21 @@ def _delimiter(lines: list[str]) -> str | None:
     return None
 
 
-def _is_number(cell: str) -> bool:
+def _parses(cell: str, kind: type) -> bool:
     try:
-        float(cell)
+        kind(cell)
     except ValueError:
         return False
     return True
 
 
+def _is_number(cell: str) -> bool:
+    return _parses(cell, float)
+
+
 def _is_complex(cell: str) -> bool:
-    try:
-        complex(cell)
-    except ValueError:
-        return False
-    return not _is_number(cell)
+    """A complex number that is not a real one ('1+2j')."""
+    return _parses(cell, complex) and not _is_number(cell)
 
 
 def _load_text(path: Path, column: str | int | None) -> Series:

@@ -68,8 +68,8 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, threads
     code = 0
     try:
         node = factory()
-        # one thread: rclpy's EventsExecutor (C++), about ten times less overhead per message than the
-        # Python SingleThreadedExecutor: the recorder takes an emulator's 4 kHz without falling behind
+        # one thread: rclpy's EventsExecutor (C++): the recorder at an emulator's 4 kHz took ~16 % of a
+        # core with it against ~90 % (and lost messages) with the Python SingleThreadedExecutor (README)
         executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else EventsExecutor()
         executor.add_node(node)
         while not stop and rclpy.ok() and getattr(node, "exit_code", None) is None:

@@ -94,20 +94,26 @@ def axis_key(quantity: str, axis: str) -> str:
     return f"{quantity}_{axis}"
 
 
+def variance_key(doc: dict) -> str:
+    """model.json's per-sample variance field: (rad/s)^2 for a gyro, (m/s^2)^2 for an accelerometer."""
+    return ("imu_linear_acceleration_variance_m2_s4" if doc.get("quantity") == "accel"
+            else "imu_angular_velocity_variance_rad2_s2")
+
+
 def per_sample_variance(doc: dict) -> float:
-    """The per-sample variance of a model.json document: (rad/s)^2 for a gyro, (m/s^2)^2 for an accelerometer."""
-    key = ("imu_linear_acceleration_variance_m2_s4" if doc.get("quantity") == "accel"
-           else "imu_angular_velocity_variance_rad2_s2")
-    return float(doc[key])
+    return float(doc[variance_key(doc)])
+
+
+def term_quantity(term: str) -> str:
+    """The quantity an unprefixed map term names: accel for the accelerometer's own names."""
+    return "accel" if term in UNITS_BY_TERM["accel"] and term not in UNITS_BY_TERM["gyro"] else "gyro"
 
 
 def parameter_fields(doc: dict) -> dict[str, str]:
     """The noise/parameters KeyValues of one axis from its model.json document (unprefixed)."""
-    variance_key = ("imu_linear_acceleration_variance_m2_s4" if doc.get("quantity") == "accel"
-                    else "imu_angular_velocity_variance_rad2_s2")
     f = {"model_json": doc.get("path", ""), "sample_rate_hz": f"{doc['sample_rate_hz']:.9g}",
          "duration_s": f"{doc['duration_s']:.6g}", "axis": doc["axis"], "quantity": doc.get("quantity", "gyro"),
-         "method": doc["method"], variance_key: f"{doc[variance_key]:.9g}"}
+         "method": doc["method"], variance_key(doc): f"{per_sample_variance(doc):.9g}"}
 
     def unit_key(unit: str) -> str:
         return unit.replace("/", "_per_").replace("^", "").replace("(", "").replace(")", "")
@@ -159,8 +165,7 @@ def parse_parameter_map(entries: list[str], keys: list[str]) -> list[tuple[str |
         parts = entry.split(":", 2)
         ok = len(parts) == 3
         key, _, term = parts[0].rpartition(".") if ok else ("", "", "")
-        quantity = key.split("_")[0] if key else ("accel" if term in UNITS_BY_TERM["accel"]
-                                                   and term not in UNITS_BY_TERM["gyro"] else "gyro")
+        quantity = key.split("_")[0] if key else term_quantity(term)
         if ok and key and key not in keys:
             raise GyroAllanError(f"ekf_parameter_map entry {entry!r} names axis {key!r}, which is not analysed "
                                  f"— analysed: {', '.join(keys)} (parameter axes)")
@@ -322,7 +327,7 @@ class NoiseAnalysis(Node):
     def _push_value(self, key: str | None, term: str, unit: str) -> float | None:
         """The SI value of a map entry, or None when the term was omitted (it is not pushed)."""
         if key is None:
-            quantity = "accel" if term in UNITS_BY_TERM["accel"] and term not in UNITS_BY_TERM["gyro"] else "gyro"
+            quantity = term_quantity(term)
             values = [v for k in self.docs if k.startswith(quantity) and (v := self._push_value(k, term, unit))
                       is not None]
             return max(values) if values else None    # the worst axis, as Kalibr's imu.yaml
@@ -407,14 +412,15 @@ class NoiseAnalysis(Node):
         n = due - self._sim_k
         if n <= 0:
             return
-        ys = {k: sim.generate(n) for k, sim in self._sims.items()}
         m = self._sim_template
+        # (vector of the message, axis, samples) per simulated axis, resolved once per batch
+        columns = [(getattr(m, VECTOR_FIELD[k.split("_")[0]]), k.split("_")[1], sim.generate(n).tolist())
+                   for k, sim in self._sims.items()]
         for j in range(n):
             t = self._sim_t0 + int((self._sim_k + j) / self._sim_rate * 1e9)
             m.header.stamp.sec, m.header.stamp.nanosec = t // 1_000_000_000, t % 1_000_000_000
-            for key, y in ys.items():
-                quantity, axis = key.split("_")
-                setattr(getattr(m, VECTOR_FIELD[quantity]), axis, float(y[j]))
+            for vector, axis, y in columns:
+                setattr(vector, axis, y[j])
             self.pub_sim.publish(m)    # serialised at once: one message object is refilled
         self._sim_k = due
 
