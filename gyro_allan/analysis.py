@@ -1,8 +1,9 @@
 """From a bag to noise parameters: every selected IMU axis, in parallel, with one summary.
 
-The orchestration the CLI (``gyro-allan analyze BAG``) and the analysis node share: read
-the Imu topic (io.bag), take the longest gap-free stretch, run the Allan curve and the
-fit on each axis on a thread pool (the Allan kernel releases the GIL), and write per axis
+The orchestration the CLI (``gyro-allan analyze BAG|REC_DIR``) and the analysis node
+share: read the Imu topic (io.bag, or recording.read_recording for a recorder directory),
+pool every uniform segment between gaps (core.allan), run the Allan curve and the fit on
+each axis on a thread pool (the Allan kernel releases the GIL), and write per axis
 ``<quantity>_<axis>/model.json``, ``allan.csv``; for the recording ``summary.json``,
 ``imu.yaml`` (Kalibr, all four noise fields, the worst axis) and ``allan.png`` (all axes).
 """
@@ -25,12 +26,13 @@ from gyro_allan.errors import GyroAllanError, InputError
 from gyro_allan.io.bag import ImuSeries, read_imu
 from gyro_allan.outputs import Outputs
 
-def _one_axis(series: ImuSeries, seg: slice, quantity: str, axis: str, o: Outputs,
+def _one_axis(series: ImuSeries, quantity: str, axis: str, o: Outputs,
               taus: str | list[float], overlapping: bool, ci: float) -> tuple[dict, FitResult]:
     data = series.gyro_rad_s if quantity == "gyro" else series.accel_m_s2
-    y = np.ascontiguousarray(data[seg, AXES[axis]])
+    y = np.ascontiguousarray(data[:, AXES[axis]])
     t0 = time.perf_counter()
-    res = allan_deviation(y, series.sample_rate_hz, taus, overlapping=overlapping, ci=ci, with_octaves=True)
+    res = allan_deviation(y, series.sample_rate_hz, taus, overlapping=overlapping, ci=ci, with_octaves=True,
+                          segments=series.timing["segments"])
     t_allan = time.perf_counter() - t0
     t1 = time.perf_counter()
     fit = fit_noise_model(res.octave())
@@ -56,13 +58,15 @@ def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, 
                     label: str, taus: str | list[float], overlapping: bool, ci: float) -> dict:
     if series.sample_rate_hz <= 0:
         raise InputError(f"{series.topic}: stamps do not advance — cannot estimate a sample rate")
-    seg = slice(*series.timing["longest_segment"])
-    n_used = seg.stop - seg.start
-    if n_used < 100:
-        raise InputError(f"{series.topic}: the longest gap-free stretch has only {n_used} samples — record longer")
+    segs = series.timing["segments"]
+    longest = series.timing["longest_segment_samples"]
+    if longest < 100:
+        raise InputError(f"{series.topic}: the longest gap-free stretch has only {longest} samples "
+                         f"({len(segs)} segments between gaps) — record longer without interruption")
+    n_used = sum(b - a for a, b in segs)
     t0 = time.perf_counter()
     with ThreadPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
-        jobs = {(q, a): pool.submit(_one_axis, series, seg, q, a, o, taus, overlapping, ci) for q, a in axes}
+        jobs = {(q, a): pool.submit(_one_axis, series, q, a, o, taus, overlapping, ci) for q, a in axes}
         results = {}
         errors = {}
         for key, job in jobs.items():
@@ -77,9 +81,7 @@ def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, 
                          f"{why.split(' — ')[-1] if ' — ' in why else 'check the recording'}")
     summary = {"recording": label or series.topic, "topic": series.topic, "frame_id": series.frame_id,
                "stamps": series.stamps, "sample_rate_hz": series.sample_rate_hz, "timing_check": series.timing,
-               "segment": {"first": seg.start, "samples": n_used,
-                           "duration_s": n_used / series.sample_rate_hz,
-                           "note": "longest gap-free stretch" if series.timing["gaps"] else "whole recording"},
+               "used": used_summary(series),
                "read_s": series.read_s, "axes_s": t_axes, "decoded_fast": series.decoded_fast,
                "decoded_slow": series.decoded_slow, "axes": {f"{q}_{a}": doc for (q, a), (doc, _) in results.items()},
                "errors": errors}
@@ -114,46 +116,41 @@ def summary_table(summary: dict) -> str:
     return "\n".join(rows)
 
 
+def read_source(path: str | Path, topic: str, stamps: str = "header", progress=None) -> ImuSeries:
+    """A bag (io.bag) or a recorder output directory (recording.read_recording) as one series."""
+    from gyro_allan.recording import is_recording_dir, read_recording
+
+    if is_recording_dir(path):
+        return read_recording(path, topic, stamps, progress=progress)[0]
+    return read_imu(path, "/" + topic.lstrip("/"), stamps, progress=progress)
+
+
+def used_summary(series: ImuSeries) -> dict:
+    """What the analysis used of a series: segments, samples, seconds, and what it left out."""
+    tm = series.timing
+    segs = tm["segments"]
+    n_used = sum(b - a for a, b in segs)
+    rate = series.sample_rate_hz
+    return {"segments": len(segs), "samples": n_used, "duration_s": n_used / rate,
+            "longest_segment_s": tm["longest_segment_samples"] / rate, "gaps": tm["gaps"],
+            "gap_s": tm["gap_seconds"], "messages": tm["messages"],
+            "duplicates_dropped": tm["duplicates_dropped"], "corrupt_messages": tm.get("corrupt_messages", 0),
+            "motion_samples_excluded": tm.get("motion_samples_excluded", 0), "files": tm.get("files", 1)}
+
+
+def used_line(used: dict) -> str:
+    """The used summary in one line, for terminals and logs."""
+    return (f"used {used['samples']} samples ({used['duration_s']:.1f} s) in {used['segments']} uniform "
+            f"segment(s) between {used['gaps']} gap(s) ({used['gap_s']:.3f} s missing), from {used['files']} "
+            f"file(s); longest segment {used['longest_segment_s']:.1f} s; excluded: "
+            f"{used['motion_samples_excluded']} motion samples, {used['duplicates_dropped']} duplicates, "
+            f"{used['corrupt_messages']} corrupt messages")
+
+
 def analyze_bag(path: str | Path, topic: str, axes: str, stamps: str, out: Path, plot: bool = True,
                 taus: str | list[float] = "log:10", overlapping: bool = True, ci: float = 0.68,
                 progress=None) -> dict:
-    """read_imu + analyze_series for one bag."""
-    series = read_imu(path, topic, stamps, progress=progress)
+    """read_source + analyze_series for one bag or recorder directory."""
+    series = read_source(path, topic, stamps, progress=progress)
     return analyze_series(series, parse_axes(axes), out, plot=plot, label=Path(path).name, taus=taus,
                           overlapping=overlapping, ci=ci)
-
-
-def load_recording(output_dir: str | Path, topic: str) -> tuple[ImuSeries, dict]:
-    """Every segment of a recorder output directory as one series, motion intervals removed.
-
-    Returns the series and what was excluded (from quality.json): the analysis then takes
-    the longest stretch free of gaps, which the removed intervals now are.
-    """
-    from gyro_allan.io.bag import check_timing
-    from gyro_allan.recording import segments
-
-    out = Path(output_dir)
-    segs = segments(out)
-    if not segs:
-        raise InputError(f"no recording segments in {out} — record first (imu_recorder) or pass a bag")
-    parts = [read_imu(s, "/" + topic.lstrip("/")) for s in segs]
-    stamp = np.concatenate([p.stamp_ns for p in parts])
-    gyro = np.concatenate([p.gyro_rad_s for p in parts])
-    accel = np.concatenate([p.accel_m_s2 for p in parts])
-    quality = {}
-    qpath = out / "quality.json"
-    if qpath.exists():
-        quality = json.loads(qpath.read_text())
-    keep = np.ones(stamp.size, bool)
-    for a, b in quality.get("motion_intervals_ns", []):
-        keep &= ~((stamp >= a) & (stamp < b))
-    excluded = int((~keep).sum())
-    stamp, gyro, accel, timing = check_timing(stamp[keep], gyro[keep], accel[keep])
-    timing["motion_samples_excluded"] = excluded
-    timing["segments"] = len(segs)
-    rate = 1e9 / timing["median_step_ns"] if timing["median_step_ns"] > 0 else 0.0
-    series = ImuSeries(parts[0].topic, parts[0].frame_id, stamp, gyro, accel, rate, "header", timing,
-                       sum(p.read_s for p in parts), sum(p.decoded_fast for p in parts),
-                       sum(p.decoded_slow for p in parts))
-    return series, {"motion_samples_excluded": excluded, "segments": [str(s) for s in segs],
-                    "quality": quality}

@@ -144,8 +144,9 @@ def _looks_like_counts(values: np.ndarray) -> bool:
 def cmd_analyze(args: argparse.Namespace) -> int:
     """gyro-allan analyze INPUT --rate HZ --units U --out DIR, or analyze BAG [BAG ...] --topic T."""
     from gyro_allan.io.bag import is_bag
+    from gyro_allan.recording import is_recording_dir
 
-    if any(is_bag(p) for p in args.input):
+    if any(is_bag(p) or is_recording_dir(p) for p in args.input):
         return _analyze_bags(args)
     if len(args.input) != 1:
         raise InputError(f"{len(args.input)} inputs given — several inputs must all be bags")
@@ -166,12 +167,14 @@ _NOT_FOR_BAGS = {"rate": "--rate (a bag's stamps give the rate)", "units": "--un
 
 
 def _analyze_bags(args: argparse.Namespace) -> int:
-    from gyro_allan.analysis import analyze_bag, summary_table
+    from gyro_allan.analysis import analyze_bag, summary_table, used_line
     from gyro_allan.io.bag import is_bag
+    from gyro_allan.recording import is_recording_dir
 
-    not_bags = [p for p in args.input if not is_bag(p)]
+    not_bags = [p for p in args.input if not (is_bag(p) or is_recording_dir(p))]
     if not_bags:
-        raise InputError(f"{not_bags[0]} is not a bag — give only bags (.bag, rosbag2 directories, .mcap/.db3)")
+        raise InputError(f"{not_bags[0]} is not a bag — give only bags (.bag, rosbag2 directories, .mcap/.db3) "
+                         f"or recorder output directories")
     given = [why for name, why in _NOT_FOR_BAGS.items() if getattr(args, name) is not None]
     if given:
         raise InputError(f"{given[0]} does not apply to bags — drop it")
@@ -202,8 +205,8 @@ def _analyze_bags(args: argparse.Namespace) -> int:
               + (f"{tm['corrupt_messages']} corrupt messages skipped as gaps (first at {tm['corrupt_at']}), "
                  if tm.get("corrupt_messages") else "")
               + f"step jitter between gaps {tm['step_jitter_relative']:.2%}"
-              + ("; NON-UNIFORM sampling" if tm["non_uniform"] else "")
-              + f"; analysed: {summary['segment']['note']}, {summary['segment']['duration_s']:.1f} s")
+              + ("; NON-UNIFORM sampling" if tm["non_uniform"] else ""))
+        print(used_line(summary["used"]))
         print(summary_table(summary))
         print(f"wrote {where}/summary.json, imu.yaml" + ("" if args.no_plot else ", allan.png")
               + " and one model.json per axis")

@@ -29,6 +29,102 @@ def segments(output_dir: str | Path) -> list[Path]:
     return sorted(p for p in Path(output_dir).glob(f"{SEGMENT_PREFIX}*") if p.is_dir())
 
 
+def is_recording_dir(path: str | Path) -> bool:
+    """A recorder output directory: segment directories (and usually quality.json)."""
+    p = Path(path)
+    return p.is_dir() and not (p / "metadata.yaml").exists() and bool(segments(p))
+
+
+def read_recording(output_dir: str | Path, topic: str, stamps: str = "header", progress=None):
+    """Every segment of a recorder output directory, motion intervals (quality.json) cut out.
+
+    Returns (io.bag.ImuSeries, info). Segment files are joined in order; where a file's
+    stamps start before the previous file's end (a clock that restarted), the two are
+    not merged by sorting: each keeps its own uniform segments. Cutting a motion interval
+    out leaves a gap, so the analysis never stitches across it (io.timing).
+    """
+    from gyro_allan.io.bag import ImuSeries, read_imu
+    from gyro_allan.io.timing import check_timing
+
+    out = Path(output_dir)
+    files = segments(out)
+    if not files:
+        raise InputError(f"no recording segments in {out} — record first (imu_recorder) or pass a bag")
+    quality: dict = {}
+    qpath = out / "quality.json"
+    if qpath.exists():
+        try:
+            quality = json.loads(qpath.read_text())
+        except (OSError, ValueError) as exc:
+            raise InputError(f"{qpath} is not readable JSON ({exc}) — restore it, or move it away to analyse "
+                             f"without its motion intervals") from None
+    motion = np.array(quality.get("motion_intervals_ns", []), dtype=np.int64).reshape(-1, 2)
+    topic = "/" + topic.lstrip("/")
+    parts, used_files, empty = [], [], []
+    for f in files:
+        try:
+            parts.append(read_imu(f, topic, stamps, progress=progress))
+            used_files.append(f)
+        except InputError as exc:
+            if "has no messages" not in str(exc):
+                raise
+            empty.append(f.name)        # killed before its first commit: nothing to lose
+    if not parts:
+        raise InputError(f"the segments of {out} hold no {topic} messages — check the topic or record first")
+    files = used_files
+    # chains: runs of files each starting after the previous one ends
+    chains: list[list] = [[parts[0]]]
+    overlaps = []
+    for prev, part, f in zip(parts, parts[1:], files[1:]):
+        if part.stamp_ns[0] <= prev.stamp_ns[-1]:
+            overlaps.append(f.name)
+            chains.append([part])
+        else:
+            chains[-1].append(part)
+    stamp_l, gyro_l, accel_l, segs, timings = [], [], [], [], []
+    excluded = 0
+    offset = 0
+    for chain in chains:
+        st = np.concatenate([p.stamp_ns for p in chain])
+        keep = np.ones(st.size, bool)
+        for a, b in motion:
+            keep &= ~((st >= a) & (st < b))
+        excluded += int((~keep).sum())
+        st, g, a, tm = check_timing(st[keep], np.concatenate([p.gyro_rad_s for p in chain])[keep],
+                                    np.concatenate([p.accel_m_s2 for p in chain])[keep],
+                                    source=f"the stamps of {out}")
+        stamp_l.append(st)
+        gyro_l.append(g)
+        accel_l.append(a)
+        segs += [(i + offset, j + offset) for i, j in tm["segments"]]
+        timings.append(tm)
+        offset += st.size
+    steps = np.array([tm["median_step_ns"] for tm in timings])
+    if np.any(np.abs(steps / steps[0] - 1.0) > 0.01):
+        raise InputError(f"the segments of {out} have different sample periods ({', '.join(f'{s * 1e-6:.4g}' for s in steps)} ms) "
+                         f"— analyse each segment directory on its own")
+    timing = dict(timings[0]) if len(timings) == 1 else {
+        "messages": sum(t["messages"] for t in timings), "used": sum(t["used"] for t in timings),
+        "median_step_ns": float(steps[0]),
+        **{k: sum(t[k] for t in timings) for k in ("out_of_order", "duplicates_dropped", "gaps", "gap_seconds")},
+        **{k: timings[0][k] for k in ("out_of_order_at", "duplicates_at", "gaps_at")},
+        "step_jitter_relative": max(t["step_jitter_relative"] for t in timings),
+        "non_uniform": any(t["non_uniform"] for t in timings)}
+    timing["segments"] = segs
+    timing["longest_segment_samples"] = max(b - a for a, b in segs)
+    timing["corrupt_messages"] = sum(p.timing.get("corrupt_messages", 0) for p in parts)
+    timing["corrupt_at"] = next((p.timing["corrupt_at"] for p in parts if p.timing.get("corrupt_messages")), None)
+    timing["motion_samples_excluded"] = excluded
+    timing["files"] = len(files)
+    series = ImuSeries(parts[0].topic, parts[0].frame_id, np.concatenate(stamp_l), np.concatenate(gyro_l),
+                       np.concatenate(accel_l), 1e9 / float(steps[0]), stamps, timing,
+                       sum(p.read_s for p in parts), sum(p.decoded_fast for p in parts),
+                       sum(p.decoded_slow for p in parts))
+    info = {"files": [str(f) for f in files], "empty_files": empty, "motion_intervals": int(motion.shape[0]),
+            "motion_samples_excluded": excluded, "overlapping_files": overlaps, "quality": quality}
+    return series, info
+
+
 @dataclass
 class StaticCheck:
     """Flags samples whose rate departs from the static reference by more than k sigma.

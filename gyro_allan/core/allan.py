@@ -8,6 +8,11 @@ eq. C.14; NIST SP 1065 eq. 11, p. 16), written with the angle x_k = tau0 * sum_{
 with tau = m tau0 and N + 1 angle points. The non-overlapping form (NIST SP 1065 eq. 6,
 p. 14) strides k by m. Intervals: chi-square with the Greenhall-Riley EDF
 (NIST SP 1065 sec. 5.3, eq. 43): AVAR * edf / chi2_{(1±p)/2}(edf).
+
+A record with gaps is a list of uniform segments: every segment contributes its own
+second differences (none straddles a gap), the sums and their counts add up, and the EDF
+pools the segments' EDFs (edf.edf_segments). A segment too short for a tau adds nothing
+there (the IEEE 952 / NIST SP 1065 estimator per segment, pooled by term count).
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ import numba
 import numpy as np
 from scipy.stats import chi2
 
-from gyro_allan.core.edf import edf_allan, lag1_noise_id
+from gyro_allan.core.edf import edf_segments, lag1_noise_id
 from gyro_allan.errors import InputError
 
 #: chunk length of the running sum: the chunk stays in cache
@@ -53,6 +58,12 @@ class AllanResult:
     n_samples: int
     ci: float
     overlapping: bool
+    #: samples of each uniform segment the curve pools (one segment: (n_samples,))
+    segment_samples: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not self.segment_samples:
+            object.__setattr__(self, "segment_samples", (int(self.n_samples),))
 
     @property
     def avar(self) -> np.ndarray:
@@ -63,7 +74,8 @@ class AllanResult:
         """The same result on the taus where ``keep`` (bool mask or indices) selects."""
         return AllanResult(self.tau_s[keep], self.adev[keep], self.adev_lo[keep], self.adev_hi[keep],
                            self.n_terms[keep], self.edf[keep], self.alpha[keep], self.m[keep],
-                           self.sample_rate_hz, self.n_samples, self.ci, self.overlapping)
+                           self.sample_rate_hz, self.n_samples, self.ci, self.overlapping,
+                           self.segment_samples)
 
     def octave(self) -> AllanResult:
         """The taus whose m is a power of two (the grid the fit uses)."""
@@ -71,8 +83,13 @@ class AllanResult:
 
     @property
     def duration_s(self) -> float:
-        """Length of the recording, s."""
+        """Data the curve was computed from, s (the segments' samples; gaps not counted)."""
         return self.n_samples / self.sample_rate_hz
+
+    @property
+    def segment_phase_points(self) -> tuple[int, ...]:
+        """Angle points of each segment (samples + 1), the EDF's N."""
+        return tuple(n + 1 for n in self.segment_samples)
 
 
 def validate_rate(rate: np.ndarray, sample_rate_hz: float) -> np.ndarray:
@@ -212,6 +229,12 @@ def second_difference_sums(x: np.ndarray, ms: np.ndarray, overlapping: bool = Tr
     ms_list = [int(m) for m in ms]
     if overlapping:
         counts = np.array([n_phase - 2 * m for m in ms_list], dtype=np.int64)
+        if n_phase < _CHUNK:
+            # a short segment: a thread pool costs more than the sums
+            sums = np.array([_overlapping_sum(x, m) for m in ms_list])
+            if progress is not None:
+                progress(len(ms_list), len(ms_list))
+            return sums, counts
         workers = workers or min(len(ms_list), os.cpu_count() or 1)
         sums = np.zeros(len(ms_list))
         # the longest sums (small m) first, so the threads finish together
@@ -261,13 +284,31 @@ def chi2_interval(avar: np.ndarray, edf: np.ndarray, ci: float) -> tuple[np.ndar
     return lo, hi
 
 
+def check_segments(segments: Sequence[tuple[int, int]] | None, n: int) -> list[tuple[int, int]]:
+    """Uniform segments as [start, stop) sample indices: in order, within 0..n, not overlapping."""
+    if segments is None:
+        return [(0, n)]
+    out = [(int(a), int(b)) for a, b in segments]
+    last = 0
+    for a, b in out:
+        if not (last <= a < b <= n):
+            raise InputError(f"segment [{a}, {b}) is empty, out of order or beyond the {n} samples — "
+                             f"give ordered, non-overlapping [start, stop) index pairs")
+        last = b
+    if not out:
+        raise InputError("no segment given — give at least one [start, stop) index pair")
+    return out
+
+
 def allan_deviation(rate: np.ndarray, sample_rate_hz: float,
                     taus: str | Sequence[float] = "log:10", overlapping: bool = True,
                     ci: float = 0.68, alphas: np.ndarray | None = None,
-                    progress: ProgressFn | None = None, with_octaves: bool = False) -> AllanResult:
+                    progress: ProgressFn | None = None, with_octaves: bool = False,
+                    segments: Sequence[tuple[int, int]] | None = None) -> AllanResult:
     """Overlapping (default) or non-overlapping Allan deviation of rate samples.
 
-    IEEE Std 952-1997 eq. C.14 / NIST SP 1065 eq. 11 (overlapping), eq. 6 (non-overlapping).
+    IEEE Std 952-1997 eq. C.14 / NIST SP 1065 eq. 11 (overlapping), eq. 6 (non-overlapping),
+    per uniform segment, pooled by term count.
 
     Args:
         rate: rate samples in any unit (rad/s recommended); float32 and integers are
@@ -279,30 +320,52 @@ def allan_deviation(rate: np.ndarray, sample_rate_hz: float,
         alphas: power-law exponent per tau for the EDF; identified from the data if None.
         progress: called with (taus done, taus total).
         with_octaves: add the octave taus (m = 2^k) the fit uses to the grid.
+        segments: uniform stretches as [start, stop) indices into rate (samples outside
+            them are not used); None is the whole record. The longest sets the longest tau.
 
     Returns:
-        AllanResult with ADEV and bounds in the input unit.
+        AllanResult with ADEV and bounds in the input unit; n_terms and the EDF count
+        every segment that reaches the tau.
     """
     if not 0.0 < ci < 1.0:
         raise InputError(f"confidence level {ci=} must lie strictly between 0 and 1 — e.g. 0.68")
     y = validate_rate(rate, sample_rate_hz)
-    ms = tau_grid(taus, y.size, sample_rate_hz, with_octaves)
+    segs = check_segments(segments, y.size)
+    lengths = [b - a for a, b in segs]
+    longest = int(np.argmax(lengths))
+    ms = tau_grid(taus, lengths[longest], sample_rate_hz, with_octaves)
     # any finite scale: far from 1, the samples are divided by a power of two (exact, the
     # same digits) so that squared differences neither overflow nor underflow
-    peak = float(np.max(np.abs(y)))
+    peak = max(float(np.max(np.abs(y[a:b]))) for a, b in segs)
     k = math.ldexp(1.0, math.frexp(peak)[1]) if peak > 0 and not 2.0**-60 < peak < 2.0**60 else 1.0
-    x = angle_from_rate(y / k if k != 1.0 else y)
-    sums, counts = second_difference_sums(x, ms, overlapping, progress)
+    sums = np.zeros(ms.size)
+    counts = np.zeros(ms.size, dtype=np.int64)
+    x_longest = None
+    for j, (a, b) in enumerate(segs):
+        reach = ms <= (b - a) // 2          # a segment adds terms only at the taus it spans
+        if not reach.any():
+            continue
+        ys = y[a:b]
+        x = angle_from_rate(ys / k if k != 1.0 else ys)
+        # progress: taus of a single segment, segments of several
+        s_j, c_j = second_difference_sums(x, ms[reach], overlapping, progress if len(segs) == 1 else None)
+        if progress is not None and len(segs) > 1:
+            progress(j + 1, len(segs))
+        sums[reach] += s_j
+        counts[reach] += c_j
+        if j == longest:
+            x_longest = x
     m_f = ms.astype(float)
     avar = sums / (2.0 * m_f**2 * counts)
     if alphas is None:
-        alphas = identify_alphas(x, ms)
+        # identified on the longest segment, which reaches every tau of the grid
+        alphas = identify_alphas(x_longest, ms)
     alphas = np.asarray(alphas, dtype=np.int64)
-    edf = np.array([edf_allan(int(a), int(m), y.size + 1, overlapping)
-                    for a, m in zip(alphas, ms)])
+    phase = tuple(n + 1 for n in lengths)
+    edf = np.array([edf_segments(int(a), int(m), phase, overlapping) for a, m in zip(alphas, ms)])
     lo, hi = chi2_interval(avar, edf, ci)
     tau0 = 1.0 / sample_rate_hz
     return AllanResult(tau_s=m_f * tau0, adev=np.sqrt(avar) * k, adev_lo=np.sqrt(lo) * k,
                        adev_hi=np.sqrt(hi) * k, n_terms=counts, edf=edf, alpha=alphas, m=ms,
-                       sample_rate_hz=float(sample_rate_hz), n_samples=int(y.size), ci=ci,
-                       overlapping=overlapping)
+                       sample_rate_hz=float(sample_rate_hz), n_samples=int(sum(lengths)), ci=ci,
+                       overlapping=overlapping, segment_samples=tuple(lengths))

@@ -67,12 +67,25 @@ def _sz(t: np.ndarray, f: float, alpha: int) -> np.ndarray:
 
 
 def _basic_sum(j_count: int, m_count: float, stride: float, f: float, alpha: int) -> float:
-    """Greenhall & Riley (2003) eq. (10)."""
+    """Greenhall & Riley (2003) eq. (10), written A - B / M (M = m_count)."""
+    a, b = _basic_sum_ab(j_count, stride, f, alpha)
+    return a - b / m_count
+
+
+@lru_cache(maxsize=8192)
+def _basic_sum_ab(j_count: int, stride: float, f: float, alpha: int) -> tuple[float, float]:
+    """A and B of eq. (10) = A - B / M: the sum's terms do not depend on M otherwise, so many
+    segments of one recording (one M each) share them."""
     j = np.arange(1, j_count, dtype=float)
-    inner = 2.0 * np.sum((1.0 - j / m_count) * _sz(j / stride, f, alpha) ** 2)
+    s2 = _sz(j / stride, f, alpha) ** 2
     first = float(_sz(np.array(0.0), f, alpha)) ** 2
-    last = (1.0 - j_count / m_count) * float(_sz(np.array(j_count / stride), f, alpha)) ** 2
-    return first + inner + last
+    last = float(_sz(np.array(j_count / stride), f, alpha)) ** 2
+    return first + 2.0 * float(np.sum(s2)) + last, 2.0 * float(np.sum(j * s2)) + j_count * last
+
+
+@lru_cache(maxsize=256)
+def _sz0_squared(f: float, alpha: int) -> float:
+    return float(_sz(np.array(0.0), f, alpha)) ** 2
 
 
 @lru_cache(maxsize=4096)
@@ -108,19 +121,19 @@ def edf_allan(alpha: int, m: int, n_phase: int, overlapping: bool = True) -> flo
             # 2M/3 = 66666 for white rate noise at m = 1, N = 1e5 (see test_edf.py).
             f_eff = math.inf
             inv = _basic_sum(j_count, m_count, stride, f_eff, alpha) / (
-                m_count * float(_sz(np.array(0.0), f_eff, alpha)) ** 2)
+                m_count * _sz0_squared(f_eff, alpha))
         elif r > _D + 1:
             a0, a1 = _TABLE2_D2[alpha]
             inv = (a0 - a1 / r) / r
         else:
             m_prime = _J_MAX / r
             inv = _basic_sum(_J_MAX, _J_MAX, m_prime, math.inf, alpha) / (
-                _J_MAX * float(_sz(np.array(0.0), math.inf, alpha)) ** 2)
+                _J_MAX * _sz0_squared(math.inf, alpha))
     elif alpha == 1:
         b0, b1 = _TABLE3_D2
         if j_count <= _J_MAX:
             inv = _basic_sum(j_count, m_count, stride, float(m), 1) / (
-                m_count * float(_sz(np.array(0.0), float(m), 1)) ** 2)
+                m_count * _sz0_squared(float(m), 1))
         elif r > _D + 1:
             a0, a1 = _TABLE2_D2[1]
             inv = (a0 - a1 / r) / ((b0 + b1 * math.log(m)) ** 2 * r)
@@ -131,11 +144,39 @@ def edf_allan(alpha: int, m: int, n_phase: int, overlapping: bool = True) -> flo
     else:  # alpha == 2, case 4
         if j_count <= _J_MAX:
             inv = _basic_sum(j_count, m_count, stride, float(m), 2) / (
-                m_count * float(_sz(np.array(0.0), float(m), 2)) ** 2)
+                m_count * _sz0_squared(float(m), 2))
         else:
             a0, a1 = _TABLE2_D2[2]
             inv = (a0 - a1 / max(r, 1.0)) / m_count
     return 1.0 / inv
+
+
+
+def segment_terms(m: int, n_phase: int, overlapping: bool = True) -> int:
+    """Second differences at lag m in one uniform segment of n_phase angle points (0 if it is too short)."""
+    if overlapping:
+        return max(0, n_phase - 2 * m)
+    return max(0, (n_phase - 1) // m - 1)
+
+
+def edf_segments(alpha: int, m: int, segment_phase_points: tuple[int, ...], overlapping: bool = True) -> float:
+    """EDF of the Allan variance pooled over independent uniform segments (0 if none reaches m).
+
+    The pooled estimate sum_i S_i / sum_i c_i (S_i the segment's sum of squared second
+    differences, c_i their number) is a weighted mean of the segments' estimates with
+    weights c_i / sum c; independent estimates of variance 2 AVAR^2 / edf_i give
+    edf = (sum c_i)^2 / sum (c_i^2 / edf_i) (Satterthwaite, Biometrics Bull. 2 (1946) eq. 3),
+    which is sum edf_i when edf_i is proportional to c_i. Segments too short for m add nothing.
+    """
+    total = 0.0
+    weighted = 0.0
+    for n in segment_phase_points:
+        c = segment_terms(m, n, overlapping)
+        if c < 1:
+            continue
+        total += c
+        weighted += c * c / edf_allan(alpha, m, n, overlapping)
+    return total * total / weighted if weighted > 0 else 0.0
 
 
 #: fewer tau-averages than this give no identification (r1 would scatter by > 0.1)

@@ -36,7 +36,7 @@ from scipy.stats import norm
 from scipy.special import digamma, polygamma
 
 from gyro_allan.core.allan import AllanResult, chi2_interval
-from gyro_allan.core.edf import avar_correlation, edf_allan
+from gyro_allan.core.edf import avar_correlation, edf_segments
 from gyro_allan.core.model import (ALL_TERM_NAMES, FLICKER_ADEV_FACTOR, PARAMETRIC_TERMS, TERM_BY_NAME,
                                    TERM_NAMES, NoiseModel, avar_basis)
 from gyro_allan.errors import FitError
@@ -164,7 +164,7 @@ def _model_stats(c2: np.ndarray, names: tuple[str, ...], res: AllanResult,
     total = parts.sum(axis=1)
     shares = parts / np.where(total > 0, total, 1.0)[:, None]
     dominant = np.argmax(parts, axis=1) if parts.size else np.zeros(res.tau_s.size, int)
-    table = _edf_table(tuple(int(m) for m in res.m), res.n_samples + 1, res.overlapping)
+    table = _edf_table(tuple(int(m) for m in res.m), res.segment_phase_points, res.overlapping)
     rows = np.arange(res.tau_s.size)
     alphas = _term_alphas(names, res.tau_s, params)[rows, dominant]
     edf = table[_ALPHA_ROW[0] - alphas, rows]
@@ -176,9 +176,9 @@ _ALPHA_ROW = (2, 1, 0, -1, -2)
 
 
 @lru_cache(maxsize=64)
-def _edf_table(ms: tuple[int, ...], n_phase: int, overlapping: bool) -> np.ndarray:
-    """edf_allan for every alpha (rows 2..-2) and m, computed once per tau grid."""
-    return np.array([[edf_allan(a, m, n_phase, overlapping) for m in ms] for a in _ALPHA_ROW])
+def _edf_table(ms: tuple[int, ...], segment_phase_points: tuple[int, ...], overlapping: bool) -> np.ndarray:
+    """edf_segments for every alpha (rows 2..-2) and m, computed once per tau grid and segmentation."""
+    return np.array([[edf_segments(a, m, segment_phase_points, overlapping) for m in ms] for a in _ALPHA_ROW])
 
 
 @lru_cache(maxsize=64)

@@ -9,8 +9,9 @@ a message no layout explains falls back to rosbags' deserialiser. test_bag.py ch
 fast path against rosbags' deserialisation on all three formats.
 
 Stamps: ``header`` (the sensor's) or ``receive`` (the bag's log time). The series is
-checked for duplicates, out-of-order stamps and gaps; it is sorted and de-duplicated,
-and every finding is reported with counts and positions, never dropped silently.
+checked for duplicates, out-of-order stamps and gaps (io.timing); it is sorted and
+de-duplicated, split into uniform segments at its gaps, and every finding is reported
+with counts and positions, never dropped silently.
 """
 
 from __future__ import annotations
@@ -22,15 +23,19 @@ import numpy as np
 
 from gyro_allan.errors import InputError
 from gyro_allan.io import imu_cdr
+from gyro_allan.io.timing import check_timing
 
 IMU_TYPES = {"sensor_msgs/msg/Imu", "sensor_msgs/Imu"}
 BAG_SUFFIXES = (".bag", ".mcap", ".db3")
 
 
 def is_bag(path: str | Path) -> bool:
-    """A ROS 1 bag, a rosbag2 directory or a single .mcap/.db3 file."""
+    """A ROS 1 bag, a rosbag2 directory, a single .mcap/.db3 file, or a rosbag2 directory
+    whose writer was killed (a .db3 without metadata.yaml: a recorder's segment)."""
     p = Path(path)
-    return p.suffix in BAG_SUFFIXES or (p.is_dir() and (p / "metadata.yaml").exists())
+    if p.suffix in BAG_SUFFIXES:
+        return True
+    return p.is_dir() and ((p / "metadata.yaml").exists() or any(p.glob("*.db3")))
 
 
 @dataclass(frozen=True)
@@ -146,7 +151,7 @@ def read_imu(path: str | Path, topic: str, stamps: str = "header", progress=None
         raise InputError(f"{path}: the storage gave no receive times — use --stamps header")
     stamp = header_ns if stamps == "header" else receive
     del receive, header_ns
-    stamp, gyro, accel, timing = check_timing(stamp, gyro, accel)
+    stamp, gyro, accel, timing = check_timing(stamp, gyro, accel, source=f"{path}: the {stamps} stamps of {topic}")
     # corrupt messages are skipped: their stamps are missing, so they are gaps to the analysis
     timing["corrupt_messages"], timing["corrupt_at"] = corrupt, corrupt_at
     rate = 1e9 / timing["median_step_ns"] if timing["median_step_ns"] > 0 else 0.0
@@ -326,50 +331,6 @@ def _decode(payload, ros1: bool, deserialize, msgtype: str):
     if not valid.all():
         header_ns, gyro, accel = header_ns[valid], gyro[valid], accel[valid]
     return header_ns, gyro, accel, frame_id, n_fast, n_slow, np.flatnonzero(~valid)
-
-
-def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, gap_factor: float = 1.5, show: int = 5):
-    """Sort by stamp, drop exact duplicate stamps, and report gaps, duplicates and disorder.
-
-    Returns (stamp_ns, *channels, report) with report counts and the first ``show``
-    positions (indices into the recording as stored) of each finding.
-    """
-    n = stamp_ns.size
-    step = np.diff(stamp_ns)
-    back = np.flatnonzero(step < 0)
-    if back.size == 0 and not np.any(step == 0):
-        # already in order and unique (the usual case): no copies of big arrays
-        order = np.arange(0)
-        s, chans, dup = stamp_ns, list(channels), np.zeros(0, int)
-        d = step
-    else:
-        order = np.argsort(stamp_ns, kind="stable")
-        s = stamp_ns[order]
-        dup = np.flatnonzero(np.diff(s) == 0) + 1
-        keep = np.ones(n, bool)
-        keep[dup] = False
-        s = s[keep]
-        chans = [c[order][keep] for c in channels]
-        d = np.diff(s)
-    median = float(np.median(d)) if d.size else 0.0
-    gaps = np.flatnonzero(d > gap_factor * median) if median > 0 else np.zeros(0, int)
-    # the jitter of the steps that are not gaps: a gap is reported as a gap, and the analysed
-    # stretch lies between gaps, so its steps are what the Allan estimator sees
-    steady = np.delete(d, gaps) if gaps.size else d
-    jitter = float(np.std(steady) / median) if median > 0 and steady.size else 0.0
-    report = {
-        "messages": int(n), "used": int(s.size), "median_step_ns": median,
-        "out_of_order": int(back.size), "out_of_order_at": (back + 1)[:show].tolist(),
-        "duplicates_dropped": int(dup.size), "duplicates_at": (order[dup][:show].tolist() if dup.size else []),
-        "gaps": int(gaps.size), "gaps_at": gaps[:show].tolist(),
-        "gap_seconds": float(np.sum(d[gaps] - median) * 1e-9) if gaps.size else 0.0,
-        "step_jitter_relative": jitter, "non_uniform": bool(jitter > 0.05),
-    }
-    # the longest run between gaps (the Allan estimator needs uniform sampling)
-    edges = np.concatenate(([0], gaps + 1, [s.size]))
-    k = int(np.argmax(np.diff(edges)))
-    report["longest_segment"] = [int(edges[k]), int(edges[k + 1])]
-    return (s, *chans, report)
 
 
 def write_imu_bag(path: str | Path, topic: str, stamp_ns: np.ndarray, gyro: np.ndarray, accel: np.ndarray,

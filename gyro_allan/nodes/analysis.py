@@ -238,7 +238,8 @@ class NoiseAnalysis(Node):
             out = Path(self.p["output_dir"])
             src = recording_dir or self.p["recording_dir"]
             if src:
-                series, excluded = analysis.load_recording(src, self.p["imu_topic"])
+                from gyro_allan.recording import read_recording
+                series, excluded = read_recording(src, self.p["imu_topic"])
                 label = Path(src).name
             else:
                 from gyro_allan.io.bag import read_imu
@@ -257,12 +258,12 @@ class NoiseAnalysis(Node):
             common = {"output_dir": str(out.resolve()), "imu_yaml": str((out / "imu.yaml").resolve()),
                       "plot": str((out / "allan.png").resolve()),
                       "motion_samples_excluded": str(excluded.get("motion_samples_excluded", 0)),
-                      "analysed_duration_s": f"{summary['segment']['duration_s']:.6g}",
-                      "analysed_stretch": summary["segment"]["note"]}
+                      "analysed_duration_s": f"{summary['used']['duration_s']:.6g}",
+                      "analysed_segments": str(summary["used"]["segments"]),
+                      "analysed_samples": str(summary["used"]["samples"])}
             self._set_models(docs, common, summary["errors"])
             self.get_logger().info(f"wrote {out / 'imu.yaml'}, {out / 'allan.png'} and one model.json per axis "
-                                   f"({', '.join(docs)}); motion samples excluded: "
-                                   f"{common['motion_samples_excluded']}")
+                                   f"({', '.join(docs)}); {analysis.used_line(summary['used'])}")
         except GyroAllanError as exc:
             self.get_logger().error(f"analysis failed: {exc}")
             code = 2

@@ -142,7 +142,7 @@ def start_stream(spawn, tmp_path, *emulator_args, speed="5"):
 def test_recorder_killed_with_sigkill_restarts_and_loses_at_most_a_second(spawn, listener, tmp_path):
     from sensor_msgs.msg import Imu
 
-    from gyro_allan.analysis import load_recording
+    from gyro_allan.recording import read_recording
 
     out = tmp_path / "rec"
     stamps: list[int] = []
@@ -161,8 +161,8 @@ def test_recorder_killed_with_sigkill_restarts_and_loses_at_most_a_second(spawn,
     wait_for(rec2, "earlier segment(s)", 30, listener)
     listener.spin_for(5.0)
     rec2.stop()
-    series, info = load_recording(out, "imu/data_raw")
-    assert len(info["segments"]) == 2
+    series, info = read_recording(out, "imu/data_raw")
+    assert len(info["files"]) == 2
     first_segment_end = load_recording_segment_end(out)
     # everything up to one second (plus delivery latency) before the kill is on disk
     assert first_segment_end >= last_seen_at_kill - int(1.2e9)
@@ -176,7 +176,7 @@ def load_recording_segment_end(out) -> int:
 
 
 def test_a_motion_burst_is_flagged_and_excluded(spawn, listener, tmp_path):
-    from gyro_allan.analysis import load_recording
+    from gyro_allan.recording import read_recording
 
     out = tmp_path / "rec"
     rec = spawn("recorder", "gyro_allan.nodes.recorder", "--ros-args", "-p", f"output_dir:={out}",
@@ -190,7 +190,7 @@ def test_a_motion_burst_is_flagged_and_excluded(spawn, listener, tmp_path):
     assert abs((b - a) * 1e-9 - 3.0) < 0.05
     assert abs((a - q["first_stamp_ns"]) * 1e-9 - 20.0) < 0.05
     assert "motion at stamp" in rec.text()
-    series, info = load_recording(out, "imu/data_raw")
+    series, info = read_recording(out, "imu/data_raw")
     assert abs(info["motion_samples_excluded"] - 300) <= 2
     assert series.timing["gaps"] >= 1        # the excluded interval is a gap, not stitched over
     # memory stays one flush of messages (the design point is hours; bounded by construction)

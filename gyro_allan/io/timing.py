@@ -1,0 +1,90 @@
+"""Stamps to uniform segments: the one definition of a gap, the sample rate and disorder.
+
+A step between consecutive stamps longer than GAP_FACTOR nominal periods is a gap (the
+recorder counts with it live, the analysis splits the record at it). The Allan
+estimator needs uniform sampling, so a record is a list of gap-free segments; every
+segment is used (core.allan pools them), none is stitched across a gap.
+
+The nominal period is the median positive step in the order the stamps were stored: two
+stretches whose stamps overlap (a device clock that restarted) would, once sorted,
+interleave and halve the median step, i.e. double the inferred rate. Such a record is
+refused with one line; stretches that are merely stored out of order are sorted.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gyro_allan.errors import InputError
+
+#: a step above this many nominal periods is a gap
+GAP_FACTOR = 1.5
+
+
+def gap_mask(step_ns: np.ndarray, nominal_step_ns: float) -> np.ndarray:
+    """True where a stamp step is a gap (longer than GAP_FACTOR nominal periods)."""
+    return np.asarray(step_ns) > GAP_FACTOR * nominal_step_ns
+
+
+def segment_bounds(stamp_ns: np.ndarray, nominal_step_ns: float) -> list[tuple[int, int]]:
+    """[start, stop) index pairs of the gap-free runs of sorted stamps."""
+    if stamp_ns.size == 0:
+        return []
+    gaps = np.flatnonzero(gap_mask(np.diff(stamp_ns), nominal_step_ns)) if nominal_step_ns > 0 else np.zeros(0, int)
+    edges = np.concatenate(([0], gaps + 1, [stamp_ns.size]))
+    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+
+
+def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, source: str = "the stamps"):
+    """Sort by stamp, drop exact duplicate stamps, find the gaps and the uniform segments.
+
+    Returns (stamp_ns, *channels, report): report holds counts and the first ``show``
+    positions (indices into the record as stored) of each finding, and ``segments``, the
+    gap-free [start, stop) index pairs of the returned arrays.
+    """
+    n = stamp_ns.size
+    step = np.diff(stamp_ns)
+    back = np.flatnonzero(step < 0)
+    forward = step[step > 0]
+    # the nominal period from the order of storage (see the module docstring)
+    nominal = float(np.median(forward)) if forward.size else 0.0
+    if back.size == 0 and not np.any(step == 0):
+        # already in order and unique (the usual case): no copies of big arrays
+        order = np.arange(0)
+        s, chans, dup = stamp_ns, list(channels), np.zeros(0, int)
+        d = step
+    else:
+        order = np.argsort(stamp_ns, kind="stable")
+        s = stamp_ns[order]
+        dup = np.flatnonzero(np.diff(s) == 0) + 1
+        keep = np.ones(n, bool)
+        keep[dup] = False
+        s = s[keep]
+        chans = [c[order][keep] for c in channels]
+        d = np.diff(s)
+        jumps = np.flatnonzero(step < -GAP_FACTOR * nominal) if nominal > 0 else np.zeros(0, int)
+        interleaved = int(np.sum(d < 0.5 * nominal)) if nominal > 0 else 0
+        if jumps.size and interleaved > max(3, n // 1000):
+            i = int(jumps[0])
+            raise InputError(
+                f"{source} go back {(stamp_ns[i] - stamp_ns[i + 1]) * 1e-9:.3f} s at message {i + 1} into time "
+                f"already covered ({interleaved} samples would interleave, halving the period): a clock "
+                f"restarted, and no sample rate can be inferred — re-stamp the recording (e.g. --stamps "
+                f"receive) or analyse the stretches before and after message {i + 1} separately")
+    gaps = np.flatnonzero(gap_mask(d, nominal)) if nominal > 0 else np.zeros(0, int)
+    # the jitter of the steps that are not gaps: a gap is reported as a gap, and the analysed
+    # segments lie between gaps, so their steps are what the Allan estimator sees
+    steady = np.delete(d, gaps) if gaps.size else d
+    jitter = float(np.std(steady) / nominal) if nominal > 0 and steady.size else 0.0
+    segs = segment_bounds(s, nominal)
+    lengths = [b - a for a, b in segs]
+    report = {
+        "messages": int(n), "used": int(s.size), "median_step_ns": nominal,
+        "out_of_order": int(back.size), "out_of_order_at": (back + 1)[:show].tolist(),
+        "duplicates_dropped": int(dup.size), "duplicates_at": (order[dup][:show].tolist() if dup.size else []),
+        "gaps": int(gaps.size), "gaps_at": gaps[:show].tolist(),
+        "gap_seconds": float(np.sum(d[gaps] - nominal) * 1e-9) if gaps.size else 0.0,
+        "step_jitter_relative": jitter, "non_uniform": bool(jitter > 0.05),
+        "segments": segs, "longest_segment_samples": max(lengths) if lengths else 0,
+    }
+    return (s, *chans, report)
