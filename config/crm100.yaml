@@ -27,7 +27,6 @@ imu_recorder:
     flush_period_s: 1.0                 # s between commits: the most a SIGKILL can lose
     auto_start: true                    # start at launch; else call ~/start (std_srvs/Trigger)
     motion_threshold_sigma: 10.0        # rate beyond this many per-sample sigma of the static reference = motion
-    gap_factor: 1.5                     # a stamp step above this many nominal periods is a gap
     subscriber_depth: 5000              # messages queued for the recorder (50 s at 100 Hz)
 
 noise_analysis:

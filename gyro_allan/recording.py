@@ -163,7 +163,11 @@ class StaticCheck:
 
 @dataclass
 class Quality:
-    """Everything the recorder noticed, by sample stamp (ns)."""
+    """Everything the recorder noticed over the whole recording (every run), by sample stamp (ns).
+
+    It persists in quality.json: a restarted recorder loads it (Quality.load), adds what
+    the disk holds beyond it (reconcile) and goes on counting; nothing is reset by a restart.
+    """
 
     samples: int = 0
     gaps: int = 0
@@ -175,19 +179,131 @@ class Quality:
     first_ns: int | None = None
     last_ns: int | None = None
     nominal_step_ns: float | None = None
+    #: recorder starts that wrote into this directory (1 for an uninterrupted recording)
+    runs: int = 0
+    #: stamp where the current motion interval began, None when static
+    motion_since_ns: int | None = None
+    #: the static check's learned state per gyro axis: {"x": {"sigma": .., "reference": ..}}
+    static_check: dict = field(default_factory=dict)
+
+    @property
+    def recorded_s(self) -> float:
+        """Data held, s: samples times the nominal period (gaps and restarts not counted)."""
+        if not self.samples or not self.nominal_step_ns:
+            return 0.0
+        return self.samples * self.nominal_step_ns * 1e-9
+
+    @property
+    def span_s(self) -> float:
+        """From the first to the last stamp, s (gaps included)."""
+        if self.first_ns is None or self.last_ns is None:
+            return 0.0
+        return (self.last_ns - self.first_ns) * 1e-9
+
+    def intervals(self) -> list[list[int]]:
+        """Motion intervals [start, stop) ns; one still open ends one period after the last stamp."""
+        if self.motion_since_ns is None or self.last_ns is None:
+            return list(self.motion_intervals_ns)
+        return self.motion_intervals_ns + [[self.motion_since_ns, self.last_ns + int(self.nominal_step_ns or 1)]]
 
     def to_dict(self) -> dict:
         return {"samples": self.samples, "gaps": self.gaps, "gap_s": self.gap_s,
                 "out_of_order": self.out_of_order, "duplicates": self.duplicates,
-                "motion_intervals_ns": self.motion_intervals_ns, "motion_samples": self.motion_samples,
+                "motion_intervals_ns": self.intervals(), "motion_samples": self.motion_samples,
+                "motion_since_ns": self.motion_since_ns,
                 "first_stamp_ns": self.first_ns, "last_stamp_ns": self.last_ns,
-                "recorded_s": self.recorded_s}
+                "nominal_step_ns": self.nominal_step_ns, "recorded_s": self.recorded_s,
+                "span_s": self.span_s, "runs": self.runs, "static_check": self.static_check}
 
-    @property
-    def recorded_s(self) -> float:
-        if self.first_ns is None or self.last_ns is None:
-            return 0.0
-        return (self.last_ns - self.first_ns) * 1e-9
+    @classmethod
+    def load(cls, output_dir: Path) -> Quality:
+        """The quality.json of an earlier run, or a new Quality when there is none."""
+        path = Path(output_dir) / "quality.json"
+        if not path.exists():
+            return cls()
+        try:
+            d = json.loads(path.read_text())
+            since = d.get("motion_since_ns")
+            intervals = [[int(a), int(b)] for a, b in d.get("motion_intervals_ns", [])]
+            if since is not None and intervals and intervals[-1][0] == since:
+                intervals = intervals[:-1]        # the open interval goes on in this run
+            return cls(samples=int(d["samples"]), gaps=int(d["gaps"]), gap_s=float(d["gap_s"]),
+                       out_of_order=int(d["out_of_order"]), duplicates=int(d["duplicates"]),
+                       motion_intervals_ns=intervals, motion_samples=int(d["motion_samples"]),
+                       first_ns=d["first_stamp_ns"], last_ns=d["last_stamp_ns"],
+                       nominal_step_ns=d.get("nominal_step_ns"), runs=int(d.get("runs", 1)),
+                       motion_since_ns=since, static_check=dict(d.get("static_check", {})))
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise InputError(f"{path} of an earlier run is unreadable ({type(exc).__name__}: {exc}) — move it "
+                             f"away (its recording is then re-checked from the segments) or choose a new "
+                             f"output_dir") from None
+
+    def update(self, stamps: np.ndarray, gyro: np.ndarray, checks: dict[int, StaticCheck]) -> list[tuple[int, int, float]]:
+        """Count one batch (stamps ns, gyro n x 3 rad/s); returns the motion onsets it found as
+        (stamp ns, axis index, rate rad/s)."""
+        from gyro_allan.io.timing import gap_mask
+
+        seq = stamps if self.last_ns is None else np.concatenate(([self.last_ns], stamps))
+        d = np.diff(seq)
+        if self.nominal_step_ns is None and d.size > 10:
+            self.nominal_step_ns = float(np.median(d[d > 0]))
+        self.out_of_order += int(np.sum(d < 0))
+        self.duplicates += int(np.sum(d == 0))
+        if self.nominal_step_ns:
+            big = gap_mask(d, self.nominal_step_ns)
+            self.gaps += int(big.sum())
+            self.gap_s += float(np.sum(d[big] - self.nominal_step_ns)) * 1e-9
+        self.samples += stamps.size
+        self.first_ns = int(stamps.min()) if self.first_ns is None else min(self.first_ns, int(stamps.min()))
+        self.last_ns = int(stamps.max()) if self.last_ns is None else max(self.last_ns, int(stamps.max()))
+        flags = {k: c.update(stamps * 1e-9, gyro[:, k]) for k, c in checks.items()}
+        for k, c in checks.items():
+            if c.sigma is not None:
+                self.static_check["xyz"[k]] = {"sigma": c.sigma, "reference": c.reference}
+        moving = np.logical_or.reduce(list(flags.values())) if flags else np.zeros(stamps.size, bool)
+        self.motion_samples += int(moving.sum())
+        # contiguous flagged runs, merged across batches (and runs: motion_since_ns persists)
+        prev = self.motion_since_ns is not None
+        change = np.flatnonzero(np.diff(np.concatenate(([prev], moving)).astype(np.int8)))
+        onsets = []
+        for i in change:
+            if moving[i]:
+                self.motion_since_ns = int(stamps[i])
+                k = next(k for k, f in flags.items() if f[i])
+                onsets.append((int(stamps[i]), k, float(gyro[i, k])))
+            else:
+                self.motion_intervals_ns.append([self.motion_since_ns, int(stamps[i])])
+                self.motion_since_ns = None
+        return onsets
+
+
+def restore_checks(quality: Quality, checks: dict[int, StaticCheck]) -> None:
+    """Give the static checks what an earlier run learned (sigma, reference) of their axis."""
+    for k, c in checks.items():
+        state = quality.static_check.get("xyz"[k])
+        if state:
+            c.sigma, c.reference = float(state["sigma"]), float(state["reference"])
+
+
+def unaccounted(output_dir: Path, after_ns: int | None, block: int = 100_000):
+    """Messages on disk stamped after ``after_ns`` (all when None), as (stamps ns, raws) blocks:
+    what a killed run committed but did not count in quality.json yet."""
+    import sqlite3
+
+    for seg in segments(output_dir):
+        for db3 in sorted(seg.glob("*.db3")):
+            mode = "rw" if db3.with_name(db3.name + "-journal").exists() else "ro"
+            con = sqlite3.connect(f"file:{db3}?mode={mode}", uri=True)
+            try:
+                cur = con.execute("SELECT timestamp, data FROM messages WHERE timestamp > ? ORDER BY timestamp",
+                                  (-1 << 62 if after_ns is None else int(after_ns),))
+                while rows := cur.fetchmany(block):
+                    yield np.array([r[0] for r in rows], np.int64), [bytes(r[1]) for r in rows]
+            except sqlite3.DatabaseError as exc:
+                raise InputError(f"{db3} of an earlier run is unreadable ({exc}) — move that segment away "
+                                 f"or choose a new output_dir") from None
+            finally:
+                con.close()
 
 
 class SegmentWriter:
@@ -243,6 +359,12 @@ def decode_raw(raws: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
 
 
 def write_quality(output_dir: Path, quality: Quality, extra: dict) -> None:
+    """quality.json replaced atomically (a kill leaves the previous complete version)."""
+    import os
+
     tmp = output_dir / "quality.json.tmp"
-    tmp.write_text(json.dumps({**quality.to_dict(), **extra}, indent=1))
+    with open(tmp, "w") as f:
+        f.write(json.dumps({**quality.to_dict(), **extra}, indent=1))
+        f.flush()
+        os.fsync(f.fileno())
     tmp.replace(output_dir / "quality.json")

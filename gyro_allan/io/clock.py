@@ -24,9 +24,10 @@ class DeviceClock:
         self.max_jump_s = max_jump_s
         self._minima: deque[tuple[float, float]] = deque(maxlen=blocks)
         self.reset()
+        self._last_stamp = -float("inf")
 
     def reset(self) -> None:
-        """Forget the anchor (after a reconnect or a device restart)."""
+        """Forget the anchor (after a reconnect or a device restart); stamps stay monotonic."""
         self._wraps = 0
         self._last_us: int | None = None
         self._t0: float | None = None
@@ -34,8 +35,12 @@ class DeviceClock:
         self._block_min = (0.0, float("inf"))
         self._minima.clear()
         self._fit = (0.0, 0.0)
-        self._last_stamp = -float("inf")
         self._last_host: float | None = None
+
+    @property
+    def last_timestamp_us(self) -> int | None:
+        """The last raw timestamp seen (None after a reset)."""
+        return self._last_us
 
     def device_seconds(self, timestamp_us: int) -> float:
         """Unwrapped device time since the first timestamp, s."""
@@ -85,3 +90,50 @@ class DeviceClock:
             self._fit = (float(a - b * pts[-1, 0]), float(b))
         else:
             self._fit = (float(pts[:, 1].min()), 0.0)
+
+
+class DeviceTimeline:
+    """Device time as host-epoch nanoseconds, anchored once: for a device faster than real time.
+
+    An emulator at 10x runs a clock no host clock can follow, so its stamps are its own
+    time, placed at the host time of the first frame. Across a reconnect the anchor is kept
+    when the device's clock went on (the frames lost while unplugged are a gap of the right
+    length); when it went back (the device restarted) a new anchor is taken that starts
+    after the last stamp, so two stretches never overlap in time (io.timing would refuse them).
+    """
+
+    def __init__(self) -> None:
+        self._clock = DeviceClock()
+        self._anchor_ns: int | None = None
+        self._last_dev_ns: int | None = None
+        self._last_ns: int | None = None
+        self._reconnected = False
+        #: device restarts seen (new anchors after the first)
+        self.restarts = 0
+
+    def reconnect(self) -> None:
+        """The port was re-opened: check the next frame's clock against the last one."""
+        self._reconnected = True
+
+    def stamp_ns(self, timestamp_us: int, host_ns: int, step_ns: int) -> int:
+        """Stamp of a frame with device clock timestamp_us, received at host_ns."""
+        clock = self._clock
+        if self._reconnected and self._last_dev_ns is not None:
+            self._reconnected = False
+            last_us = clock.last_timestamp_us
+            # forward within half the 32-bit range: the same clock went on (a wrap included)
+            if last_us is not None and 0 < (timestamp_us - last_us) % _WRAP_US < _WRAP_US // 2:
+                pass
+            else:
+                self.restarts += 1
+                clock.reset()
+                dev_ns = int(round(clock.device_seconds(timestamp_us) * 1e9))
+                self._anchor_ns = max(host_ns, self._last_ns + step_ns) - dev_ns
+        dev_ns = int(round(clock.device_seconds(timestamp_us) * 1e9))
+        if self._anchor_ns is None:
+            self._anchor_ns = host_ns - dev_ns
+        t = self._anchor_ns + dev_ns
+        if self._last_ns is not None and t <= self._last_ns:
+            t = self._last_ns + 1
+        self._last_dev_ns, self._last_ns = dev_ns, t
+        return t

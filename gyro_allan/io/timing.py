@@ -63,7 +63,7 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
         chans = [c[order][keep] for c in channels]
         d = np.diff(s)
         jumps = np.flatnonzero(step < -GAP_FACTOR * nominal) if nominal > 0 else np.zeros(0, int)
-        interleaved = int(np.sum(d < 0.5 * nominal)) if nominal > 0 else 0
+        interleaved = int(np.sum(d <= 0.5 * nominal)) if nominal > 0 else 0
         if jumps.size and interleaved > max(3, n // 1000):
             i = int(jumps[0])
             raise InputError(

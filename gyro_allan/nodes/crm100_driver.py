@@ -27,7 +27,7 @@ from gyro_allan.crm100 import RANGE_BY_COMMAND, scale_lsb_per_dps, temperature_d
 from gyro_allan.errors import GyroAllanError
 from gyro_allan.nodes import declare_parameters, run_node
 from gyro_allan.io.bridge import BridgeParser, Frame
-from gyro_allan.io.clock import DeviceClock
+from gyro_allan.io.clock import DeviceClock, DeviceTimeline
 from gyro_allan.io.serial_link import SerialLink
 
 AXES = ("x", "y", "z")
@@ -78,6 +78,7 @@ class Crm100Driver(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.parser = BridgeParser()
         self.clock_anchor = DeviceClock()
+        self.timeline = DeviceTimeline()
         self.link = SerialLink(p["port"], int(p["baud"]), self._log, float(p["reconnect_period_s"]))
         self._warned_range: int | None = None
         self._last_frame_wall = 0.0
@@ -88,7 +89,7 @@ class Crm100Driver(Node):
         self._baud_warned = False
         self._running = True
         self._was_open = False
-        self._t0_host: float | None = None
+        self._step_ns = int(round(1e9 / float(p["rate_hz"])))
         self._thread = threading.Thread(target=self._read_loop, name="crm100_reader", daemon=True)
         self._thread.start()
         self.create_timer(1.0, self._publish_diagnostics)
@@ -129,7 +130,7 @@ class Crm100Driver(Node):
             # a (re)opened port: the bridge may have restarted, its counter and clock too
             self.parser.reset_sequence()
             self.clock_anchor.reset()
-            self._t0_host = None
+            self.timeline.reconnect()
             self._no_frame_since = time.monotonic()
         self._was_open = self.link.is_open
         if not data:
@@ -166,13 +167,9 @@ class Crm100Driver(Node):
         if self.p["timestamp_source"] == "device":
             t = self.clock_anchor.stamp(f.timestamp_us, host_s)
         elif self.p["timestamp_source"] == "device_unanchored":
-            # the device clock from the first frame's host time on, no drift filtering: for an
-            # emulator running faster than real time, whose clock no host clock can follow
-            # in integer nanoseconds: float seconds since 1970 resolve only ~0.2 us
-            dev_ns = int(round(self.clock_anchor.device_seconds(f.timestamp_us) * 1e9))
-            if self._t0_host is None:
-                self._t0_host = int(host_s * 1e9) - dev_ns
-            t_ns = self._t0_host + dev_ns
+            # the device clock from the first frame's host time on, kept across reconnects
+            # (io.clock.DeviceTimeline); integer nanoseconds: float seconds since 1970 resolve ~0.2 us
+            t_ns = self.timeline.stamp_ns(f.timestamp_us, int(host_s * 1e9), self._step_ns)
         else:
             t = host_s
         if t_ns is None:

@@ -7,6 +7,10 @@ one flush period; a restart opens a new segment. Gaps, disorder, duplicates and 
 (recording.StaticCheck) are counted, written to quality.json and reported, never
 silently dropped: the analysis excludes the motion intervals listed there.
 
+A restart resumes the recording: quality.json (counts, motion intervals, the static
+check's learned noise) is loaded, what the disk holds beyond it is counted, and the
+target counts the data of every run (recording.Quality).
+
 Services ~/start and ~/stop (std_srvs/Trigger). When ``target_duration_s`` is reached the
 segment is closed and recording/done (std_msgs/String, transient local) carries
 {"output_dir", "segments", "recorded_s", "quality"} as JSON for the analysis node.
@@ -30,7 +34,8 @@ from std_srvs.srv import Trigger
 from gyro_allan.axes import AXES, parse_axes
 from gyro_allan.errors import GyroAllanError
 from gyro_allan.nodes import LATCHED, declare_parameters, run_node
-from gyro_allan.recording import Quality, SegmentWriter, StaticCheck, decode_raw, segments, write_quality
+from gyro_allan.recording import (Quality, SegmentWriter, StaticCheck, decode_raw, restore_checks, segments,
+                                  unaccounted, write_quality)
 
 PARAMETERS = {
     "output_dir": "gyro_allan_recording",
@@ -40,7 +45,6 @@ PARAMETERS = {
     "flush_period_s": 1.0,
     "auto_start": True,
     "motion_threshold_sigma": 10.0,
-    "gap_factor": 1.5,
     "subscriber_depth": 5000,
 }
 
@@ -54,19 +58,19 @@ class ImuRecorder(Node):
         self.recording = False
         self.p = declare_parameters(self, PARAMETERS)
         self.out = Path(self.p["output_dir"])
-        self.quality = Quality()
         # motion shows on the gyros: every analysed gyro axis is checked (all three when only
         # accelerometer axes are analysed)
         gyro_axes = [AXES[a] for q, a in parse_axes(self.p["axes"]) if q == "gyro"] or [0, 1, 2]
         self.checks = {k: StaticCheck(k_sigma=float(self.p["motion_threshold_sigma"])) for k in gyro_axes}
+        self._resumed = len(segments(self.out)) if self.out.is_dir() else 0
+        self.quality = self._resume()
         self.writer: SegmentWriter | None = None
         self.recording = False
         self.finished = False
         self.failed = ""
         self._buf: list[bytes] = []
-        self._in_motion_since: int | None = None
         self._t_start = time.monotonic()
-        self._resumed = len(segments(self.out)) if self.out.is_dir() else 0
+        self._recorded_at_start = self.quality.recorded_s
         qos = QoSProfile(depth=int(self.p["subscriber_depth"]), reliability=ReliabilityPolicy.RELIABLE)
         self.create_subscription(Imu, self.p["topic"], self._on_imu, qos, raw=True)
         self.pub_done = self.create_publisher(String, "recording/done", LATCHED)
@@ -76,10 +80,33 @@ class ImuRecorder(Node):
         self.create_timer(float(self.p["flush_period_s"]), self._flush)
         self.create_timer(1.0, self._diagnostics)
         if self._resumed:
+            q = self.quality
             self.get_logger().info(f"{self._resumed} earlier segment(s) in {self.out}; they stay part of "
-                                   f"the recording and a new segment starts")
-        if self.p["auto_start"]:
+                                   f"the recording and a new segment starts: resuming at {q.recorded_s:.1f} s of "
+                                   f"data ({q.samples} samples, {q.gaps} gaps, {len(q.intervals())} motion "
+                                   f"intervals, run {q.runs + 1}); the target counts the whole recording")
+        if self._resumed and self.quality.recorded_s >= float(self.p["target_duration_s"]):
+            self.get_logger().info(f"the recording in {self.out} already holds its target")
+            self._stop(done=True)
+        elif self.p["auto_start"]:
             self._start()
+
+    def _resume(self) -> Quality:
+        """What earlier runs recorded: quality.json plus what the disk holds beyond it."""
+        if not self._resumed:
+            return Quality()
+        q = Quality.load(self.out)
+        restore_checks(q, self.checks)
+        extra = 0
+        for stamps, raws in unaccounted(self.out, q.last_ns):
+            st, gyro = decode_raw(raws)
+            self._log_motion(q.update(st, gyro, self.checks))
+            extra += st.size
+        if extra:
+            self.get_logger().info(f"{extra} committed message(s) of the last run were not yet in quality.json: "
+                                   f"counted now")
+        write_quality(self.out, q, {"segments": [str(s) for s in segments(self.out)]})
+        return q
 
     # --- control ------------------------------------------------------------------
     def _start(self) -> str:
@@ -94,6 +121,7 @@ class ImuRecorder(Node):
             self.get_logger().error(str(exc))
             return str(exc)
         self.recording = True
+        self.quality.runs += 1
         self.get_logger().info(f"recording {self.p['topic']} into {self.writer.path} "
                                f"(target {self.p['target_duration_s']:g} s)")
         return f"recording into {self.writer.path}"
@@ -141,16 +169,19 @@ class ImuRecorder(Node):
             return
         raws, self._buf = self._buf, []
         stamps, gyro = decode_raw(raws)
-        # the target is a duration of sensor time: messages stamped beyond it are not recorded
+        # the target is data of sensor time over every run: samples beyond it are not recorded
         # (a flush covers flush_period_s of wall time, i.e. many seconds of an emulator's time)
-        first = self.quality.first_ns if self.quality.first_ns is not None else int(stamps[0])
-        beyond = stamps > first + round(float(self.p["target_duration_s"]) * 1e9)
-        reached = bool(beyond.any())
-        if reached:
-            k = int(np.argmax(beyond))
-            self.get_logger().info(f"target {self.p['target_duration_s']:g} s reached within this flush: "
-                                   f"{len(raws) - k} later message(s) not recorded")
-            raws, stamps, gyro = raws[:k], stamps[:k], gyro[:k]
+        q = self.quality
+        step = q.nominal_step_ns or (float(np.median(np.diff(stamps))) if stamps.size > 10 else 0.0)
+        reached = False
+        if step > 0:
+            room = int(round(float(self.p["target_duration_s"]) * 1e9 / step)) - q.samples
+            if room < stamps.size:
+                reached = True
+                k = max(0, room)
+                self.get_logger().info(f"target {self.p['target_duration_s']:g} s reached within this flush: "
+                                       f"{len(raws) - k} later message(s) not recorded")
+                raws, stamps, gyro = raws[:k], stamps[:k], gyro[:k]
         if not raws:
             self._stop(done=True)
             return
@@ -163,58 +194,33 @@ class ImuRecorder(Node):
             self.get_logger().error(self.failed)
             self.recording = False
             return
-        self._check(stamps, gyro)
-        write_quality(self.out, self.quality, {"segments": [str(s) for s in segments(self.out)]})
-        if reached or self.quality.recorded_s >= float(self.p["target_duration_s"]):
+        self._log_motion(q.update(stamps, gyro, self.checks))
+        write_quality(self.out, q, {"segments": [str(s) for s in segments(self.out)]})
+        if reached:
             self._stop(done=True)
 
-    def _check(self, stamps: np.ndarray, gyro: np.ndarray) -> None:
-        q = self.quality
-        prev = q.last_ns
-        seq = stamps if prev is None else np.concatenate(([prev], stamps))
-        d = np.diff(seq)
-        if q.nominal_step_ns is None and d.size > 10:
-            q.nominal_step_ns = float(np.median(d[d > 0]))
-        q.out_of_order += int(np.sum(d < 0))
-        q.duplicates += int(np.sum(d == 0))
-        if q.nominal_step_ns:
-            big = d > float(self.p["gap_factor"]) * q.nominal_step_ns
-            q.gaps += int(big.sum())
-            q.gap_s += float(np.sum(d[big] - q.nominal_step_ns)) * 1e-9
-        q.samples += stamps.size
-        q.first_ns = int(stamps.min()) if q.first_ns is None else min(q.first_ns, int(stamps.min()))
-        q.last_ns = int(stamps.max()) if q.last_ns is None else max(q.last_ns, int(stamps.max()))
-        flags = {k: c.update(stamps * 1e-9, gyro[:, k]) for k, c in self.checks.items()}
-        moving = np.logical_or.reduce(list(flags.values()))
-        q.motion_samples += int(moving.sum())
-        # motion intervals: contiguous flagged runs, merged across flushes
-        for i in range(stamps.size):
-            if moving[i] and self._in_motion_since is None:
-                self._in_motion_since = int(stamps[i])
-                k = next(k for k, f in flags.items() if f[i])
-                self.get_logger().warning(f"motion at stamp {stamps[i] * 1e-9:.3f} s: gyro {'xyz'[k]} rate "
-                                          f"{gyro[i, k]:.4g} rad/s is beyond {self.p['motion_threshold_sigma']:g} sigma of "
-                                          f"the static reference; the interval is excluded from the analysis")
-            elif not moving[i] and self._in_motion_since is not None:
-                q.motion_intervals_ns.append([self._in_motion_since, int(stamps[i])])
-                self._in_motion_since = None
+    def _log_motion(self, onsets: list[tuple[int, int, float]]) -> None:
+        for stamp, k, rate in onsets:
+            self.get_logger().warning(f"motion at stamp {stamp * 1e-9:.3f} s: gyro {'xyz'[k]} rate {rate:.4g} rad/s "
+                                      f"is beyond {self.p['motion_threshold_sigma']:g} sigma of the static "
+                                      f"reference; the interval is excluded from the analysis")
 
     def _diagnostics(self) -> None:
         q = self.quality
         target = float(self.p["target_duration_s"])
         elapsed = time.monotonic() - self._t_start
-        speed = q.recorded_s / elapsed if elapsed > 0 else 0.0
+        speed = (q.recorded_s - self._recorded_at_start) / elapsed if elapsed > 0 else 0.0
         eta = (target - q.recorded_s) / speed if speed > 0 and q.recorded_s < target else 0.0
         st = DiagnosticStatus(name="gyro_allan: imu_recorder", hardware_id=str(self.out))
         if self.failed:
             st.level, st.message = DiagnosticStatus.ERROR, self.failed
-        elif q.motion_intervals_ns or q.gaps:
+        elif q.intervals() or q.gaps:
             st.level, st.message = DiagnosticStatus.WARN, "recording with findings (see values)"
         else:
             st.level, st.message = DiagnosticStatus.OK, "recording" if self.recording else "idle"
         values = {"recorded_s": f"{q.recorded_s:.1f}", "target_s": f"{target:g}", "eta_s": f"{eta:.0f}",
                   "samples": q.samples, "gaps": q.gaps, "gap_s": f"{q.gap_s:.3f}", "out_of_order": q.out_of_order,
-                  "duplicates": q.duplicates, "motion_intervals": len(q.motion_intervals_ns),
+                  "duplicates": q.duplicates, "motion_intervals": len(q.intervals()), "runs": q.runs,
                   "segments": len(segments(self.out)) if self.out.is_dir() else 0, "recording": str(self.recording)}
         st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         arr = DiagnosticArray()
@@ -223,7 +229,7 @@ class ImuRecorder(Node):
         self.pub_diag.publish(arr)
         if self.recording and int(elapsed) % 10 == 0:
             self.get_logger().info(f"recorded {q.recorded_s:.0f}/{target:g} s, {q.samples} samples, "
-                                   f"ETA {eta:.0f} s, gaps {q.gaps}, motion intervals {len(q.motion_intervals_ns)}")
+                                   f"ETA {eta:.0f} s, gaps {q.gaps}, motion intervals {len(q.intervals())}")
 
     def destroy_node(self) -> None:
         if self.recording:

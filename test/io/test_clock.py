@@ -37,3 +37,48 @@ def test_a_device_restart_re_anchors():
         clock.stamp(k * 10_000, 100.0 + k * 0.01)
     s = clock.stamp(0, 200.0)                          # device restarted, 95 s later
     assert abs(s - 200.0) < 1e-3
+
+
+def test_unanchored_timeline_keeps_its_anchor_across_a_reconnect_at_10x():
+    """A 100 Hz device at 10x real time, unplugged for 0.5 s of wall time (5 s of its time):
+    the stamps after the replug continue the device's time, the gap is the frames lost,
+    and nothing overlaps (the old anchor-at-reconnect put them ~4.5 s into the past)."""
+    from gyro_allan.io.clock import DeviceTimeline
+
+    tl = DeviceTimeline()
+    step = 10_000_000
+    host0 = 1_700_000_000_000_000_000
+    first = [tl.stamp_ns(k * 10_000, host0 + k * step // 10, step) for k in range(3000)]
+    tl.reconnect()
+    k0 = 3000 + 500                      # 5 s of device time lost while unplugged
+    after = [tl.stamp_ns(k * 10_000, host0 + 3000 * step // 10 + 500_000_000 + (k - k0) * step // 10, step)
+             for k in range(k0, k0 + 1000)]
+    assert after[0] - first[-1] == 501 * step
+    assert np.all(np.diff(after) == step) and np.all(np.diff(first) == step)
+    assert tl.restarts == 0
+
+
+def test_unanchored_timeline_after_a_device_restart_starts_after_the_last_stamp():
+    from gyro_allan.io.clock import DeviceTimeline
+
+    tl = DeviceTimeline()
+    step = 10_000_000
+    host0 = 10**18
+    first = [tl.stamp_ns(k * 10_000, host0 + k * step // 10, step) for k in range(3000)]
+    tl.reconnect()
+    again = [tl.stamp_ns(k * 10_000, host0 + 3000 * step // 10 + k * step // 10, step) for k in range(100)]
+    assert tl.restarts == 1
+    assert again[0] >= first[-1] + step          # never into time already covered
+    assert np.all(np.diff(again) == step)
+
+
+def test_unanchored_timeline_unwraps_the_32_bit_clock_across_a_reconnect():
+    from gyro_allan.io.clock import DeviceTimeline
+
+    tl = DeviceTimeline()
+    step = 10_000_000
+    t0 = (1 << 32) - 50_000
+    a = tl.stamp_ns(t0, 10**18, step)
+    tl.reconnect()
+    b = tl.stamp_ns((t0 + 100_000) & 0xFFFFFFFF, 10**18 + 10**7, step)
+    assert b - a == 100_000_000 and tl.restarts == 0

@@ -1,0 +1,141 @@
+"""Recorder state across restarts, recorder directories as one recording, and the timing check (no ROS)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from gyro_allan.errors import InputError
+from gyro_allan.io import imu_cdr
+from gyro_allan.io.timing import check_timing
+from gyro_allan.recording import (Quality, SegmentWriter, StaticCheck, decode_raw, read_recording, restore_checks,
+                                  unaccounted, write_quality)
+
+STEP = 10_000_000      # 100 Hz
+
+
+def _stream(n, seed=0, motion=None, t0=1_000_000_000_000):
+    rng = np.random.default_rng(seed)
+    st = t0 + STEP * np.arange(n, dtype=np.int64)
+    g = 1e-3 * rng.standard_normal((n, 3)) + np.array([0.0, 0.0, 0.02])
+    if motion is not None:
+        a, b = motion
+        g[a:b, 2] += 0.5
+    return st, g
+
+
+def _checks():
+    return {2: StaticCheck()}
+
+
+def test_quality_over_restarts_equals_one_uninterrupted_run(tmp_path):
+    st, g = _stream(6000, motion=(2000, 2300))
+    whole = Quality()
+    checks = _checks()
+    for a in range(0, st.size, 100):
+        whole.update(st[a:a + 100], g[a:a + 100], checks)
+    # the same stream, "killed" after every 700 samples (inside the motion too) and resumed from disk
+    q, checks, onsets = Quality(), _checks(), []
+    for a in range(0, st.size, 100):
+        if a % 700 == 0 and a:
+            write_quality(tmp_path, q, {})
+            q = Quality.load(tmp_path)
+            checks = _checks()
+            restore_checks(q, checks)
+        onsets += q.update(st[a:a + 100], g[a:a + 100], checks)
+    assert q.samples == whole.samples == 6000
+    assert q.intervals() == whole.intervals() == [[int(st[2000]), int(st[2300])]]
+    assert len(onsets) == 1 and onsets[0][0] == int(st[2000])
+    assert q.recorded_s == pytest.approx(60.0)
+    assert q.gaps == 0 and q.motion_samples == 300
+
+
+def test_a_kill_inside_motion_keeps_the_open_interval(tmp_path):
+    st, g = _stream(3000, motion=(1000, 1500))
+    q, checks = Quality(), _checks()
+    q.update(st[:1200], g[:1200], checks)
+    write_quality(tmp_path, q, {})
+    saved = json.loads((tmp_path / "quality.json").read_text())
+    # the interval still open at the kill is on disk, closed at the last stamp
+    assert saved["motion_intervals_ns"] == [[int(st[1000]), int(st[1199]) + STEP]]
+    q2 = Quality.load(tmp_path)
+    c2 = _checks()
+    restore_checks(q2, c2)
+    assert c2[2].sigma == pytest.approx(checks[2].sigma)
+    q2.update(st[1300:], g[1300:], c2)       # 1 s lost at the restart, still moving
+    assert q2.intervals() == [[int(st[1000]), int(st[1500])]]
+    assert q2.gaps == 1 and q2.samples == 1200 + 1700
+
+
+def test_unreadable_quality_is_one_line(tmp_path):
+    (tmp_path / "quality.json").write_text("{not json")
+    with pytest.raises(InputError, match="move it away"):
+        Quality.load(tmp_path)
+
+
+def _write_segment(out, st, g, commit=True, close=True):
+    w = SegmentWriter(out, "/imu/data_raw")
+    cdr = imu_cdr.encode_cdr(st, g, np.zeros_like(g), "imu_link")
+    raws = [cdr[i].tobytes() for i in range(st.size)]
+    w.write(st, raws)
+    if commit:
+        w.commit()
+    if close:
+        w.close()
+    return w
+
+
+def test_committed_messages_missing_from_quality_are_found(tmp_path):
+    st, g = _stream(500)
+    _write_segment(tmp_path, st[:300], g[:300])
+    q = Quality()
+    q.update(st[:200], g[:200], _checks())          # quality.json lags the disk by 100 messages
+    got = list(unaccounted(tmp_path, q.last_ns))
+    stamps = np.concatenate([s for s, _ in got])
+    np.testing.assert_array_equal(stamps, st[200:300])
+    dst, dg = decode_raw([r for _, raws in got for r in raws])
+    np.testing.assert_array_equal(dst, st[200:300])
+    np.testing.assert_allclose(dg, g[200:300])
+
+
+def test_a_recorder_directory_is_one_recording_with_motion_and_gaps_cut(tmp_path):
+    st, g = _stream(9000, motion=(4000, 4200))
+    _write_segment(tmp_path, st[:3000], g[:3000])
+    _write_segment(tmp_path, st[3200:6000], g[3200:6000], close=False)     # killed: no metadata.yaml
+    _write_segment(tmp_path, st[6150:], g[6150:])
+    q = Quality(motion_intervals_ns=[[int(st[4000]), int(st[4200])]])
+    write_quality(tmp_path, q, {})
+    series, info = read_recording(tmp_path, "imu/data_raw")
+    segs = series.timing["segments"]
+    # three files, one motion interval: five uniform segments, nothing stitched
+    assert [b - a for a, b in segs] == [3000, 800, 1800, 2850]
+    assert info["motion_samples_excluded"] == 200
+    assert series.sample_rate_hz == pytest.approx(100.0)
+    for a, b in segs:
+        assert np.all(np.diff(series.stamp_ns[a:b]) == STEP)
+
+
+def test_files_whose_clocks_overlap_stay_separate_segments(tmp_path):
+    st, g = _stream(4000)
+    _write_segment(tmp_path, st[:2000], g[:2000])
+    # a second run whose clock restarted 10 s earlier: it overlaps the first in time
+    _write_segment(tmp_path, st[1000:3000] - 0, g[2000:4000])
+    series, info = read_recording(tmp_path, "imu/data_raw")
+    assert info["overlapping_files"] and len(series.timing["segments"]) == 2
+    assert series.sample_rate_hz == pytest.approx(100.0)      # never 200 Hz from interleaving
+
+
+def test_interleaved_stamps_in_one_record_are_refused_not_fitted_at_twice_the_rate():
+    a = 1_000_000_000 + STEP * np.arange(2000, dtype=np.int64)
+    b = a[500:1500] + STEP // 2          # a second run whose clock restarted inside the first's time
+    st = np.concatenate([a, b])
+    with pytest.raises(InputError, match="a clock restarted"):
+        check_timing(st, np.zeros(st.size))
+
+
+def test_stretches_stored_out_of_order_are_sorted_and_keep_their_rate():
+    a = 1_000_000_000 + STEP * np.arange(2000, dtype=np.int64)
+    st = np.concatenate([a[1000:], a[:1000]])          # later stretch written first, no overlap
+    s, v, tm = check_timing(st, np.arange(st.size, dtype=float))
+    np.testing.assert_array_equal(s, a)
+    assert tm["median_step_ns"] == STEP and tm["segments"] == [(0, 2000)]
