@@ -139,3 +139,46 @@ def test_stretches_stored_out_of_order_are_sorted_and_keep_their_rate():
     s, v, tm = check_timing(st, np.arange(st.size, dtype=float))
     np.testing.assert_array_equal(s, a)
     assert tm["median_step_ns"] == STEP and tm["segments"] == [(0, 2000)]
+
+
+def _noise_dir(tmp_path, kill_last=True):
+    """A recorder directory: white rate noise (N = 1e-3 rad/s/sqrt(Hz)) in three segments, the
+    last killed (no metadata.yaml), a 2 s motion burst listed in quality.json."""
+    rng = np.random.default_rng(5)
+    n = 60_000
+    st = 10**12 + STEP * np.arange(n, dtype=np.int64)
+    g = np.zeros((n, 3))
+    g[:, 2] = 1e-3 * np.sqrt(RATE) * rng.standard_normal(n)
+    g[30_000:30_200, 2] += 0.3
+    out = tmp_path / "rec"
+    _write_segment(out, st[:20_000], g[:20_000])
+    _write_segment(out, st[20_150:45_000], g[20_150:45_000])
+    _write_segment(out, st[45_100:], g[45_100:], close=not kill_last)
+    write_quality(out, Quality(samples=n - 250, motion_intervals_ns=[[int(st[30_000]), int(st[30_200])]]), {})
+    return out
+
+
+RATE = 100.0
+
+
+def test_cli_analyzes_a_recorder_directory_and_a_killed_segment(tmp_path, capsys):
+    from gyro_allan.cli import main
+    from gyro_allan.recording import segments
+
+    out = _noise_dir(tmp_path)
+    assert main(["analyze", str(out), "--axes", "z", "--out", str(tmp_path / "a"), "--no-plot"]) == 0
+    text = capsys.readouterr().out
+    summary = json.loads((tmp_path / "a" / "summary.json").read_text())
+    used = summary["used"]
+    assert used["files"] == 3 and used["motion_samples_excluded"] == 200
+    assert used["samples"] == 60_000 - 250 - 200 and used["segments"] == 4
+    assert "used 59550 samples" in text and "200 motion samples" in text
+    model = json.loads((tmp_path / "a" / "gyro_z" / "model.json").read_text())
+    assert model["duration_s"] == pytest.approx(595.5)
+    lo, hi = model["terms"]["angle_random_walk"]["ci68"]
+    assert lo * 0.98 <= 1e-3 <= hi * 1.02
+    # one killed segment on its own is a bag (its .db3 without metadata.yaml)
+    killed = segments(out)[-1]
+    assert not (killed / "metadata.yaml").exists()
+    assert main(["analyze", str(killed), "--axes", "z", "--out", str(tmp_path / "b"), "--no-plot"]) == 0
+    assert json.loads((tmp_path / "b" / "summary.json").read_text())["used"]["samples"] == 60_000 - 45_100

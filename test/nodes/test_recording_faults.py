@@ -145,3 +145,14 @@ def test_three_disconnects_at_10x_keep_the_sample_rate_and_the_noise(spawn, tmp_
     sent_n = np.load(sent)["counter"].size
     assert math.isclose(sent_n, 1200 * RATE_HZ, rel_tol=1e-3)
     _within(model, _reference(sent, []))
+
+
+def test_a_restart_over_an_unreadable_quality_json_is_one_line_and_overwrites_nothing(spawn, tmp_path):
+    out = tmp_path / "rec"
+    (out / "segment_0000_20260101T000000").mkdir(parents=True)
+    (out / "quality.json").write_text('{"samples": 12')
+    rec = spawn("recorder", "gyro_allan.nodes.recorder", "--ros-args", "-p", f"output_dir:={out}")
+    assert rec.p.wait(60) == 2
+    text = rec.text()
+    assert "error: " in text and "quality.json of an earlier run is unreadable" in text and "Traceback" not in text
+    assert (out / "quality.json").read_text() == '{"samples": 12'
