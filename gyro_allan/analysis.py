@@ -141,7 +141,8 @@ def used_summary(series: ImuSeries) -> dict:
 def used_line(used: dict) -> str:
     """The used summary in one line, for terminals and logs."""
     return (f"used {used['samples']} samples ({used['duration_s']:.1f} s) in {used['segments']} uniform "
-            f"segment(s) between {used['gaps']} gap(s) ({used['gap_s']:.3f} s missing), from {used['files']} "
+            f"segment(s) between {used['gaps']} gap(s) ({used['gap_s']:.3f} s without samples, motion cuts included), "
+            f"from {used['files']} "
             f"file(s); longest segment {used['longest_segment_s']:.1f} s; excluded: "
             f"{used['motion_samples_excluded']} motion samples, {used['duplicates_dropped']} duplicates, "
             f"{used['corrupt_messages']} corrupt messages")

@@ -110,6 +110,7 @@ def read_recording(output_dir: str | Path, topic: str, stamps: str = "header", p
         **{k: timings[0][k] for k in ("out_of_order_at", "duplicates_at", "gaps_at")},
         "step_jitter_relative": max(t["step_jitter_relative"] for t in timings),
         "non_uniform": any(t["non_uniform"] for t in timings)}
+    timing["messages"] = sum(p.timing["messages"] for p in parts)      # as read, before the motion cut
     timing["segments"] = segs
     timing["longest_segment_samples"] = max(b - a for a, b in segs)
     timing["corrupt_messages"] = sum(p.timing.get("corrupt_messages", 0) for p in parts)

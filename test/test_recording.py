@@ -172,6 +172,7 @@ def test_cli_analyzes_a_recorder_directory_and_a_killed_segment(tmp_path, capsys
     used = summary["used"]
     assert used["files"] == 3 and used["motion_samples_excluded"] == 200
     assert used["samples"] == 60_000 - 250 - 200 and used["segments"] == 4
+    assert summary["timing_check"]["messages"] == 60_000 - 250          # as read, before the motion cut
     assert "used 59550 samples" in text and "200 motion samples" in text
     model = json.loads((tmp_path / "a" / "gyro_z" / "model.json").read_text())
     assert model["duration_s"] == pytest.approx(595.5)
