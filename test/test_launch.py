@@ -216,7 +216,8 @@ def test_demo_scene_gives_duration_to_the_recorder_and_ends_by_itself_after_the_
     assert scene.ended_by_shutdown and codes["noise_analysis"] == 0, logs
     assert "target 110 s" in logs["imu_recorder"] and "target reached" in logs["imu_recorder"], logs["imu_recorder"]
     quality = yaml.safe_load((tmp_path / "demo_out" / "recording" / "quality.json").read_text())
-    assert quality["gaps"] == 0 and quality["samples"] == 11001, quality      # nothing lost on the way
+    # nothing lost on the way, and the target is data: 110 s at 100 Hz are 11 000 samples
+    assert quality["gaps"] == 0 and quality["samples"] == 11000 and abs(quality["recorded_s"] - 110.0) < 1e-6, quality
     assert scene.node("crm100_driver").params["publisher_depth"] == 8000
     model = yaml.safe_load((tmp_path / "demo_out" / "analysis" / "gyro_z" / "model.json").read_text())
     assert 100 < model["duration_s"] <= 110.02    # the target exactly: later messages are not recorded
