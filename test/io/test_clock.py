@@ -82,3 +82,13 @@ def test_unanchored_timeline_unwraps_the_32_bit_clock_across_a_reconnect():
     tl.reconnect()
     b = tl.stamp_ns((t0 + 100_000) & 0xFFFFFFFF, 10**18 + 10**7, step)
     assert b - a == 100_000_000 and tl.restarts == 0
+
+
+def test_anchored_stamps_never_go_back_across_a_reset():
+    """A reconnect resets the anchor; the first stamps after it (host time earlier than the
+    drift-corrected device time, say) still come after the last one published."""
+    clock = DeviceClock()
+    last = [clock.stamp(k * 10_000, 100.0 + k * 0.01 + 0.002) for k in range(300)][-1]
+    clock.reset()
+    after = [clock.stamp(k * 10_000, 102.5 + k * 0.01) for k in range(5)]   # host 0.49 s behind the last stamp
+    assert after[0] > last and all(b > a for a, b in zip(after, after[1:]))
