@@ -135,13 +135,14 @@ def test_three_disconnects_at_10x_keep_the_sample_rate_and_the_noise(spawn, tmp_
     # the right rate: 100 Hz, not the 239 Hz that overlapping re-anchored stretches gave
     assert abs(summary["sample_rate_hz"] - RATE_HZ) < 1e-3 and abs(model["sample_rate_hz"] - RATE_HZ) < 1e-3
     used = summary["used"]
-    assert used["gaps"] >= 3 and summary["timing_check"]["out_of_order"] == 0
+    # an unplug loses at most the frames in flight (at 10x the emulator waits for its reader):
+    # at most one gap each, nothing out of order, no overlap
+    assert used["gaps"] <= 3 and summary["timing_check"]["out_of_order"] == 0
     # stamps follow the device: every uniform segment steps by exactly one period
     series = read_imu(segments(out)[0], "/imu/data_raw")
     steps = np.diff(series.stamp_ns)
     assert np.median(steps) == 10_000_000 and np.all(steps > 0)
-    # each unplug loses 0.5 s of wall time (5 s of device time) and little else
-    assert used["duration_s"] >= 1200 - 3 * 6.0 - 10.0, used
+    assert used["duration_s"] >= 0.99 * 1200, used
     sent_n = np.load(sent)["counter"].size
     assert math.isclose(sent_n, 1200 * RATE_HZ, rel_tol=1e-3)
     _within(model, _reference(sent, []))
