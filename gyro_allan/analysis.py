@@ -135,15 +135,17 @@ def used_summary(series: ImuSeries) -> dict:
             "longest_segment_s": tm["longest_segment_samples"] / rate, "gaps": tm["gaps"],
             "gap_s": tm["gap_seconds"], "messages": tm["messages"],
             "duplicates_dropped": tm["duplicates_dropped"], "corrupt_messages": tm.get("corrupt_messages", 0),
-            "motion_samples_excluded": tm.get("motion_samples_excluded", 0), "files": tm.get("files", 1)}
+            "motion_samples_excluded": tm.get("motion_samples_excluded", 0), "files": tm.get("files", 1),
+            "empty_files": tm.get("empty_files", 0)}
 
 
 def used_line(used: dict) -> str:
     """The used summary in one line, for terminals and logs."""
     return (f"used {used['samples']} samples ({used['duration_s']:.1f} s) in {used['segments']} uniform "
             f"segment(s) between {used['gaps']} gap(s) ({used['gap_s']:.3f} s without samples, motion cuts included), "
-            f"from {used['files']} "
-            f"file(s); longest segment {used['longest_segment_s']:.1f} s; excluded: "
+            f"from {used['files']} file(s)"
+            + (f" (and {used['empty_files']} empty, killed before their first commit)" if used["empty_files"] else "")
+            + f"; longest segment {used['longest_segment_s']:.1f} s; excluded: "
             f"{used['motion_samples_excluded']} motion samples, {used['duplicates_dropped']} duplicates, "
             f"{used['corrupt_messages']} corrupt messages")
 

@@ -5,7 +5,9 @@ rosbags' rosbag2 writer (sqlite3 storage, so standard tools open it) and commits
 flush, so a SIGKILL loses at most the last flush period. A restart opens a new segment;
 a segment killed before its close has no metadata.yaml but its .db3 is complete up to
 the last commit, and io.bag reads a .db3 directly. The quality report (gaps, disorder,
-duplicates, motion) is written next to the segments as quality.json at every flush.
+duplicates, motion) is written next to the segments as quality.json at every flush and
+carried over restarts (Quality.load, unaccounted); read_recording reads the directory
+back as one recording for the analysis.
 """
 
 from __future__ import annotations
@@ -117,6 +119,7 @@ def read_recording(output_dir: str | Path, topic: str, stamps: str = "header", p
     timing["corrupt_at"] = next((p.timing["corrupt_at"] for p in parts if p.timing.get("corrupt_messages")), None)
     timing["motion_samples_excluded"] = excluded
     timing["files"] = len(files)
+    timing["empty_files"] = len(empty)
     series = ImuSeries(parts[0].topic, parts[0].frame_id, np.concatenate(stamp_l), np.concatenate(gyro_l),
                        np.concatenate(accel_l), 1e9 / float(steps[0]), stamps, timing,
                        sum(p.read_s for p in parts), sum(p.decoded_fast for p in parts),
@@ -166,8 +169,8 @@ class StaticCheck:
 class Quality:
     """Everything the recorder noticed over the whole recording (every run), by sample stamp (ns).
 
-    It persists in quality.json: a restarted recorder loads it (Quality.load), adds what
-    the disk holds beyond it (reconcile) and goes on counting; nothing is reset by a restart.
+    It persists in quality.json: a restarted recorder loads it (Quality.load), counts what
+    the disk holds beyond it (unaccounted) and goes on; nothing is reset by a restart.
     """
 
     samples: int = 0

@@ -183,3 +183,16 @@ def test_cli_analyzes_a_recorder_directory_and_a_killed_segment(tmp_path, capsys
     assert not (killed / "metadata.yaml").exists()
     assert main(["analyze", str(killed), "--axes", "z", "--out", str(tmp_path / "b"), "--no-plot"]) == 0
     assert json.loads((tmp_path / "b" / "summary.json").read_text())["used"]["samples"] == 60_000 - 45_100
+
+
+def test_a_segment_killed_before_its_first_commit_is_skipped_and_said(tmp_path):
+    from gyro_allan.analysis import used_line, used_summary
+
+    st, g = _stream(3000)
+    _write_segment(tmp_path, st[:2000], g[:2000])
+    SegmentWriter(tmp_path, "/imu/data_raw").commit()          # opened, then killed: no message
+    _write_segment(tmp_path, st[2100:], g[2100:])
+    series, info = read_recording(tmp_path, "imu/data_raw")
+    assert len(info["empty_files"]) == 1 and series.stamp_ns.size == 2900
+    line = used_line(used_summary(series))
+    assert "from 2 file(s) (and 1 empty, killed before their first commit)" in line
