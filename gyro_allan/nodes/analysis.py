@@ -239,12 +239,12 @@ class NoiseAnalysis(Node):
             src = recording_dir or self.p["recording_dir"]
             if src:
                 from gyro_allan.recording import read_recording
-                series, excluded = read_recording(src, self.p["imu_topic"])
-                label = Path(src).name
+                series = read_recording(src, self.p["imu_topic"])[0]
             else:
-                from gyro_allan.io.bag import read_imu
-                series = read_imu(self.p["bag_path"], "/" + self.p["imu_topic"].lstrip("/"))
-                excluded, label = {}, Path(self.p["bag_path"]).name
+                # a bag, or a recorder directory given as one, read as the CLI reads them
+                src = self.p["bag_path"]
+                series = analysis.read_source(src, self.p["imu_topic"])
+            label = Path(src).name
             summary = analysis.analyze_series(series, self.axes, out, label=label)
             for key, why in summary["errors"].items():
                 self.get_logger().error(f"{key}: the fit failed ({why})")
@@ -257,7 +257,7 @@ class NoiseAnalysis(Node):
                 self.get_logger().info(f"fitted {label} {key}: " + report_line(doc))
             common = {"output_dir": str(out.resolve()), "imu_yaml": str((out / "imu.yaml").resolve()),
                       "plot": str((out / "allan.png").resolve()),
-                      "motion_samples_excluded": str(excluded.get("motion_samples_excluded", 0)),
+                      "motion_samples_excluded": str(summary["used"]["motion_samples_excluded"]),
                       "analysed_duration_s": f"{summary['used']['duration_s']:.6g}",
                       "analysed_segments": str(summary["used"]["segments"]),
                       "analysed_samples": str(summary["used"]["samples"])}
