@@ -15,6 +15,10 @@ class InputError(GyroAllanError):
     """Bad input data or arguments (file, column, units, samples, rate)."""
 
 
+class NoMessagesError(InputError):
+    """A bag (or a recorder segment) holds no message of the topic at all."""
+
+
 class FitError(GyroAllanError):
     """The noise model cannot be fitted or used."""
 

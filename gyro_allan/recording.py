@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gyro_allan.errors import InputError
+from gyro_allan.errors import InputError, NoMessagesError
 from gyro_allan.io import imu_cdr
 
 SEGMENT_PREFIX = "segment_"
@@ -67,9 +67,7 @@ def read_recording(output_dir: str | Path, topic: str, stamps: str = "header", p
         try:
             parts.append(read_imu(f, topic, stamps, progress=progress))
             used_files.append(f)
-        except InputError as exc:
-            if "has no messages" not in str(exc):
-                raise
+        except NoMessagesError:
             empty.append(f.name)        # killed before its first commit: nothing to lose
     if not parts:
         raise InputError(f"the segments of {out} hold no {topic} messages — check the topic or record first")
@@ -245,12 +243,12 @@ class Quality:
     def update(self, stamps: np.ndarray, gyro: np.ndarray, checks: dict[int, StaticCheck]) -> list[tuple[int, int, float]]:
         """Count one batch (stamps ns, gyro n x 3 rad/s); returns the motion onsets it found as
         (stamp ns, axis index, rate rad/s)."""
-        from gyro_allan.io.timing import gap_mask
+        from gyro_allan.io.timing import gap_mask, nominal_step
 
         seq = stamps if self.last_ns is None else np.concatenate(([self.last_ns], stamps))
         d = np.diff(seq)
         if self.nominal_step_ns is None and d.size > 10:
-            self.nominal_step_ns = float(np.median(d[d > 0]))
+            self.nominal_step_ns = nominal_step(seq) or None
         self.out_of_order += int(np.sum(d < 0))
         self.duplicates += int(np.sum(d == 0))
         if self.nominal_step_ns:
@@ -294,10 +292,11 @@ def unaccounted(output_dir: Path, after_ns: int | None, block: int = 100_000):
     what a killed run committed but did not count in quality.json yet."""
     import sqlite3
 
+    from gyro_allan.io.bag_raw import open_db3
+
     for seg in segments(output_dir):
         for db3 in sorted(seg.glob("*.db3")):
-            mode = "rw" if db3.with_name(db3.name + "-journal").exists() else "ro"
-            con = sqlite3.connect(f"file:{db3}?mode={mode}", uri=True)
+            con = open_db3(db3)
             try:
                 cur = con.execute("SELECT timestamp, data FROM messages WHERE timestamp > ? ORDER BY timestamp",
                                   (-1 << 62 if after_ns is None else int(after_ns),))

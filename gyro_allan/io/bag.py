@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gyro_allan.errors import InputError
+from gyro_allan.errors import InputError, NoMessagesError
 from gyro_allan.io import imu_cdr
 from gyro_allan.io.timing import check_timing
 
@@ -141,7 +141,8 @@ def read_imu(path: str | Path, topic: str, stamps: str = "header", progress=None
         if progress is not None and count:
             progress(count + corrupt, count + corrupt)
         if not count:
-            raise InputError(f"topic {topic} in {path} has no " + (f"readable messages ({corrupt} corrupt)"
+            raise (InputError if corrupt else NoMessagesError)(
+                f"topic {topic} in {path} has no " + (f"readable messages ({corrupt} corrupt)"
                                                                    if corrupt else "messages"))
     finally:
         if reader is not None:
@@ -192,9 +193,8 @@ def _bag_info(path: Path):
         db3 = found[0] if found else None
     if db3 is not None:
         try:
-            # a hot journal after a crash needs a writable open to be rolled back
-            mode = "rw" if db3.with_name(db3.name + "-journal").exists() else "ro"
-            con = sqlite3.connect(f"file:{db3}?mode={mode}", uri=True)
+            from gyro_allan.io.bag_raw import open_db3
+            con = open_db3(db3)
             rows = con.execute("SELECT t.name, t.type, COUNT(m.id) FROM topics t LEFT JOIN messages m "
                                "ON m.topic_id = t.id GROUP BY t.id").fetchall()
             con.close()

@@ -41,6 +41,13 @@ def storage_files(path: Path) -> tuple[str, list[Path]]:
     return ("sqlite3" if files[0].suffix == ".db3" else "mcap"), files
 
 
+def open_db3(path: Path) -> sqlite3.Connection:
+    """A rosbag2 .db3 opened read-only, or read-write when a hot journal is left by a killed
+    writer (SQLite rolls it back on that open, keeping everything committed)."""
+    mode = "rw" if path.with_name(path.name + "-journal").exists() else "ro"
+    return sqlite3.connect(f"file:{path}?mode={mode}", uri=True)
+
+
 def sqlite_blocks(files: list[Path], topic: str, with_log: bool = True, batch: int = 100_000) -> Iterator[Block]:
     """Blocks of (log_ns or None, payload) in insertion order.
 
@@ -53,8 +60,7 @@ def sqlite_blocks(files: list[Path], topic: str, with_log: bool = True, batch: i
               "(SELECT id, data FROM messages WHERE topic_id = ? AND id > ? ORDER BY id LIMIT ?)")
     rows_q = "SELECT {} FROM messages WHERE topic_id = ? AND id > ? AND id <= ? ORDER BY id"
     for f in files:
-        mode = "rw" if f.with_name(f.name + "-journal").exists() else "ro"
-        con = sqlite3.connect(f"file:{f}?mode={mode}", uri=True)
+        con = open_db3(f)
         try:
             row = con.execute("SELECT id FROM topics WHERE name = ?", (topic,)).fetchone()
             if row is None:

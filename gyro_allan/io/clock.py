@@ -105,7 +105,6 @@ class DeviceTimeline:
     def __init__(self) -> None:
         self._clock = DeviceClock()
         self._anchor_ns: int | None = None
-        self._last_dev_ns: int | None = None
         self._last_ns: int | None = None
         self._reconnected = False
         #: device restarts seen (new anchors after the first)
@@ -118,22 +117,22 @@ class DeviceTimeline:
     def stamp_ns(self, timestamp_us: int, host_ns: int, step_ns: int) -> int:
         """Stamp of a frame with device clock timestamp_us, received at host_ns."""
         clock = self._clock
-        if self._reconnected and self._last_dev_ns is not None:
-            self._reconnected = False
-            last_us = clock.last_timestamp_us
-            # forward within half the 32-bit range: the same clock went on (a wrap included)
-            if last_us is not None and 0 < (timestamp_us - last_us) % _WRAP_US < _WRAP_US // 2:
-                pass
-            else:
-                self.restarts += 1
-                clock.reset()
-                dev_ns = int(round(clock.device_seconds(timestamp_us) * 1e9))
-                self._anchor_ns = max(host_ns, self._last_ns + step_ns) - dev_ns
+        last_us = clock.last_timestamp_us
+        # after a reconnect, the same clock went on when it moved forward by less than half
+        # the 32-bit range (a wrap included); anything else is a device that restarted
+        restarted = (self._reconnected and self._last_ns is not None
+                     and not (last_us is not None and 0 < (timestamp_us - last_us) % _WRAP_US < _WRAP_US // 2))
+        self._reconnected = False
+        if restarted:
+            self.restarts += 1
+            clock.reset()
         dev_ns = int(round(clock.device_seconds(timestamp_us) * 1e9))
-        if self._anchor_ns is None:
+        if restarted:
+            self._anchor_ns = max(host_ns, self._last_ns + step_ns) - dev_ns
+        elif self._anchor_ns is None:
             self._anchor_ns = host_ns - dev_ns
         t = self._anchor_ns + dev_ns
         if self._last_ns is not None and t <= self._last_ns:
             t = self._last_ns + 1
-        self._last_dev_ns, self._last_ns = dev_ns, t
+        self._last_ns = t
         return t

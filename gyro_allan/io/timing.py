@@ -26,6 +26,13 @@ def gap_mask(step_ns: np.ndarray, nominal_step_ns: float) -> np.ndarray:
     return np.asarray(step_ns) > GAP_FACTOR * nominal_step_ns
 
 
+def nominal_step(stamp_ns: np.ndarray) -> float:
+    """The nominal period, ns: the median positive step in stored order (0 when none)."""
+    step = np.diff(stamp_ns)
+    forward = step[step > 0]
+    return float(np.median(forward)) if forward.size else 0.0
+
+
 def segment_bounds(stamp_ns: np.ndarray, nominal_step_ns: float) -> list[tuple[int, int]]:
     """[start, stop) index pairs of the gap-free runs of sorted stamps."""
     if stamp_ns.size == 0:
@@ -45,9 +52,8 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
     n = stamp_ns.size
     step = np.diff(stamp_ns)
     back = np.flatnonzero(step < 0)
-    forward = step[step > 0]
     # the nominal period from the order of storage (see the module docstring)
-    nominal = float(np.median(forward)) if forward.size else 0.0
+    nominal = nominal_step(stamp_ns)
     if back.size == 0 and not np.any(step == 0):
         # already in order and unique (the usual case): no copies of big arrays
         order = np.arange(0)

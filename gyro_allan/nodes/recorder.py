@@ -23,7 +23,6 @@ import sqlite3
 import time
 from pathlib import Path
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -33,6 +32,7 @@ from std_srvs.srv import Trigger
 
 from gyro_allan.axes import AXES, parse_axes
 from gyro_allan.errors import GyroAllanError
+from gyro_allan.io.timing import nominal_step
 from gyro_allan.nodes import LATCHED, declare_parameters, run_node
 from gyro_allan.recording import (Quality, SegmentWriter, StaticCheck, decode_raw, restore_checks, segments,
                                   unaccounted, write_quality)
@@ -172,7 +172,7 @@ class ImuRecorder(Node):
         # the target is data of sensor time over every run: samples beyond it are not recorded
         # (a flush covers flush_period_s of wall time, i.e. many seconds of an emulator's time)
         q = self.quality
-        step = q.nominal_step_ns or (float(np.median(np.diff(stamps))) if stamps.size > 10 else 0.0)
+        step = q.nominal_step_ns or (nominal_step(stamps) if stamps.size > 10 else 0.0)
         reached = False
         if step > 0:
             room = int(round(float(self.p["target_duration_s"]) * 1e9 / step)) - q.samples
