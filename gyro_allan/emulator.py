@@ -39,9 +39,9 @@ import numpy as np
 
 from gyro_allan.core.model import NoiseModel
 from gyro_allan.core.simulate import Simulator
-from gyro_allan.crm100 import RANGES, crm100_truth, scale_lsb_per_dps, temperature_raw
+from gyro_allan.crm100 import RANGES, crm100_truth, crm_response, scale_lsb_per_dps, temperature_raw
 from gyro_allan.errors import GyroAllanError, InputError
-from gyro_allan.io.bridge import FLAG_OVERRUN, crm_response, encode_frame, encode_frames
+from gyro_allan.io.bridge import FLAG_OVERRUN, encode_frame, encode_frames
 
 _IDLE_SPEED = termios.B50
 _BAUD_CONST = {b: getattr(termios, f"B{b}") for b in (9600, 19200, 38400, 57600, 115200, 230400, 460800,

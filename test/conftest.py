@@ -29,3 +29,18 @@ def shared_file(name: str) -> Path:
 def adis_path() -> Path:
     """ADIS16405, 100 Hz, 2.78 h, gyro in deg/s."""
     return shared_file("adis16405_imu1.npz")
+
+
+FIRMWARE = REPO / "firmware" / "crm100_bridge"
+
+
+@pytest.fixture(scope="session")
+def firmware_host(tmp_path_factory) -> Path:
+    """`make host-test` of the bridge firmware: its binaries, libcrm100_sim.so and the test's frames."""
+    import subprocess
+
+    build = tmp_path_factory.mktemp("firmware")
+    run = subprocess.run(["make", "-C", str(FIRMWARE), f"BUILD={build}", "host-test"], capture_output=True, text=True)
+    assert run.returncode == 0, run.stdout + run.stderr
+    (build / "host" / "host-test.out").write_text(run.stdout)
+    return build / "host"

@@ -30,6 +30,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+# the CRM100 answer's own checksum and builder live with the other CRM100 facts
+from gyro_allan.crm100 import crm_checksum
+
 SYNC = b"\xa5\x5a"
 VERSION = 1
 TYPE_CRM100 = 1
@@ -43,6 +46,8 @@ FLAG_SPI_ERROR = 0x01
 FLAG_BAD_CRM_CHECKSUM = 0x02
 FLAG_OVERRUN = 0x04
 FLAG_IN_RESET = 0x08
+#: a frame with any of these flags carries no usable rate: it is counted, never published
+FLAGS_UNUSABLE = FLAG_SPI_ERROR | FLAG_BAD_CRM_CHECKSUM | FLAG_IN_RESET
 
 _BODY = struct.Struct("<HI6sBB")
 
@@ -57,17 +62,6 @@ def fletcher16(data: bytes) -> int:
     return (s2 << 8) | s1
 
 
-def crm_checksum(data: bytes) -> int:
-    """CRM100 checksum: bitwise NOT of the 8-bit sum of the bytes."""
-    return (~sum(data)) & 0xFF
-
-
-def crm_response(status: int, rate_lsb: int, temperature_raw: int) -> bytes:
-    """The 6-byte CRM100 response for these values."""
-    body = struct.pack(">BhH", status & 0xFF, rate_lsb, temperature_raw & 0xFFFF)
-    return body + bytes([crm_checksum(body)])
-
-
 @dataclass(frozen=True)
 class Frame:
     """One decoded bridge frame (raw values; units are applied by the driver)."""
@@ -80,6 +74,11 @@ class Frame:
     crm_checksum_ok: bool
     flags: int
     range_command: int
+
+    @property
+    def usable(self) -> bool:
+        """A rate to publish: a good answer checksum, no SPI error, sensor out of reset."""
+        return self.crm_checksum_ok and not self.flags & FLAGS_UNUSABLE
 
 
 def encode_frame(counter: int, timestamp_us: int, response: bytes, flags: int = 0,
@@ -105,6 +104,10 @@ class ParserStats:
     crm_status_faults: int = 0
     crm_checksum_errors: int = 0
     unknown_frames: int = 0
+    spi_errors: int = 0
+    in_reset_frames: int = 0
+    overrun_flags: int = 0
+    unusable_frames: int = 0
     last_status: int | None = None
 
 
@@ -160,17 +163,21 @@ class BridgeParser:
             status, rate_lsb, temp = struct.unpack(">BhH", resp[:5])
             ok = crm_checksum(resp[:5]) == resp[5]
             out.append(Frame(counter, ts, status, rate_lsb, temp, ok, flags, rng))
-            self._count(counter, status, ok)
+            self._count(counter, status, ok, flags)
             pos = end
         del buf[:pos]
         return out
 
-    def _count(self, counter: int, status: int, checksum_ok: bool) -> None:
+    def _count(self, counter: int, status: int, checksum_ok: bool, flags: int) -> None:
         st = self.stats
         st.frames += 1
         st.last_status = status
-        if not checksum_ok:
+        if not checksum_ok and not flags & FLAG_SPI_ERROR:   # after an SPI error the answer is no answer
             st.crm_checksum_errors += 1
+        st.spi_errors += bool(flags & FLAG_SPI_ERROR)
+        st.in_reset_frames += bool(flags & FLAG_IN_RESET)
+        st.overrun_flags += bool(flags & FLAG_OVERRUN)
+        st.unusable_frames += (not checksum_ok) or bool(flags & FLAGS_UNUSABLE)
         if status != 0:
             st.crm_status_faults += 1
         if self._last_counter is not None:

@@ -1,7 +1,11 @@
-"""ROS 2 driver for the CRM100 behind its serial bridge: imu/data_raw, imu/temperature, /diagnostics.
+"""ROS 2 driver for the CRM100: imu/data_raw, imu/temperature, /diagnostics.
 
-A thin adapter: io.serial_link reads bytes, io.bridge parses frames, io.clock stamps
-them; this node converts to messages and publishes. Never exits on a missing or lost
+A thin adapter: a transport reads bytes (``transport: serial``, io.serial_link: the
+bridge firmware's frames; ``transport: spidev``, io.spi_link: the sensor on the host's own
+SPI bus, framed alike), io.bridge parses frames, io.clock stamps them; this node converts
+to messages and publishes. A frame flagged SPI error, bad CRM checksum or sensor in reset
+carries no usable rate: it is counted in the diagnostics and not published, so its
+sample is a gap in the stamps, never a wrong value. Never exits on a missing or lost
 port: it closes, retries every second, logs once per outage and resumes by itself.
 
 Messages (REP 145): angular_velocity in rad/s on the sensitive ``axis``; the two other
@@ -23,18 +27,23 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, Temperature
 
-from gyro_allan.crm100 import RANGE_BY_COMMAND, scale_lsb_per_dps, temperature_degc
+from gyro_allan.crm100 import RANGE_BY_COMMAND, RANGES, scale_lsb_per_dps, temperature_degc
 from gyro_allan.errors import GyroAllanError
 from gyro_allan.nodes import declare_parameters, run_node
 from gyro_allan.io.bridge import BridgeParser, Frame
 from gyro_allan.io.clock import DeviceClock, DeviceTimeline
 from gyro_allan.io.serial_link import SerialLink
+from gyro_allan.io.spi_link import SpiLink
 
 AXES = ("x", "y", "z")
 #: every parameter this node declares, with its default (config/crm100.yaml documents them)
 PARAMETERS = {
+    "transport": "serial",
     "port": "/dev/ttyUSB0",
     "baud": 460800,
+    "spi_device": "/dev/spidev0.0",
+    "spi_speed_hz": 1000000,
+    "spi_mode": 0,
     "frame_id": "imu_link",
     "axis": "z",
     "range_dps": 300.0,
@@ -79,7 +88,7 @@ class Crm100Driver(Node):
         self.parser = BridgeParser()
         self.clock_anchor = DeviceClock()
         self.timeline = DeviceTimeline()
-        self.link = SerialLink(p["port"], int(p["baud"]), self._log, float(p["reconnect_period_s"]))
+        self.link = self._transport()
         self._warned_range: int | None = None
         self._last_frame_wall = 0.0
         self._frames_at_last_diag = 0
@@ -95,6 +104,18 @@ class Crm100Driver(Node):
         self.create_timer(1.0, self._publish_diagnostics)
 
     # --- parameters ---------------------------------------------------------------
+    def _transport(self) -> SerialLink | SpiLink:
+        p = self.p
+        if p["transport"] == "serial":
+            return SerialLink(p["port"], int(p["baud"]), self._log, float(p["reconnect_period_s"]))
+        if p["transport"] == "spidev":
+            if float(p["range_dps"]) not in RANGES:
+                raise GyroAllanError(f"range_dps {p['range_dps']:g} is not a CRM100 range — give 75, 150, 300 or 900")
+            return SpiLink(p["spi_device"], int(p["spi_speed_hz"]), int(p["spi_mode"]),
+                           RANGES[float(p["range_dps"])][0], float(p["rate_hz"]), self._log,
+                           float(p["reconnect_period_s"]))
+        raise GyroAllanError(f"transport {p['transport']!r} is unknown — give serial or spidev")
+
     def _sensitive_variance(self) -> float:
         path = self.p["noise_model_path"]
         if path:
@@ -138,7 +159,8 @@ class Crm100Driver(Node):
         host_s = self.get_clock().now().nanoseconds * 1e-9
         frames = self.parser.feed(data)
         for i, f in enumerate(frames):
-            self._publish(f, host_s - (len(frames) - 1 - i) / float(self.p["rate_hz"]))
+            if f.usable:
+                self._publish(f, host_s - (len(frames) - 1 - i) / float(self.p["rate_hz"]))
         now = time.monotonic()
         if frames:
             self._last_frame_wall = now
@@ -146,7 +168,7 @@ class Crm100Driver(Node):
             self._baud_warned = False
         elif now - self._no_frame_since > 2.0 and not self._baud_warned and self.parser.stats.junk_bytes > 200:
             self._baud_warned = True
-            self._log("warn", f"receiving bytes on {self.p['port']} but no valid bridge frame for 2 s "
+            self._log("warn", f"receiving bytes on {self.link.port} but no valid bridge frame for 2 s "
                               f"({self.parser.stats.junk_bytes} junk bytes) — check baud (configured "
                               f"{self.p['baud']}) and that the bridge speaks frame version 1")
 
@@ -196,22 +218,26 @@ class Crm100Driver(Node):
         self._frames_at_last_diag, self._last_diag_wall = st.frames, now
         status = DiagnosticStatus()
         status.name = "gyro_allan: crm100_driver"
-        status.hardware_id = self.p["port"]
+        status.hardware_id = self.link.port
         if not self.link.is_open:
             status.level, status.message = DiagnosticStatus.ERROR, f"port closed: {self.link.last_error or 'not opened yet'}"
         elif now - self._last_frame_wall > float(self.p["stale_timeout_s"]):
             status.level, status.message = DiagnosticStatus.STALE, "no valid frame"
-        elif st.crm_status_faults or st.crm_checksum_errors:
-            status.level, status.message = DiagnosticStatus.WARN, "sensor status faults"
+        elif st.crm_status_faults or st.crm_checksum_errors or st.spi_errors:
+            status.level, status.message = DiagnosticStatus.WARN, "sensor status, checksum or SPI faults"
         else:
             status.level, status.message = DiagnosticStatus.OK, "streaming"
         values = {"frame_rate_hz": f"{rate:.2f}", "frames": st.frames, "bad_checksums": st.bad_checksums,
                   "junk_bytes": st.junk_bytes, "counter_gaps": st.counter_gaps, "missed_frames": st.missed_frames,
                   "duplicate_counters": st.duplicate_counters, "crm_status_faults": st.crm_status_faults,
                   "crm_checksum_errors": st.crm_checksum_errors, "unknown_frames": st.unknown_frames,
+                  "spi_errors": st.spi_errors, "in_reset_frames": st.in_reset_frames,
+                  "overrun_flags": st.overrun_flags, "unusable_frames_not_published": st.unusable_frames,
                   "reconnects": self.link.reconnects,
                   "last_status_byte": "none" if st.last_status is None else f"0x{st.last_status:02x}",
                   "port_open": str(self.link.is_open).lower()}
+        if isinstance(self.link, SpiLink):
+            values["late_ticks"] = self.link.late_ticks     # sample ticks this process was too late for
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()

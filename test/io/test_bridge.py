@@ -8,8 +8,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gyro_allan.io.bridge import (FRAME_LEN_V1, BridgeParser, crm_checksum, crm_response, encode_frame,
-                                  fletcher16)
+from gyro_allan.crm100 import crm_checksum, crm_response
+from gyro_allan.io.bridge import FRAME_LEN_V1, BridgeParser, encode_frame, fletcher16
 
 
 def frames(n: int, start: int = 0) -> list[bytes]:
@@ -75,6 +75,21 @@ def test_bad_crm_checksum_and_status_are_counted_not_dropped():
     out = p.feed(encode_frame(0, 0, bytes(resp)))
     assert len(out) == 1 and not out[0].crm_checksum_ok
     assert p.stats.crm_checksum_errors == 1 and p.stats.crm_status_faults == 1 and p.stats.last_status == 0x40
+
+
+def test_flagged_frames_are_returned_counted_and_not_usable():
+    from gyro_allan.io.bridge import FLAG_BAD_CRM_CHECKSUM, FLAG_IN_RESET, FLAG_OVERRUN, FLAG_SPI_ERROR
+    good = crm_response(0, 10, 600)
+    bad = bytearray(good)
+    bad[5] ^= 1
+    frames = [(good, 0), (good, FLAG_SPI_ERROR), (good, FLAG_IN_RESET), (good, FLAG_OVERRUN),
+              (bytes(bad), FLAG_BAD_CRM_CHECKSUM), (bytes(bad), 0)]
+    p = BridgeParser()
+    out = p.feed(b"".join(encode_frame(k, k, r, f) for k, (r, f) in enumerate(frames)))
+    assert [f.usable for f in out] == [True, False, False, True, False, False]
+    st = p.stats
+    assert (st.spi_errors, st.in_reset_frames, st.overrun_flags, st.unusable_frames) == (1, 1, 1, 4)
+    assert st.crm_checksum_errors == 2
 
 
 def test_a_flipped_bit_loses_only_that_frame():
