@@ -2,8 +2,12 @@
 # here, with its unit. Loaded by launch/crm100.launch.py and launch/demo.launch.py.
 crm100_driver:
   ros__parameters:
+    transport: serial                   # serial: the bridge firmware on port; spidev: the CRM100 on the host's SPI bus
     port: /dev/ttyUSB0                  # serial port of the bridge (a /dev/serial/by-id link survives replugging)
     baud: 460800                        # bit/s; 1 kHz of 20-byte frames needs >= 250000
+    spi_device: /dev/spidev0.0          # transport spidev: /dev/spidevBUS.CS
+    spi_speed_hz: 1000000               # Hz, SPI clock for transport spidev (the CRM100: 0.1 ... 8 MHz, public notes)
+    spi_mode: 0                         # SPI mode 0..3 for transport spidev (public code: 0)
     frame_id: imu_link                  # header.frame_id of imu/data_raw
     axis: z                             # the CRM100's sensitive axis in frame_id: x, y or z
     range_dps: 300.0                    # deg/s; 75, 150, 300 or 900 (the bridge's range byte wins if it differs)

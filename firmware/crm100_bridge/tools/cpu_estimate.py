@@ -15,10 +15,22 @@ import argparse
 import re
 import subprocess
 import sys
+from pathlib import Path
 
-SYSCLK_HZ = 84_000_000
-SPI_HZ = SYSCLK_HZ / 128
-CS_DELAY_US = 5.0
+BOARD = Path(__file__).resolve().parents[1] / "board" / "nucleo_f446re" / "main.c"
+
+
+def board_define(name: str) -> int:
+    """A #define of the board port (the clock, SPI divider and chip-select delay it builds with)."""
+    m = re.search(rf"^#define {name} (\d+)u", BOARD.read_text(), re.M)
+    if not m:
+        raise SystemExit(f"error: no #define {name} in {BOARD} — the estimate reads the board's settings")
+    return int(m.group(1))
+
+
+SYSCLK_HZ = board_define("SYSCLK_HZ")
+SPI_HZ = SYSCLK_HZ / 2 ** board_define("SPI_DIV_LOG2")
+CS_DELAY_US = float(board_define("CS_DELAY_US"))
 CYCLES_PER_INSTRUCTION = 3
 INTERRUPT_CYCLES = 24
 #: function -> (calls per sample, worst-case trip count of its loops). A function the

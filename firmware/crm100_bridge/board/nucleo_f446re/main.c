@@ -30,6 +30,8 @@
 #define CS_DELAY_US 5u
 #endif
 #define SYSCLK_HZ 84000000u
+/* SPI clock = SYSCLK / 2^SPI_DIV_LOG2 (APB2 = SYSCLK): 7 -> 656 kHz, the rate public code ran */
+#define SPI_DIV_LOG2 7u
 #define SPI_TIMEOUT_US 500u
 
 #define REG(addr) (*(volatile uint32_t *)(addr))
@@ -208,8 +210,8 @@ static void peripherals_init(void)
     set_af(GPIOA, 2u, 7u);
     set_af(GPIOA, 3u, 7u);
 
-    /* master, baud /128 (BR = 110), SSM + SSI, mode 0, 8 bit, MSB first, enabled */
-    SPI_CR1 = (1u << 2) | (6u << 3) | (1u << 9) | (1u << 8) | (1u << 6);
+    /* master, baud /2^SPI_DIV_LOG2 (BR = SPI_DIV_LOG2 - 1), SSM + SSI, mode 0, 8 bit, MSB first, enabled */
+    SPI_CR1 = (1u << 2) | ((SPI_DIV_LOG2 - 1u) << 3) | (1u << 9) | (1u << 8) | (1u << 6);
 
     USART_BRR = (5u << 4) | 11u;              /* 42 MHz / (16 * 5.6875) = 461538 baud */
     USART_CR1 = USART_CR1_UE | USART_CR1_TE;
