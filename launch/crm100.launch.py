@@ -1,6 +1,7 @@
 """CRM100 on a robot: driver, recorder and analysis (each can be left out).
 
     ros2 launch gyro_allan crm100.launch.py port:=/dev/ttyUSB0 [record:=true] [analyze:=true]
+    ros2 launch gyro_allan crm100.launch.py transport:=spidev spi_device:=/dev/spidev0.0
 """
 
 from launch import LaunchDescription
@@ -15,6 +16,9 @@ def generate_launch_description():
     config = LaunchConfiguration("config")
     return LaunchDescription([
         DeclareLaunchArgument("port", default_value="/dev/ttyUSB0", description="serial port of the bridge"),
+        DeclareLaunchArgument("transport", default_value="serial",
+                              description="serial (the bridge firmware on port) or spidev (the CRM100 on spi_device)"),
+        DeclareLaunchArgument("spi_device", default_value="/dev/spidev0.0", description="spidev of the CRM100"),
         DeclareLaunchArgument("config", default_value=PathJoinSubstitution(
             [FindPackageShare("gyro_allan"), "config", "crm100.yaml"]), description="parameter file"),
         DeclareLaunchArgument("record", default_value="true", description="start the recorder"),
@@ -22,7 +26,8 @@ def generate_launch_description():
         DeclareLaunchArgument("output_dir", default_value="gyro_allan_recording", description="recording directory"),
         DeclareLaunchArgument("target_duration_s", default_value="3600.0", description="seconds to record"),
         Node(package="gyro_allan", executable="crm100_driver", name="crm100_driver", output="screen",
-             parameters=[config, {"port": LaunchConfiguration("port")}]),
+             parameters=[config, {"port": LaunchConfiguration("port"), "transport": LaunchConfiguration("transport"),
+                                  "spi_device": LaunchConfiguration("spi_device")}]),
         Node(package="gyro_allan", executable="imu_recorder", name="imu_recorder", output="screen",
              condition=IfCondition(LaunchConfiguration("record")),
              parameters=[config, {"output_dir": LaunchConfiguration("output_dir"),
