@@ -178,6 +178,10 @@ class Crm100Driver(Node):
         rng = RANGE_BY_COMMAND.get(f.range_command)
         if rng is None:
             rng = float(self.p["range_dps"])
+            if self._warned_range != f.range_command:
+                self._warned_range = f.range_command
+                self._log("warn", f"bridge reports range byte 0x{f.range_command:02x}, not a CRM100 range command; "
+                                  f"scaling by parameter range_dps {rng:g} — check the bridge firmware")
         elif rng != float(self.p["range_dps"]) and self._warned_range != f.range_command:
             self._warned_range = f.range_command
             self._log("warn", f"bridge reports range +-{rng:g} deg/s, parameter range_dps is "

@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gyro_allan.crm100 import command_message, response_ok
+from gyro_allan.crm100 import command_message, crm_response, response_ok
+from gyro_allan.io.bridge import encode_frame
 from test_crm100_driver import collect, start_driver
 
 SCALE = {0x38: 96.0, 0x30: 48.0, 0x28: 24.0, 0x20: 8.0}
@@ -52,6 +53,13 @@ def test_the_host_firmware_through_a_pty_is_published_sample_for_sample(spawn, l
     last = got["diag"][-1]
     assert int(last["in_reset_frames"]) == 300 and int(last["crm_checksum_errors"]) == 19
     assert int(last["unusable_frames_not_published"]) == 318 and int(last["counter_gaps"]) == 0
+    # a bridge that sends a range byte no CRM100 range has: scaled by range_dps, and said once
+    n = len(got["imu"])
+    os.write(master, b"".join(encode_frame(k, 10_000_000 + 1000 * k, crm_response(0, 240, 600), 0, 0x00)
+                              for k in range(5)))
+    listener.spin_for(5.0, until=lambda: len(got["imu"]) >= n + 5)
+    assert [m.angular_velocity.z for m in got["imu"][n:]] == [math.radians(10.0)] * 5
+    assert drv.text().count("bridge reports range byte 0x00, not a CRM100 range command") == 1
     assert drv.alive()
     os.close(master)
     os.close(slave)
