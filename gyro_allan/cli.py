@@ -7,6 +7,7 @@ and exit with status 2; anything else is a bug and shows its traceback.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 import time
@@ -286,6 +287,71 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _length_text(seconds: float | None) -> str:
+    if seconds is None:
+        return "not reachable"
+    if seconds < 3600.0:
+        return f"{seconds / 60.0:.3g} min"
+    return f"{seconds / 3600.0:.3g} h"
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    """gyro-allan plan (--model M | --term NAME=VALUE UNIT ...) --target TERM:PCT ... [--rate HZ]."""
+    from gyro_allan.core.model import NoiseModel, TERM_BY_NAME
+    from gyro_allan.core.plan import CAP_S, halfwidths, parse_target, parse_term, plan
+    from gyro_allan.report import load_model_json
+
+    if bool(args.model) == bool(args.term):
+        raise InputError("give the model once: --model MODEL.json or --term NAME=VALUE UNIT (one per term)")
+    if args.model:
+        model = load_model_json(args.model)
+    else:
+        terms = dict(parse_term(t) for t in args.term)
+        model = NoiseModel(terms)
+    rate = args.rate
+    if rate is None:
+        if not model.tau_range_s:
+            raise InputError("the sample rate is unknown — give --rate HZ")
+        rate = 1.0 / model.tau_range_s[0]
+    targets = dict(parse_target(t) for t in args.target)
+    out = _out_dir(args.out) if args.out else None
+    p = plan(model, rate, targets)
+    doc = {"sample_rate_hz": p.sample_rate_hz, "cap_s": CAP_S,
+           "targets": {n: v for n, v in p.targets.items()},
+           "duration_s": p.duration_s, "per_term": p.per_term_s,
+           "table": {"length_s": list(p.table_s), "half_width_relative": {n: list(v) for n, v in p.table.items()}},
+           "model_si": dict(model.coefficients)}
+    if args.json:
+        print(json.dumps(doc, indent=2))
+    else:
+        print(f"plan at {rate:g} Hz — predicted 68 % half-width of each term against recording length")
+        head = f"{'term':<34}" + "".join(f"{h / 3600:>9g} h" for h in p.table_s)
+        print(head)
+        for n, row in p.table.items():
+            t = TERM_BY_NAME[n]
+            label = f"{t.symbol} = {t.to_display(model.coefficients[n]):.4g} {t.display_unit}"
+            print(f"{label:<34}" + "".join(f"{100 * v:>9.3g} %" for v in row))
+        for n, target in p.targets.items():
+            need = p.per_term_s[n]
+            if need is None:
+                at_cap = halfwidths(model, CAP_S, rate)[n]
+                print(f"{n} to {100 * target:g} %: not reachable within {CAP_S / 3600:g} h "
+                      f"(predicted {100 * at_cap:.3g} % after {CAP_S / 3600:g} h)")
+            else:
+                print(f"{n} to {100 * target:g} %: record {_length_text(need)} ({need:.0f} s)")
+        if p.duration_s is not None:
+            print(f"every target: record {_length_text(p.duration_s)} ({p.duration_s:.0f} s) of static data")
+    if out is not None:
+        from gyro_allan.plot import plot_plan
+
+        with Outputs(out) as o:
+            (o.path("plan.json")).write_text(json.dumps(doc, indent=2) + "\n")
+            plot_plan(o.path("plan.png"), p, model)
+        if not args.json:
+            print(f"wrote {out / 'plan.json'}, {out / 'plan.png'}")
+    return 0 if p.duration_s is not None else 1
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     """gyro-allan demo: generate a CRM100-like recording and analyse it (no hardware)."""
     from gyro_allan.core.simulate import simulate
@@ -396,6 +462,18 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--no-plot", action="store_true")
     c.add_argument("--out", required=True, help="output directory")
     c.set_defaults(func=cmd_compare)
+
+    pl = sub.add_parser("plan", help="how long to record: each term's 68 % half-width against length")
+    pl.add_argument("--model", help="model.json from gyro-allan analyze")
+    pl.add_argument("--term", action="append", default=[],
+                    help="a term of a datasheet model, NAME=VALUE UNIT, e.g. angle_random_walk=0.22deg/sqrt(h) "
+                         "(repeat per term; N, B, K, Q, R also work as names)")
+    pl.add_argument("--target", action="append", required=True,
+                    help="TERM:PCT%%, the relative 68 %% half-width wanted, e.g. bias_instability:3%% (repeatable)")
+    pl.add_argument("--rate", type=float, help="sample rate, Hz (default: the model's shortest tau)")
+    pl.add_argument("--json", action="store_true", help="print the plan as JSON on stdout")
+    pl.add_argument("--out", help="directory for plan.json and plan.png")
+    pl.set_defaults(func=cmd_plan)
 
     d = sub.add_parser("demo", help="analyse a generated CRM100-like recording (no hardware)")
     d.add_argument("--out", default="gyro_allan_demo", help="output directory")

@@ -130,3 +130,43 @@ def plot_allan(path: Path, panels: list[Panel], title: str) -> Path | None:
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+def plot_plan(path: Path, plan, model) -> Path:
+    """plan.png: each term's predicted 68 % half-width against recording length, targets marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from gyro_allan.core.model import TERM_BY_NAME
+    from gyro_allan.core.plan import halfwidths
+
+    lo = min([60.0] + [v for v in plan.per_term_s.values() if v]) / 2
+    hi = max([plan.table_s[-1]] + [v for v in plan.per_term_s.values() if v]) * 2
+    lengths = np.geomspace(lo, hi, 60)
+    rows = [halfwidths(model, t, plan.sample_rate_hz) for t in lengths]
+    fig, ax = plt.subplots(figsize=(7.5, 5))
+    for i, name in enumerate(model.names):
+        color = f"C{i}"
+        ax.loglog(lengths / 3600.0, [100 * r[name] for r in rows], color=color,
+                  label=f"{TERM_BY_NAME[name].symbol} ({name})")
+        if name in plan.targets:
+            ax.axhline(100 * plan.targets[name], color=color, ls=":", lw=1)
+            need = plan.per_term_s[name]
+            if need:
+                ax.plot([need / 3600.0], [100 * plan.targets[name]], "o", color=color)
+                ax.annotate(f"{need / 3600:.3g} h", (need / 3600.0, 100 * plan.targets[name]),
+                            textcoords="offset points", xytext=(5, 5), color=color)
+    ax.set_xlabel("recording length (h)")
+    ax.set_ylabel("predicted 68 % half-width (%)")
+    title = f"how long to record at {plan.sample_rate_hz:g} Hz"
+    if plan.duration_s:
+        title += f": {plan.duration_s / 3600:.3g} h for every target"
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

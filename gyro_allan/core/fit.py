@@ -236,6 +236,29 @@ def _whitener(cov: np.ndarray) -> np.ndarray:
     return chol * d[:, None]
 
 
+def coefficient_covariance(res: AllanResult, names: tuple[str, ...], c2: np.ndarray, sigma_avar: np.ndarray,
+                           floor: float = 0.0, params: Mapping[str, float] | None = None,
+                           correlated: bool = True, design: np.ndarray | None = None
+                           ) -> tuple[np.ndarray, np.ndarray]:
+    """Covariance of the GLS squared coefficients, (G^T C^-1 G)^-1, and the whitener L (L L^T = C).
+
+    C is the AVAR covariance (avar_covariance) of the model c2 on res's taus, with sigma_avar
+    its AVAR; the same covariance a fit reports and the planner (core.plan) predicts from.
+    Columns are scaled to unit norm before the pseudo-inverse, so 1e-15..1e3 stay conditioned.
+    """
+    g = avar_basis(res.tau_s, names, params) if design is None else design
+    edf, shares = _model_stats(c2, names, res, params, g)
+    cov = avar_covariance(np.maximum(sigma_avar, np.finfo(float).tiny), edf, shares, names, res, floor, params)
+    if not correlated:
+        cov = np.diag(np.diag(cov))
+    chol = _whitener(cov)
+    a = solve_triangular(chol, g, lower=True)
+    col = np.linalg.norm(a, axis=0)
+    col[col == 0] = 1.0
+    an = a / col
+    return np.linalg.pinv(an.T @ an) / np.outer(col, col), chol
+
+
 @dataclass(frozen=True)
 class GlsFit:
     """Squared coefficients (SI^2), their covariance, the fit statistics and the final whitener."""
@@ -330,11 +353,7 @@ def gls_fit(res: AllanResult, names: tuple[str, ...], floor: float = 0.0, correl
             break
     model = g @ c2
     sigma = np.where(model > 0, model, avar)
-    _, chol, a = solve(sigma, c2)
-    col = np.linalg.norm(a, axis=0)
-    col[col == 0] = 1.0
-    an = a / col
-    cov = np.linalg.pinv(an.T @ an) / np.outer(col, col)
+    cov, chol = coefficient_covariance(res, names, c2, sigma, floor, params, correlated, g)
     resid = solve_triangular(chol, avar - g @ c2, lower=True)
     dof = max(1, avar.size - len(names))
     logdet = 2.0 * float(np.sum(np.log(np.abs(np.diag(chol)))))
