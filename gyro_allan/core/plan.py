@@ -49,9 +49,12 @@ def halfwidths(model: NoiseModel, duration_s: float, sample_rate_hz: float) -> d
     names = model.names
     if not names:
         raise InputError("the model has no term — give at least one")
+    # any finite scale: the coefficients are divided by a power of two first (exact), so
+    # their squares neither underflow nor overflow
+    k = power_of_two_scale(np.array([model.coefficients[n] for n in names]))
+    model = NoiseModel({n: v / k for n, v in model.coefficients.items()}, parameters=model.parameters)
     res = expected_result(model, duration_s, sample_rate_hz)
-    k = power_of_two_scale(res.adev)
-    c2 = np.array([(model.coefficients[n] / k) ** 2 for n in names])
+    c2 = np.array([model.coefficients[n] ** 2 for n in names])
     g = avar_basis(res.tau_s, names, model.parameters)
     cov, _ = coefficient_covariance(res, names, c2, g @ c2, params=model.parameters, design=g)
     out = {}
