@@ -32,6 +32,9 @@ imu_recorder:
     auto_start: true                    # start at launch; else call ~/start (std_srvs/Trigger)
     motion_threshold_sigma: 10.0        # rate beyond this many per-sample sigma of the static reference = motion
     subscriber_depth: 5000              # messages queued for the recorder (50 s at 100 Hz)
+    stop_when: [""]                     # stop early once every TERM:PCT% target is reached on every axis, e.g. ["bias_instability:3%"]; "" = none
+    live_fit_period_s: 60.0             # s of sensor time between live refits (recording/progress, live_allan.png)
+    live_plot: true                     # draw live_allan.png at every live refit
 
 noise_analysis:
   ros__parameters:

@@ -208,6 +208,13 @@ class Quality:
             return list(self.motion_intervals_ns)
         return self.motion_intervals_ns + [[self.motion_since_ns, self.last_ns + int(self.nominal_step_ns or 1)]]
 
+    def in_motion(self, stamps: np.ndarray) -> np.ndarray:
+        """Which stamps (ns) lie in a motion interval [start, stop), the open one included."""
+        out = np.zeros(stamps.size, bool)
+        for a, b in self.intervals():
+            out |= (stamps >= a) & (stamps < b)
+        return out
+
     def to_dict(self) -> dict:
         return {"samples": self.samples, "gaps": self.gaps, "gap_s": self.gap_s,
                 "out_of_order": self.out_of_order, "duplicates": self.duplicates,
@@ -347,18 +354,18 @@ class SegmentWriter:
         self.writer.close()
 
 
-def decode_raw(raws: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
-    """Header stamps (ns) and angular velocities (n x 3, rad/s) of serialised Imu messages."""
+def decode_raw(raws: list[bytes]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Header stamps (ns), angular velocities (n x 3, rad/s) and accelerations (n x 3, m/s^2)
+    of serialised Imu messages."""
     if not raws:
-        return np.zeros(0, np.int64), np.zeros((0, 3))
+        return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3))
     size = len(raws[0])
     if all(len(r) == size for r in raws):
         buf = np.frombuffer(b"".join(raws), np.uint8).reshape(len(raws), size)
         flen = imu_cdr.frame_id_len(raws[0], False)
-        st, g, _ = imu_cdr.decode_block(buf, imu_cdr.cdr_layout(flen))
-        return st, g
+        return imu_cdr.decode_block(buf, imu_cdr.cdr_layout(flen))
     out = [decode_raw([r]) for r in raws]
-    return np.concatenate([o[0] for o in out]), np.concatenate([o[1] for o in out])
+    return tuple(np.concatenate([o[i] for o in out]) for i in range(3))
 
 
 def write_quality(output_dir: Path, quality: Quality, extra: dict) -> None:

@@ -93,7 +93,7 @@ def test_committed_messages_missing_from_quality_are_found(tmp_path):
     got = list(unaccounted(tmp_path, q.last_ns))
     stamps = np.concatenate([s for s, _ in got])
     np.testing.assert_array_equal(stamps, st[200:300])
-    dst, dg = decode_raw([r for _, raws in got for r in raws])
+    dst, dg, _ = decode_raw([r for _, raws in got for r in raws])
     np.testing.assert_array_equal(dst, st[200:300])
     np.testing.assert_allclose(dg, g[200:300])
 

@@ -11,9 +11,18 @@ A restart resumes the recording: quality.json (counts, motion intervals, the sta
 check's learned noise) is loaded, what the disk holds beyond it is counted, and the
 target counts the data of every run (recording.Quality).
 
-Services ~/start and ~/stop (std_srvs/Trigger). When ``target_duration_s`` is reached the
-segment is closed and recording/done (std_msgs/String, transient local) carries
-{"output_dir", "segments", "recorded_s", "quality"} as JSON for the analysis node.
+A live Allan curve per recorded axis (gyro_allan.progress, core.live) is refitted every
+``live_fit_period_s`` of sensor time on a worker thread and published on recording/progress
+(std_msgs/String JSON, transient local: per axis and term the value, 68 % interval,
+half-width and, for each ``stop_when`` target, the planned remaining time), in
+/diagnostics and drawn to live_allan.png. With ``stop_when`` (e.g. ['bias_instability:3%'])
+the recording ends as soon as every target is reached on every axis and the fit passes
+its goodness-of-fit gate; ``target_duration_s`` is the cap.
+
+Services ~/start and ~/stop (std_srvs/Trigger). When the recording ends the segment is
+closed and recording/done (std_msgs/String, transient local) carries {"output_dir",
+"segments", "recorded_s", "duration_s", "reason" ("targets reached", "cap" or "stopped"),
+"quality"} as JSON for the analysis node.
 """
 
 from __future__ import annotations
@@ -21,6 +30,7 @@ from __future__ import annotations
 import json
 import sqlite3
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -34,6 +44,7 @@ from gyro_allan.axes import AXES, parse_axes
 from gyro_allan.errors import GyroAllanError
 from gyro_allan.io.timing import nominal_step
 from gyro_allan.nodes import LATCHED, declare_parameters, run_node
+from gyro_allan.progress import LiveAxes, evaluate, parse_stop_when, plot
 from gyro_allan.recording import (Quality, SegmentWriter, StaticCheck, decode_raw, restore_checks, segments,
                                   unaccounted, write_quality)
 
@@ -46,6 +57,9 @@ PARAMETERS = {
     "auto_start": True,
     "motion_threshold_sigma": 10.0,
     "subscriber_depth": 5000,
+    "stop_when": [""],
+    "live_fit_period_s": 60.0,
+    "live_plot": True,
 }
 
 
@@ -62,6 +76,13 @@ class ImuRecorder(Node):
         # accelerometer axes are analysed)
         gyro_axes = [AXES[a] for q, a in parse_axes(self.p["axes"]) if q == "gyro"] or [0, 1, 2]
         self.checks = {k: StaticCheck(k_sigma=float(self.p["motion_threshold_sigma"])) for k in gyro_axes}
+        if not float(self.p["live_fit_period_s"]) > 0:
+            raise GyroAllanError(f"live_fit_period_s {self.p['live_fit_period_s']} must be > 0 — e.g. 60.0")
+        self.targets = parse_stop_when(list(self.p["stop_when"]))
+        self.live = LiveAxes(parse_axes(self.p["axes"]), self.targets, float(self.p["live_fit_period_s"]))
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="live_fit")
+        self._fit: Future | None = None
+        self.progress: dict | None = None
         self._resumed = len(segments(self.out)) if self.out.is_dir() else 0
         self.quality = self._resume()
         self.writer: SegmentWriter | None = None
@@ -74,11 +95,13 @@ class ImuRecorder(Node):
         qos = QoSProfile(depth=int(self.p["subscriber_depth"]), reliability=ReliabilityPolicy.RELIABLE)
         self.create_subscription(Imu, self.p["topic"], self._on_imu, qos, raw=True)
         self.pub_done = self.create_publisher(String, "recording/done", LATCHED)
+        self.pub_progress = self.create_publisher(String, "recording/progress", LATCHED)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_service(Trigger, "~/start", self._srv_start)
         self.create_service(Trigger, "~/stop", self._srv_stop)
         self.create_timer(float(self.p["flush_period_s"]), self._flush)
         self.create_timer(1.0, self._diagnostics)
+        self.create_timer(0.5, self._poll_fit)
         if self._resumed:
             q = self.quality
             self.get_logger().info(f"{self._resumed} earlier segment(s) in {self.out}; they stay part of "
@@ -87,7 +110,7 @@ class ImuRecorder(Node):
                                    f"intervals, run {q.runs + 1}); the target counts the whole recording")
         if self._resumed and self.quality.recorded_s >= float(self.p["target_duration_s"]):
             self.get_logger().info(f"the recording in {self.out} already holds its target")
-            self._stop(done=True)
+            self._stop(done=True, reason="cap")
         elif self.p["auto_start"]:
             self._start()
 
@@ -97,10 +120,18 @@ class ImuRecorder(Node):
             return Quality()
         q = Quality.load(self.out)
         restore_checks(q, self.checks)
+        # the live curves of the earlier runs, from what the disk holds
+        for stamps, raws in unaccounted(self.out, None):
+            st, gyro, accel = decode_raw(raws)
+            if q.last_ns is not None:
+                keep = st <= q.last_ns
+                st, gyro, accel = st[keep], gyro[keep], accel[keep]
+            self.live.feed(st, gyro, accel, q.in_motion(st), q.nominal_step_ns)
         extra = 0
         for stamps, raws in unaccounted(self.out, q.last_ns):
-            st, gyro = decode_raw(raws)
+            st, gyro, accel = decode_raw(raws)
             self._log_motion(q.update(st, gyro, self.checks))
+            self.live.feed(st, gyro, accel, q.in_motion(st), q.nominal_step_ns)
             extra += st.size
         if extra:
             self.get_logger().info(f"{extra} committed message(s) of the last run were not yet in quality.json: "
@@ -126,7 +157,7 @@ class ImuRecorder(Node):
                                f"(target {self.p['target_duration_s']:g} s)")
         return f"recording into {self.writer.path}"
 
-    def _stop(self, done: bool) -> None:
+    def _stop(self, done: bool, reason: str = "stopped") -> None:
         self._flush()
         if self.finished:
             return       # that flush reached the target and finished the recording itself
@@ -140,13 +171,16 @@ class ImuRecorder(Node):
             self.writer = None
         if done:
             self.finished = True
+            self._final_progress()
             msg = String()
             msg.data = json.dumps({"output_dir": str(self.out.resolve()),
                                    "segments": [str(s) for s in segments(self.out)],
-                                   "recorded_s": self.quality.recorded_s, "quality": self.quality.to_dict()})
+                                   "recorded_s": self.quality.recorded_s, "duration_s": self.quality.recorded_s,
+                                   "reason": reason, "quality": self.quality.to_dict()})
             self.pub_done.publish(msg)
-            self.get_logger().info(f"target reached: {self.quality.recorded_s:.1f} s in "
-                                   f"{len(segments(self.out))} segment(s); published recording/done")
+            what = "target reached" if reason == "cap" else reason
+            self.get_logger().info(f"{what}: {self.quality.recorded_s:.1f} s in {len(segments(self.out))} "
+                                   f"segment(s); published recording/done (reason {reason!r})")
 
     def _srv_start(self, _req, resp):
         text = self._start()
@@ -155,7 +189,7 @@ class ImuRecorder(Node):
 
     def _srv_stop(self, _req, resp):
         was = self.recording
-        self._stop(done=True)
+        self._stop(done=True, reason="stopped")
         resp.success, resp.message = was, f"stopped after {self.quality.recorded_s:.1f} s"
         return resp
 
@@ -168,7 +202,7 @@ class ImuRecorder(Node):
         if not self._buf or self.writer is None:
             return
         raws, self._buf = self._buf, []
-        stamps, gyro = decode_raw(raws)
+        stamps, gyro, accel = decode_raw(raws)
         # the target is data of sensor time over every run: samples beyond it are not recorded
         # (a flush covers flush_period_s of wall time, i.e. many seconds of an emulator's time)
         q = self.quality
@@ -183,7 +217,7 @@ class ImuRecorder(Node):
                                        f"{len(raws) - k} later message(s) not recorded")
                 raws, stamps, gyro = raws[:k], stamps[:k], gyro[:k]
         if not raws:
-            self._stop(done=True)
+            self._stop(done=True, reason="cap")
             return
         try:
             self.writer.write(stamps, raws)
@@ -196,8 +230,66 @@ class ImuRecorder(Node):
             return
         self._log_motion(q.update(stamps, gyro, self.checks))
         write_quality(self.out, q, {"segments": [str(s) for s in segments(self.out)]})
+        self.live.feed(stamps, gyro, accel, q.in_motion(stamps), q.nominal_step_ns)
         if reached:
-            self._stop(done=True)
+            self._stop(done=True, reason="cap")
+            return
+        self._poll_fit()
+
+    # --- live curve ---------------------------------------------------------------
+    def _evaluate(self, snap: dict, recorded_s: float) -> dict:
+        """On the worker thread: fit the snapshot, plan the targets, draw live_allan.png."""
+        doc, fits = evaluate(snap, self.targets, recorded_s, float(self.p["target_duration_s"]))
+        doc["curves"] = {k: {"tau_s": r.tau_s.tolist(), "adev": r.adev.tolist()} for k, r in snap.items()}
+        if self.p["live_plot"]:
+            plot(self.out / "live_allan.png", snap, fits, f"live Allan deviation after {recorded_s:.0f} s")
+        return doc
+
+    def _poll_fit(self) -> None:
+        """Take a finished refit (publish it, stop on reached targets); start the next one when due."""
+        if self._fit is not None and self._fit.done():
+            fut, self._fit = self._fit, None
+            try:
+                self._take_progress(fut.result())
+            except Exception as exc:  # noqa: BLE001 - a failed live fit must not stop the recording
+                self.get_logger().warning(f"live fit failed ({type(exc).__name__}: {exc}); recording goes on")
+        if self._fit is None and self.recording and self.live.due():
+            self._fit = self._pool.submit(self._evaluate, self.live.snapshot(), self.quality.recorded_s)
+
+    def _take_progress(self, doc: dict) -> None:
+        self.progress = doc
+        msg = String()
+        msg.data = json.dumps(doc)
+        self.pub_progress.publish(msg)
+        parts = []
+        for key, ax in doc["axes"].items():
+            for name, t in ax.get("terms", {}).items():
+                if "target_relative" in t and t.get("half_width_relative") is not None:
+                    rem = t.get("remaining_s")
+                    parts.append(f"{key} {name} +-{100 * t['half_width_relative']:.2f} % (target "
+                                 f"{100 * t['target_relative']:g} %, "
+                                 f"{'reached' if t['reached'] else ('~' + format(rem, '.0f') + ' s to go') if rem is not None else 'not reachable within the cap'})")
+        if parts:
+            self.get_logger().info(f"live fit at {doc['recorded_s']:.0f} s: " + "; ".join(parts))
+        if self.targets and doc["targets_reached"] and self.recording and not doc.get("final"):
+            self.get_logger().info(f"every stop_when target is reached at {doc['recorded_s']:.1f} s")
+            self._stop(done=True, reason="targets reached")
+
+    def _final_progress(self) -> None:
+        """The live curves at the end, fitted now (the last refit may be older)."""
+        if self._fit is not None:
+            self._fit.result()
+            self._fit = None
+        snap = self.live.snapshot()
+        if not snap:
+            return
+        try:
+            doc = self._evaluate(snap, self.quality.recorded_s)
+        except Exception as exc:  # noqa: BLE001 - the recording is complete either way
+            self.get_logger().warning(f"final live fit failed ({type(exc).__name__}: {exc})")
+            return
+        doc["final"] = True
+        self._take_progress(doc)
 
     def _log_motion(self, onsets: list[tuple[int, int, float]]) -> None:
         for stamp, k, rate in onsets:
@@ -218,10 +310,20 @@ class ImuRecorder(Node):
             st.level, st.message = DiagnosticStatus.WARN, "recording with findings (see values)"
         else:
             st.level, st.message = DiagnosticStatus.OK, "recording" if self.recording else "idle"
+        live = {}
+        if self.progress:
+            live["live.targets_reached"] = str(self.progress["targets_reached"]).lower()
+            rem = self.progress.get("remaining_s")
+            live["live.remaining_s"] = "unknown" if rem is None else f"{rem:.0f}"
+            for key, ax in self.progress["axes"].items():
+                for name, t in ax.get("terms", {}).items():
+                    if t.get("half_width_relative") is not None:
+                        live[f"live.{key}.{name}.half_width_pct"] = f"{100 * t['half_width_relative']:.3g}"
         values = {"recorded_s": f"{q.recorded_s:.1f}", "target_s": f"{target:g}", "eta_s": f"{eta:.0f}",
                   "samples": q.samples, "gaps": q.gaps, "gap_s": f"{q.gap_s:.3f}", "out_of_order": q.out_of_order,
                   "duplicates": q.duplicates, "motion_intervals": len(q.intervals()), "runs": q.runs,
-                  "segments": len(segments(self.out)) if self.out.is_dir() else 0, "recording": str(self.recording)}
+                  "segments": len(segments(self.out)) if self.out.is_dir() else 0, "recording": str(self.recording),
+                  **live}
         st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
@@ -234,6 +336,8 @@ class ImuRecorder(Node):
     def destroy_node(self) -> None:
         if self.recording:
             self._stop(done=False)
+        if hasattr(self, "_pool"):
+            self._pool.shutdown(wait=True, cancel_futures=True)
         super().destroy_node()
 
 

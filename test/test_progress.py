@@ -1,0 +1,70 @@
+"""Live curves, refits and stop targets of a recording (gyro_allan.progress), without ROS."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gyro_allan.core.allan import allan_deviation
+from gyro_allan.core.plan import required_duration
+from gyro_allan.core.simulate import simulate
+from gyro_allan.crm100 import crm100_truth
+from gyro_allan.errors import GyroAllanError
+from gyro_allan.progress import LiveAxes, evaluate, parse_stop_when
+
+RATE = 100.0
+
+
+def batches(y: np.ndarray, t0_ns: int = 10**18, step_ns: int = 10**7, n: int = 100):
+    stamps = t0_ns + step_ns * np.arange(y.size, dtype=np.int64)
+    for a in range(0, y.size, n):
+        g = np.zeros((min(n, y.size - a), 3))
+        g[:, 2] = y[a:a + n]
+        yield stamps[a:a + n], g, np.zeros_like(g)
+
+
+def test_the_live_curve_with_a_gap_and_motion_is_the_batch_curve_of_what_is_kept():
+    rng = np.random.default_rng(5)
+    y = simulate(crm100_truth(), 1200.0, RATE, rng)
+    live = LiveAxes([("gyro", "z")], {}, 60.0, exact_m=2**16)
+    stamps = 10**18 + 10**7 * np.arange(y.size, dtype=np.int64)
+    stamps[60_000:] += 5 * 10**8                     # a 0.5 s gap after 600 s
+    moving = np.zeros(y.size, bool)
+    moving[90_000:90_300] = True                     # 3 s of motion, cut out
+    for a in range(0, y.size, 100):
+        g = np.zeros((min(100, y.size - a), 3))
+        g[:, 2] = y[a:a + 100]
+        live.feed(stamps[a:a + 100], g, np.zeros_like(g), moving[a:a + 100], 1e7)
+    r = live.snapshot()["gyro_z"]
+    segs = [(0, 60_000), (60_000, 90_000), (90_300, y.size)]
+    ref = allan_deviation(y, RATE, "octave", segments=segs)
+    assert r.segment_samples == ref.segment_samples
+    np.testing.assert_allclose(r.adev, ref.adev, rtol=1e-9)
+
+
+def test_targets_are_reached_near_the_planned_length():
+    truth = crm100_truth()
+    planned = required_duration(truth, RATE, "bias_instability", 0.05)
+    y = simulate(truth, 3 * planned, RATE, np.random.default_rng(21))
+    live = LiveAxes([("gyro", "z")], {"bias_instability": 0.05}, 20.0)
+    stop = None
+    for st, g, a in batches(y):
+        live.feed(st, g, a, np.zeros(st.size, bool), 1e7)
+        if live.due():
+            recorded = live.n_samples / RATE
+            doc, fits = evaluate(live.snapshot(), live.targets, recorded, 3 * planned)
+            t = doc["axes"]["gyro_z"]["terms"]["bias_instability"]
+            assert t["target_relative"] == 0.05 and t["unit"] == "deg/h"
+            if doc["targets_reached"]:
+                stop = recorded
+                assert t["half_width_relative"] <= 0.05 and t["remaining_s"] == 0.0
+                break
+            assert t["remaining_s"] is None or t["remaining_s"] > 0
+    assert stop is not None and 0.7 <= stop / planned <= 1.4
+
+
+def test_stop_when_is_refused_in_one_line_when_malformed():
+    assert parse_stop_when(["", "B:3%", "angle_random_walk:1%"]) == {"bias_instability": 0.03,
+                                                                     "angle_random_walk": 0.01}
+    with pytest.raises(GyroAllanError, match="stop_when"):
+        parse_stop_when(["bias_instability:3"])
