@@ -302,7 +302,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     from gyro_allan.report import load_model_json
 
     if bool(args.model) == bool(args.term):
-        raise InputError("give the model once: --model MODEL.json or --term NAME=VALUE UNIT (one per term)")
+        raise InputError("no model, or two — give --model MODEL.json or --term NAME=VALUE UNIT (one per term)")
     if args.model:
         model = load_model_json(args.model)
     else:
@@ -333,14 +333,16 @@ def cmd_plan(args: argparse.Namespace) -> int:
             print(f"{label:<34}" + "".join(f"{100 * v:>9.3g} %" for v in row))
         for n, target in p.targets.items():
             need = p.per_term_s[n]
-            if need is None:
-                at_cap = halfwidths(model, CAP_S, rate)[n]
-                print(f"{n} to {100 * target:g} %: not reachable within {CAP_S / 3600:g} h "
-                      f"(predicted {100 * at_cap:.3g} % after {CAP_S / 3600:g} h)")
-            else:
+            if need is not None:
                 print(f"{n} to {100 * target:g} %: record {_length_text(need)} ({need:.0f} s)")
         if p.duration_s is not None:
             print(f"every target: record {_length_text(p.duration_s)} ({p.duration_s:.0f} s) of static data")
+    never = [n for n, v in p.per_term_s.items() if v is None]
+    if never:
+        # an answer the model cannot give is refused, not returned as the longest length tried
+        said = "; ".join(f"{n} to {100 * p.targets[n]:g} % (predicted {100 * halfwidths(model, CAP_S, rate)[n]:.3g} % "
+                         f"after {CAP_S / 3600:g} h)" for n in never)
+        raise InputError(f"not reachable within {CAP_S / 3600:g} h: {said} — ask for a looser target")
     if out is not None:
         from gyro_allan.plot import plot_plan
 
@@ -349,7 +351,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
             plot_plan(o.path("plan.png"), p, model)
         if not args.json:
             print(f"wrote {out / 'plan.json'}, {out / 'plan.png'}")
-    return 0 if p.duration_s is not None else 1
+    return 0
 
 
 def cmd_demo(args: argparse.Namespace) -> int:

@@ -113,3 +113,34 @@ def test_compare_writes_the_table_json_and_plot(tmp_path):
     md = (tmp_path / "cmp" / "compare.md").read_text()
     assert "| bias instability | deg/h |" in md and "block-averaging by 15" in md
     assert (tmp_path / "cmp" / "compare.png").stat().st_size > 10_000
+
+
+def test_plan_prints_the_table_the_lengths_and_json(tmp_path, capsys):
+    from gyro_allan.cli import main as cli_main
+
+    assert cli_main(["plan", "--term", "N=0.2209deg/sqrt(h)", "--term", "B=24.4691 deg/h", "--target", "B:3%",
+                     "--target", "angle_random_walk:0.5%", "--rate", "100", "--out", str(tmp_path / "p")]) == 0
+    text = capsys.readouterr().out
+    assert "0.25 h" in text and "16 h" in text and "B = 24.47 deg/h" in text
+    assert "bias_instability to 3 %: record 10.3 min" in text and "every target: record 10.3 min" in text
+    assert (tmp_path / "p" / "plan.png").stat().st_size > 10_000
+    assert cli_main(["plan", "--term", "N=0.2209deg/sqrt(h)", "--term", "B=24.4691 deg/h", "--target", "B:3%",
+                     "--rate", "100", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert set(doc) >= {"duration_s", "per_term", "table"} and 600 < doc["duration_s"] < 640
+    assert doc["per_term"]["bias_instability"] == doc["duration_s"]
+    assert len(doc["table"]["length_s"]) == 7 and len(doc["table"]["half_width_relative"]["angle_random_walk"]) == 7
+
+
+def test_plan_from_a_model_json_and_an_unreachable_target(tmp_path, capsys):
+    from gyro_allan.cli import main as cli_main
+
+    assert cli_main(["demo", "--out", str(tmp_path / "d"), "--duration", "1800"]) == 0
+    capsys.readouterr()
+    model = next((tmp_path / "d").rglob("model.json"))
+    assert cli_main(["plan", "--model", str(model), "--target", "B:2%"]) == 0      # the rate: the model's tau0
+    assert "at 100 Hz" in capsys.readouterr().out
+    assert cli_main(["plan", "--model", str(model), "--target", "B:0.001%", "--out", str(tmp_path / "never")]) == 2
+    out, err = capsys.readouterr()
+    assert "0.25 h" in out and err.startswith("error: not reachable within 1000 h: bias_instability to 0.001 %")
+    assert not (tmp_path / "never").exists()

@@ -223,3 +223,22 @@ def test_bags_with_generated_options(axes, topic, stamps, taus):
             summary = json.loads((tmp / "out" / "summary.json").read_text())
             assert summary["axes"] and "gyroscope_noise_density" in (tmp / "out" / "imu.yaml").read_text() or \
                 "accelerometer_noise_density" in (tmp / "out" / "imu.yaml").read_text()
+
+
+@settings(max_examples=40, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.sampled_from(["N=0.2209deg/sqrt(h)", "B=24.47 deg/h", "K=1e-6 rad/s^2/sqrt(Hz)", "N=0.22",
+                                 "B=-1deg/h", "X=1deg/h", "N=nan deg/sqrt(h)", "Q=1e300 rad", "N=1e-300deg/sqrt(h)"]),
+                min_size=0, max_size=3),
+       st.lists(st.sampled_from(["B:3%", "N:1%", "K:10%", "B:0.0001%", "B:3", "B:0%", "Z:1%", "N:99%"]),
+                min_size=1, max_size=2),
+       st.sampled_from(["--rate=100", "--rate=0", "--rate=nan", "--rate=1e9", ""]))
+def test_plan_on_generated_models_and_targets(terms, targets, rate):
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        argv = ["plan", *[f"--term={t}" for t in terms], *[f"--target={t}" for t in targets],
+                *([rate] if rate else []), "--out", str(tmp / "out")]
+        code = contract(argv, tmp, tmp / "out", kind="plan")
+        if code == 0:
+            doc = json.loads((tmp / "out" / "plan.json").read_text())
+            assert doc["duration_s"] > 0 and (tmp / "out" / "plan.png").stat().st_size > 0
+            assert all(v > 0 and math.isfinite(v) for v in doc["per_term"].values())

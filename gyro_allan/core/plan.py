@@ -176,7 +176,7 @@ def parse_term(text: str) -> tuple[str, float]:
     try:
         value = float(m.group(1))
     except ValueError:
-        raise InputError(f"term {text!r}: {m.group(1)!r} is not a number") from None
+        raise InputError(f"term {text!r}: {m.group(1)!r} is not a number — write e.g. N=0.22deg/sqrt(h)") from None
     unit = (m.group(2) or "").replace(" ", "")
     if unit == t.unit.replace(" ", ""):
         si = value
@@ -185,5 +185,5 @@ def parse_term(text: str) -> tuple[str, float]:
     else:
         raise InputError(f"term {text!r}: unit {unit or '(none)'!r} — give {name} in {t.display_unit} or {t.unit}")
     if not (math.isfinite(si) and si > 0):
-        raise InputError(f"term {text!r} must be a positive finite value")
+        raise InputError(f"term {text!r} must be a positive finite value — give the datasheet value")
     return name, si
