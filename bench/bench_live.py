@@ -20,8 +20,10 @@ is measured here, not assumed to be 68 %).
 from __future__ import annotations
 
 import argparse
+import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 import numpy as np
 
@@ -30,7 +32,7 @@ from gyro_allan.core.model import NoiseModel
 from gyro_allan.core.plan import required_duration
 from gyro_allan.core.simulate import simulate
 from gyro_allan.crm100 import crm100_truth
-from gyro_allan.progress import LiveAxes, evaluate
+from gyro_allan.progress import LiveAxes, evaluate, plot
 
 AXES6 = [("gyro", a) for a in "xyz"] + [("accel", a) for a in "xyz"]
 
@@ -46,13 +48,16 @@ def cost(hours: float, fit_period_s: float) -> None:
     still = np.zeros(1000, bool)
     t_feed = t_fit = 0.0
     fits = 0
+    tmp = tempfile.mkdtemp()
     for a in range(0, n, 1000):
         c0 = time.process_time()
         live.feed(stamps[a:a + 1000], data[a:a + 1000, :3], data[a:a + 1000, 3:], still[:min(1000, n - a)], 1e6)
         c1 = time.process_time()
         t_feed += c1 - c0
         if live.due():
-            evaluate(live.snapshot(), live.targets, live.n_samples / rate, 3600.0 * hours)
+            snap = live.snapshot()
+            doc, fitted = evaluate(snap, live.targets, live.n_samples / rate, 3600.0 * hours)
+            plot(Path(tmp) / "live_allan.png", snap, fitted, "live")      # as the recorder draws it
             t_fit += time.process_time() - c1
             fits += 1
     c0 = time.process_time()
@@ -66,7 +71,7 @@ def cost(hours: float, fit_period_s: float) -> None:
     print("|---|---|---|---|")
     print(f"| live curves, 6 axes at 1 kHz ({n} samples each) | {t_feed:.1f} | {1e3 * t_feed / sensor_s:.2f} ms "
           f"| {100 * t_feed / sensor_s:.2f} % |")
-    print(f"| refits ({fits} x 6 axes) and plans | {t_fit:.1f} | {1e3 * t_fit / sensor_s:.2f} ms | "
+    print(f"| refits ({fits} x 6 axes), plans and live_allan.png | {t_fit:.1f} | {1e3 * t_fit / sensor_s:.2f} ms | "
           f"{100 * t_fit / sensor_s:.2f} % |")
     print(f"| together | {t_feed + t_fit:.1f} | {1e3 * (t_feed + t_fit) / sensor_s:.2f} ms | "
           f"{100 * (t_feed + t_fit) / sensor_s:.2f} % |")
