@@ -19,7 +19,14 @@ is measured here, not assumed to be 68 %).
 
 from __future__ import annotations
 
-import argparse
+import os
+
+# one BLAS thread per process: two pool workers with two spinning OpenBLAS threads each on
+# two cores ran 3x slower (measured)
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -61,9 +68,15 @@ def cost(hours: float, fit_period_s: float) -> None:
             t_fit += time.process_time() - c1
             fits += 1
     c0 = time.process_time()
-    for k in range(6):
-        allan_deviation(data[:, k], rate, "octave")
+    batch = [allan_deviation(data[:, k], rate, "octave") for k in range(6)]
     t_batch = time.process_time() - c0
+    exact_err, approx_err = 0.0, 0.0
+    for (q, a), b in zip(AXES6, batch):
+        r = live.curves[LiveAxes.key(q, a)].result()
+        rel = np.abs(r.adev / b.adev[:r.adev.size] - 1)
+        exact = r.m <= live.exact_m
+        exact_err = max(exact_err, float(rel[exact].max()))
+        approx_err = max(approx_err, float(rel[~exact].max()) if (~exact).any() else 0.0)
     sensor_s = n / rate
     mem = sum(c.memory_floats for c in live.curves.values()) * 8 / 2**20
     print(f"cost (`python bench/bench_live.py cost --hours {hours:g} --fit-period-s {fit_period_s:g}`):")
@@ -77,6 +90,8 @@ def cost(hours: float, fit_period_s: float) -> None:
           f"{100 * (t_feed + t_fit) / sensor_s:.2f} % |")
     print(f"| baseline: batch octave ADEV of the 6 whole axes, once | {t_batch:.1f} | | |")
     print(f"live memory: {mem:.1f} MiB for 6 axes")
+    print(f"live against batch at the end: max relative difference {exact_err:.1e} at the exact taus "
+          f"(m <= {live.exact_m}), {approx_err:.1e} at the decimated ones")
 
 
 def one_stop(seed: int) -> tuple[float, float, float]:
@@ -102,7 +117,10 @@ def one_stop(seed: int) -> tuple[float, float, float]:
 def stop(recordings: int, seed_base: int, workers: int) -> None:
     seeds = list(range(seed_base, seed_base + recordings))
     with ProcessPoolExecutor(workers) as pool:
-        out = list(pool.map(one_stop, seeds))
+        out = []
+        for seed, r in zip(seeds, pool.map(one_stop, seeds)):
+            out.append(r)
+            print(f"seed {seed}: stop / planned {r[0]:.2f}, B error {100 * r[1]:.2f} %", flush=True)
     ratio = np.array([r for r, _, _ in out])
     err = np.array([e for _, e, _ in out])
     print(f"adaptive stop (`python bench/bench_live.py stop --recordings {recordings} --seed-base {seed_base}`): "

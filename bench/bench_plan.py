@@ -17,7 +17,14 @@ rad/s^2/sqrt(Hz)) at 200 Hz. test/core/test_plan.py checks a smaller run on othe
 
 from __future__ import annotations
 
-import argparse
+import os
+
+# one BLAS thread per process: two pool workers with two spinning OpenBLAS threads each on
+# two cores ran 3x slower (measured)
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
 import math
 import time
 from concurrent.futures import ProcessPoolExecutor
