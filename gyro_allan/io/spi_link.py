@@ -26,6 +26,7 @@ from typing import Any
 from gyro_allan.crm100 import FAILS_BEFORE_RESET, command_message, response_ok
 from gyro_allan.errors import GyroAllanError
 from gyro_allan.io.bridge import FLAG_BAD_CRM_CHECKSUM, FLAG_SPI_ERROR, encode_frame
+from gyro_allan.io.serial_link import ReopeningLink
 
 _DEVICE = re.compile(r"^/dev/spidev(\d+)\.(\d+)$")
 
@@ -46,13 +47,13 @@ def _spidev_factory() -> Callable[[], Any]:
     return spidev.SpiDev
 
 
-class SpiLink:
+class SpiLink(ReopeningLink):
     """One CRM100 on spidev, paced at rate_hz; read() returns one bridge frame or b''."""
 
     def __init__(self, device: str, speed_hz: int, mode: int, range_command: int, rate_hz: float,
                  log: Callable[[str, str], None], retry_period_s: float = 1.0,
                  spi_factory: Callable[[], Any] | None = None) -> None:
-        self.port = device
+        super().__init__(device, log, retry_period_s)
         self.bus, self.chip_select = parse_device(device)
         if not 0 <= mode <= 3:
             raise GyroAllanError(f"spi_mode {mode} is not an SPI mode — give 0, 1, 2 or 3")
@@ -62,60 +63,38 @@ class SpiLink:
         self._tx = list(command_message(range_command))   # refuses a byte that is no range command
         self.range_command = range_command
         self.period_ns = int(round(1e9 / rate_hz))
-        self.retry_period_s = retry_period_s
         self._factory = spi_factory or _spidev_factory()
-        self._log = log
         self._spi: Any = None
-        self._next_try = 0.0
-        self._in_outage = False
         self._primed = False
         self._next_ns = 0
         self._counter = 0
         self._fails = 0
-        self.reconnects = 0
-        self.opened_once = False
         self.late_ticks = 0
-        self.last_error = ""
 
     @property
     def is_open(self) -> bool:
         return self._spi is not None
 
-    def _open(self) -> None:
-        now = time.monotonic()
-        if now < self._next_try:
-            time.sleep(min(0.05, self._next_try - now))
-            return
-        self._next_try = now + self.retry_period_s
+    def _open_hint(self) -> str:
+        return "check that spidev is enabled (dtparam=spi=on) and the spi_device parameter"
+
+    def _connect(self) -> str:
         spi = self._factory()
-        try:
-            spi.open(self.bus, self.chip_select)
-            spi.max_speed_hz = self.speed_hz
-            spi.mode = self.mode
-            spi.bits_per_word = 8
-        except (OSError, ValueError, TypeError) as exc:
-            self.last_error = str(exc)
-            if not self._in_outage:
-                self._in_outage = True
-                self._log("error", f"cannot open {self.port} ({exc}) — retrying every {self.retry_period_s:g} s; "
-                                   f"check that spidev is enabled (dtparam=spi=on) and the spi_device parameter")
-            return
+        spi.open(self.bus, self.chip_select)
+        spi.max_speed_hz = self.speed_hz
+        spi.mode = self.mode
+        spi.bits_per_word = 8
         self._spi = spi
-        if self.opened_once:
-            self.reconnects += 1
-        self._log("info", f"opened {self.port} at {self.speed_hz} Hz, SPI mode {self.mode}"
-                          + (f" (reconnect {self.reconnects})" if self.opened_once else ""))
-        self.opened_once = True
-        self._in_outage = False
         self._primed = False
         self._fails = 0
         self._next_ns = time.monotonic_ns()
+        return f"opened {self.port} at {self.speed_hz} Hz, SPI mode {self.mode}"
 
     def read(self, size: int = 4096) -> bytes:
         """The next sample's frame (waits for its tick); b'' while the device is absent."""
         del size                                          # one frame per call
         if self._spi is None:
-            self._open()
+            self._open(0.05)
             return b""
         now = time.monotonic_ns()
         if now < self._next_ns:
@@ -137,10 +116,8 @@ class SpiLink:
             flags = FLAG_BAD_CRM_CHECKSUM
         self._fails = self._fails + 1 if flags else 0
         if self._fails >= FAILS_BEFORE_RESET:
-            self._log("warn", f"{self._fails} failed CRM100 messages in a row on {self.port} ({self.last_error or 'bad checksums'}) "
-                              f"— reopening")
-            self.close()
-            self._next_try = time.monotonic() + self.retry_period_s
+            self._lost(self.last_error or "bad checksums",
+                       f"{self._fails} failed CRM100 messages in a row on {self.port}")
             return b""
         if not self._primed:
             # its answer was sampled under the sensor's earlier (unknown) range
