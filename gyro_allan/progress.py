@@ -22,7 +22,6 @@ import numpy as np
 from gyro_allan.axes import AXES
 from gyro_allan.core.allan import AllanResult
 from gyro_allan.core.live import EXACT_M, LiveAllan
-from gyro_allan.core.model import TERM_BY_NAME
 from gyro_allan.core.plan import parse_target, required_duration
 from gyro_allan.errors import GyroAllanError, InputError
 from gyro_allan.io.timing import gap_mask
@@ -114,6 +113,7 @@ def evaluate(snapshot: dict[str, AllanResult], targets: dict[str, float], record
              cap_s: float) -> tuple[dict, dict]:
     """Fit every live curve and plan what each target still needs: (progress JSON, fits)."""
     from gyro_allan.core.fit import FitError, fit_noise_model
+    from gyro_allan.report import _term_names
 
     axes_doc: dict[str, dict] = {}
     fits = {}
@@ -129,15 +129,17 @@ def evaluate(snapshot: dict[str, AllanResult], targets: dict[str, float], record
             remaining_all = math.inf
             continue
         fits[key] = fit
+        # the quantity's own names and datasheet units (an accelerometer's N is a velocity random walk)
+        names = _term_names(key.split("_")[0])
         terms = {}
         for name, e in fit.estimates.items():
-            t = TERM_BY_NAME[name]
+            label, _, unit, conv = names[name]
             half = (e.ci68[1] - e.ci68[0]) / (2 * e.value) if e.value > 0 else math.inf
-            terms[name] = {"value": t.to_display(e.value), "ci68": [t.to_display(e.ci68[0]), t.to_display(e.ci68[1])],
-                           "unit": t.display_unit, "half_width_relative": half}
+            terms[name] = {"name": label, "value": conv(e.value), "ci68": [conv(e.ci68[0]), conv(e.ci68[1])],
+                           "unit": unit, "half_width_relative": half}
         axis_reached = fit.adequate
         for name, target in targets.items():
-            entry = terms.setdefault(name, {"value": None, "unit": TERM_BY_NAME[name].display_unit,
+            entry = terms.setdefault(name, {"name": names[name][0], "value": None, "unit": names[name][2],
                                             "half_width_relative": None})
             entry["target_relative"] = target
             if name not in fit.estimates:

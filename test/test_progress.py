@@ -68,3 +68,22 @@ def test_stop_when_is_refused_in_one_line_when_malformed():
                                                                      "angle_random_walk": 0.01}
     with pytest.raises(GyroAllanError, match="stop_when"):
         parse_stop_when(["bias_instability:3"])
+
+
+def test_accelerometer_axes_report_their_own_names_and_units():
+    from gyro_allan.core.model import NoiseModel
+
+    rng = np.random.default_rng(8)
+    model = NoiseModel({"angle_random_walk": 1e-3, "bias_instability": 2e-4})
+    a_z = simulate(model, 600.0, RATE, rng)
+    live = LiveAxes([("gyro", "z"), ("accel", "z")], {"angle_random_walk": 0.5}, 60.0)
+    for st, g, a in batches(a_z):
+        a[:, 2] = g[:, 2] * 10.0
+        live.feed(st, g, a, np.zeros(st.size, bool), 1e7)
+    doc, _ = evaluate(live.snapshot(), live.targets, 600.0, 3600.0)
+    acc = doc["axes"]["accel_z"]["terms"]["angle_random_walk"]
+    gyro = doc["axes"]["gyro_z"]["terms"]["angle_random_walk"]
+    assert acc["name"] == "velocity_random_walk" and acc["unit"] == "m/s/sqrt(h)"
+    assert gyro["name"] == "angle_random_walk" and gyro["unit"] == "deg/sqrt(h)"
+    assert acc["value"] == pytest.approx(10 * 1e-3 * 60, rel=0.05)
+    assert doc["targets_reached"] and acc["reached"] and gyro["reached"]
