@@ -193,9 +193,12 @@ def test_a_motion_burst_is_flagged_and_excluded(spawn, listener, tmp_path):
     series, info = read_recording(out, "imu/data_raw")
     assert abs(info["motion_samples_excluded"] - 300) <= 2
     assert series.timing["gaps"] >= 1        # the excluded interval is a gap, not stitched over
-    # memory stays one flush of messages (the design point is hours; bounded by construction)
+    # memory stays one flush of messages plus the live curves (the design point is hours;
+    # bounded by construction: core.live keeps (2 exact_m + 1) floats per level). The live
+    # fit and live_allan.png load scipy and matplotlib once: 244 MB measured here, against
+    # about 150 MB before the live curve
     rss_mb = int(next(x for x in open(f"/proc/{rec.p.pid}/status") if x.startswith("VmRSS")).split()[1]) / 1024
-    assert rss_mb < 150, f"recorder RSS {rss_mb:.0f} MB"
+    assert rss_mb < 300, f"recorder RSS {rss_mb:.0f} MB"
 
 
 def test_an_unwritable_output_dir_is_one_clear_line_and_no_crash(spawn, listener, tmp_path):
