@@ -298,7 +298,7 @@ def _length_text(seconds: float | None) -> str:
 def cmd_plan(args: argparse.Namespace) -> int:
     """gyro-allan plan (--model M | --term NAME=VALUE UNIT ...) --target TERM:PCT ... [--rate HZ]."""
     from gyro_allan.core.model import NoiseModel, TERM_BY_NAME
-    from gyro_allan.core.plan import CAP_S, halfwidths, parse_target, parse_term, plan
+    from gyro_allan.core.plan import CAP_S, EDGE_HALF_WIDTH, halfwidths, parse_target, parse_term, plan
     from gyro_allan.report import load_model_json
 
     if bool(args.model) == bool(args.term):
@@ -320,7 +320,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
            "targets": {n: v for n, v in p.targets.items()},
            "duration_s": p.duration_s, "per_term": p.per_term_s,
            "table": {"length_s": list(p.table_s), "half_width_relative": {n: list(v) for n, v in p.table.items()}},
-           "model_si": dict(model.coefficients)}
+           "model_si": dict(model.coefficients), "may_be_left_out": list(p.at_the_edge)}
     if args.json:
         print(json.dumps(doc, indent=2))
     else:
@@ -337,6 +337,10 @@ def cmd_plan(args: argparse.Namespace) -> int:
                 print(f"{n} to {100 * target:g} %: record {_length_text(need)} ({need:.0f} s)")
         if p.duration_s is not None:
             print(f"every target: record {_length_text(p.duration_s)} ({p.duration_s:.0f} s) of static data")
+        for n in p.at_the_edge:
+            print(f"note: {n} to {100 * p.targets[n]:g} % is looser than {100 * EDGE_HALF_WIDTH:g} %: at that length "
+                  f"the model selection may leave {n} out (up to 10 % of recordings in bench/bench_plan.py); "
+                  f"plan {n}:{100 * EDGE_HALF_WIDTH:g}% or tighter to have it kept", file=sys.stderr)
     never = [n for n, v in p.per_term_s.items() if v is None]
     if never:
         # an answer the model cannot give is refused, not returned as the longest length tried

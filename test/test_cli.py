@@ -144,3 +144,16 @@ def test_plan_from_a_model_json_and_an_unreachable_target(tmp_path, capsys):
     out, err = capsys.readouterr()
     assert "0.25 h" in out and err.startswith("error: not reachable within 1000 h: bias_instability to 0.001 %")
     assert not (tmp_path / "never").exists()
+
+
+def test_plan_says_when_a_target_leaves_the_term_at_the_edge_of_the_selection(capsys):
+    from gyro_allan.cli import main as cli_main
+
+    argv = ["plan", "--term", "N=1.6968e-4 rad/s/sqrt(Hz)", "--term", "K=1.9393e-5 rad/s^2/sqrt(Hz)", "--rate", "200"]
+    assert cli_main(argv + ["--target", "K:20%"]) == 0
+    out, err = capsys.readouterr()
+    assert "rate_random_walk to 20 %: record" in out
+    assert err.startswith("note: rate_random_walk to 20 % is looser than 15 %") and "may leave" in err
+    assert cli_main(argv + ["--target", "K:10%", "--json"]) == 0
+    out, err = capsys.readouterr()
+    assert json.loads(out)["may_be_left_out"] == [] and not err

@@ -83,6 +83,11 @@ class Plan:
     table_s: tuple[float, ...]
     table: dict[str, tuple[float, ...]]
 
+    @property
+    def at_the_edge(self) -> tuple[str, ...]:
+        """Targets looser than EDGE_HALF_WIDTH: planned right, but the fit may leave the term out."""
+        return tuple(n for n, v in self.targets.items() if v > EDGE_HALF_WIDTH)
+
 
 def required_duration(model: NoiseModel, sample_rate_hz: float, term: str, target: float,
                       cap_s: float = CAP_S) -> float | None:
@@ -116,6 +121,10 @@ def required_duration(model: NoiseModel, sample_rate_hz: float, term: str, targe
     return None
 
 
+#: above this relative half-width a term sits at the edge of what the curve separates: the
+#: selection left it out of up to 10 % of the recordings there (bench/bench_plan.py, seeds
+#: 10000-10549: K to 20 % lost K in 5 of 50, K to 10 % in 1 of 50, none below)
+EDGE_HALF_WIDTH = 0.15
 #: the table's lengths, h
 TABLE_H = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0)
 
