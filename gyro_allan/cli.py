@@ -295,6 +295,18 @@ def _length_text(seconds: float | None) -> str:
     return f"{seconds / 3600.0:.3g} h"
 
 
+def _model_json_rate(path: str) -> float | None:
+    """sample_rate_hz of a model.json (or of DIR/model.json), or None."""
+    p = Path(path)
+    p = p / "model.json" if p.is_dir() else p
+    try:
+        v = json.loads(p.read_text()).get("sample_rate_hz")
+    except (OSError, ValueError, AttributeError):
+        return None
+    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0
+    return float(v) if ok else None
+
+
 def cmd_plan(args: argparse.Namespace) -> int:
     """gyro-allan plan (--model M | --term NAME=VALUE UNIT ...) --target TERM:PCT ... [--rate HZ]."""
     from gyro_allan.core.model import NoiseModel, TERM_BY_NAME
@@ -310,9 +322,11 @@ def cmd_plan(args: argparse.Namespace) -> int:
         model = NoiseModel(terms)
     rate = args.rate
     if rate is None:
-        if not model.tau_range_s:
+        # the rate the model's recording had (model.json's sample_rate_hz), never guessed from
+        # its taus: a fit range that starts above tau0 would give a wrong rate
+        rate = _model_json_rate(args.model) if args.model else None
+        if rate is None:
             raise InputError("the sample rate is unknown — give --rate HZ")
-        rate = 1.0 / model.tau_range_s[0]
     targets = dict(parse_target(t) for t in args.target)
     out = _out_dir(args.out) if args.out else None
     p = plan(model, rate, targets)
@@ -476,7 +490,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "(repeat per term; N, B, K, Q, R also work as names)")
     pl.add_argument("--target", action="append", required=True,
                     help="TERM:PCT%%, the relative 68 %% half-width wanted, e.g. bias_instability:3%% (repeatable)")
-    pl.add_argument("--rate", type=float, help="sample rate, Hz (default: the model's shortest tau)")
+    pl.add_argument("--rate", type=float, help="sample rate, Hz (default: the model.json's sample_rate_hz)")
     pl.add_argument("--json", action="store_true", help="print the plan as JSON on stdout")
     pl.add_argument("--out", help="directory for plan.json and plan.png")
     pl.set_defaults(func=cmd_plan)

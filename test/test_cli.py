@@ -138,8 +138,18 @@ def test_plan_from_a_model_json_and_an_unreachable_target(tmp_path, capsys):
     assert cli_main(["demo", "--out", str(tmp_path / "d"), "--duration", "1800"]) == 0
     capsys.readouterr()
     model = next((tmp_path / "d").rglob("model.json"))
-    assert cli_main(["plan", "--model", str(model), "--target", "B:2%"]) == 0      # the rate: the model's tau0
+    assert cli_main(["plan", "--model", str(model), "--target", "B:2%"]) == 0      # the rate of model.json
     assert "at 100 Hz" in capsys.readouterr().out
+    # a fit range that starts above tau0 does not change the rate
+    doc = json.loads(model.read_text())
+    doc["tau_range_s"] = [0.04, doc["tau_range_s"][1]]
+    (tmp_path / "trimmed.json").write_text(json.dumps(doc))
+    assert cli_main(["plan", "--model", str(tmp_path / "trimmed.json"), "--target", "B:2%"]) == 0
+    assert "at 100 Hz" in capsys.readouterr().out
+    del doc["sample_rate_hz"]
+    (tmp_path / "norate.json").write_text(json.dumps(doc))
+    assert cli_main(["plan", "--model", str(tmp_path / "norate.json"), "--target", "B:2%"]) == 2
+    assert "the sample rate is unknown — give --rate HZ" in capsys.readouterr().err
     assert cli_main(["plan", "--model", str(model), "--target", "B:0.001%", "--out", str(tmp_path / "never")]) == 2
     out, err = capsys.readouterr()
     assert "0.25 h" in out and err.startswith("error: not reachable within 1000 h: bias_instability to 0.001 %")
