@@ -22,7 +22,8 @@ its goodness-of-fit gate; ``target_duration_s`` is the cap.
 Services ~/start and ~/stop (std_srvs/Trigger). When the recording ends the segment is
 closed and recording/done (std_msgs/String, transient local) carries {"output_dir",
 "segments", "recorded_s", "duration_s", "reason" ("targets reached", "cap" or "stopped"),
-"quality"} as JSON for the analysis node.
+"targets_reached_at_s" (the data the deciding refit saw; null unless the targets stopped
+it), "quality"} as JSON for the analysis node.
 """
 
 from __future__ import annotations
@@ -81,8 +82,14 @@ class ImuRecorder(Node):
         self.targets = parse_stop_when(list(self.p["stop_when"]))
         self.live = LiveAxes(parse_axes(self.p["axes"]), self.targets, float(self.p["live_fit_period_s"]))
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="live_fit")
+        # live_allan.png on a thread of its own: the next fit never waits for a plot
+        self._plot_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="live_plot")
         self._fit: Future | None = None
+        self._plot_job: Future | None = None
         self.progress: dict | None = None
+        #: data (s) of the refit that found every target reached; the recording holds a little
+        #: more: what arrived while that fit ran (at 40x a second of fitting is 40 s of data)
+        self._reached_at_s: float | None = None
         self._resumed = len(segments(self.out)) if self.out.is_dir() else 0
         self.quality = self._resume()
         self.writer: SegmentWriter | None = None
@@ -176,7 +183,8 @@ class ImuRecorder(Node):
             msg.data = json.dumps({"output_dir": str(self.out.resolve()),
                                    "segments": [str(s) for s in segments(self.out)],
                                    "recorded_s": self.quality.recorded_s, "duration_s": self.quality.recorded_s,
-                                   "reason": reason, "quality": self.quality.to_dict()})
+                                   "reason": reason, "targets_reached_at_s": self._reached_at_s,
+                                   "quality": self.quality.to_dict()})
             self.pub_done.publish(msg)
             what = "target reached" if reason == "cap" else reason
             self.get_logger().info(f"{what}: {self.quality.recorded_s:.1f} s in {len(segments(self.out))} "
@@ -237,22 +245,31 @@ class ImuRecorder(Node):
         self._poll_fit()
 
     # --- live curve ---------------------------------------------------------------
-    def _evaluate(self, snap: dict, recorded_s: float) -> dict:
-        """On the worker thread: fit the snapshot, plan the targets, draw live_allan.png."""
+    def _evaluate(self, snap: dict, recorded_s: float) -> tuple[dict, dict, dict]:
+        """On the worker thread: fit the snapshot and plan the targets."""
         doc, fits = evaluate(snap, self.targets, recorded_s, float(self.p["target_duration_s"]))
         doc["curves"] = {k: {"tau_s": r.tau_s.tolist(), "adev": r.adev.tolist()} for k, r in snap.items()}
-        if self.p["live_plot"]:
-            plot(self.out / "live_allan.png", snap, fits, f"live Allan deviation after {recorded_s:.0f} s")
-        return doc
+        return doc, snap, fits
+
+    def _plot(self, snap: dict, fits: dict, recorded_s: float) -> None:
+        plot(self.out / "live_allan.png", snap, fits, f"live Allan deviation after {recorded_s:.0f} s")
 
     def _poll_fit(self) -> None:
-        """Take a finished refit (publish it, stop on reached targets); start the next one when due."""
+        """Take a finished refit (publish it, stop on reached targets); start the next one when due.
+
+        The plot is drawn on its own thread after the fit, so a reached target is acted on as
+        soon as the fit returns (at 40x, a second of plotting is 40 s more of recording)."""
         if self._fit is not None and self._fit.done():
             fut, self._fit = self._fit, None
             try:
-                self._take_progress(fut.result())
+                doc, snap, fits = fut.result()
             except Exception as exc:  # noqa: BLE001 - a failed live fit must not stop the recording
                 self.get_logger().warning(f"live fit failed ({type(exc).__name__}: {exc}); recording goes on")
+            else:
+                self._take_progress(doc)
+                busy = self._plot_job is not None and not self._plot_job.done()
+                if self.p["live_plot"] and not self.finished and not busy:    # a plot still drawing: skip one
+                    self._plot_job = self._plot_pool.submit(self._plot, snap, fits, doc["recorded_s"])
         if self._fit is None and self.recording and self.live.due():
             self._fit = self._pool.submit(self._evaluate, self.live.snapshot(), self.quality.recorded_s)
 
@@ -273,18 +290,25 @@ class ImuRecorder(Node):
             self.get_logger().info(f"live fit at {doc['recorded_s']:.0f} s: " + "; ".join(parts))
         if self.targets and doc["targets_reached"] and self.recording and not doc.get("final"):
             self.get_logger().info(f"every stop_when target is reached at {doc['recorded_s']:.1f} s")
+            self._reached_at_s = doc["recorded_s"]
             self._stop(done=True, reason="targets reached")
 
     def _final_progress(self) -> None:
         """The live curves at the end, fitted now (the last refit may be older)."""
-        if self._fit is not None:
-            self._fit.result()
-            self._fit = None
+        for job in (self._fit, self._plot_job):     # one plot at a time: matplotlib is not thread-safe
+            if job is not None:
+                try:
+                    job.result()
+                except Exception:  # noqa: BLE001 - reported where it is taken; the final fit follows
+                    pass
+        self._fit = self._plot_job = None
         snap = self.live.snapshot()
         if not snap:
             return
         try:
-            doc = self._evaluate(snap, self.quality.recorded_s)
+            doc, snap, fits = self._evaluate(snap, self.quality.recorded_s)
+            if self.p["live_plot"]:
+                self._plot(snap, fits, doc["recorded_s"])
         except Exception as exc:  # noqa: BLE001 - the recording is complete either way
             self.get_logger().warning(f"final live fit failed ({type(exc).__name__}: {exc})")
             return
@@ -338,6 +362,7 @@ class ImuRecorder(Node):
             self._stop(done=False)
         if hasattr(self, "_pool"):
             self._pool.shutdown(wait=True, cancel_futures=True)
+            self._plot_pool.shutdown(wait=True, cancel_futures=True)
         super().destroy_node()
 
 

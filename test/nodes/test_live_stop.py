@@ -28,14 +28,19 @@ def test_the_recorder_stops_when_bias_instability_reaches_3_percent(spawn, liste
     planned = required_duration(crm100_truth(), 100.0, "bias_instability", 0.03)
     rec = spawn("recorder", "gyro_allan.nodes.recorder", "--ros-args", "-p", f"output_dir:={out}",
                 "-p", "target_duration_s:=3000.0", "-p", "stop_when:=['bias_instability:3%']",
-                "-p", "live_fit_period_s:=20.0", "-p", "subscriber_depth:=20000")
+                "-p", "live_fit_period_s:=10.0", "-p", "subscriber_depth:=20000",
+                # at 40x a 1 s flush is 40 s of data: a quarter second keeps the stop within 10 s
+                "-p", "flush_period_s:=0.25")
     wait_for(rec, "recording imu/data_raw", 30)
     start_stream(spawn, tmp_path, "--duration-s", "3000", speed="40")
     listener.spin_for(120.0, until=lambda: bool(done))
     assert done, rec.text()[-3000:]
     d = done[-1]
     assert d["reason"] == "targets reached", d
-    assert 0.7 <= d["duration_s"] / planned <= 1.4, (d["duration_s"], planned)
+    # the length the deciding refit saw; what arrived while it ran is kept too (at 40x each
+    # second of fitting adds 40 s of data, more on a loaded machine)
+    assert 0.7 <= d["targets_reached_at_s"] / planned <= 1.4, (d["targets_reached_at_s"], planned)
+    assert d["duration_s"] >= d["targets_reached_at_s"]
     listener.spin_for(3.0, until=lambda: any(p.get("final") for p in progress))
     final = next(p for p in progress if p.get("final"))
     b = final["axes"]["gyro_z"]["terms"]["bias_instability"]
