@@ -34,6 +34,7 @@ import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -127,19 +128,20 @@ class ImuRecorder(Node):
             return Quality()
         q = Quality.load(self.out)
         restore_checks(q, self.checks)
-        # the live curves of the earlier runs, from what the disk holds
-        for stamps, raws in unaccounted(self.out, None):
-            st, gyro, accel = decode_raw(raws)
-            if q.last_ns is not None:
-                keep = st <= q.last_ns
-                st, gyro, accel = st[keep], gyro[keep], accel[keep]
-            self.live.feed(st, gyro, accel, q.in_motion(st), q.nominal_step_ns)
+        # one pass over the disk: what quality.json counted rebuilds the live curves; what it
+        # did not (committed by a killed run) is counted first, then fed too
         extra = 0
-        for stamps, raws in unaccounted(self.out, q.last_ns):
+        for _, raws in unaccounted(self.out, None):
             st, gyro, accel = decode_raw(raws)
-            self._log_motion(q.update(st, gyro, self.checks))
-            self.live.feed(st, gyro, accel, q.in_motion(st), q.nominal_step_ns)
-            extra += st.size
+            counted = np.zeros(st.size, bool) if q.last_ns is None else st <= q.last_ns
+            if counted.any():
+                self.live.feed(st[counted], gyro[counted], accel[counted], q.in_motion(st[counted]),
+                               q.nominal_step_ns)
+            rest = ~counted
+            if rest.any():
+                self._log_motion(q.update(st[rest], gyro[rest], self.checks))
+                self.live.feed(st[rest], gyro[rest], accel[rest], q.in_motion(st[rest]), q.nominal_step_ns)
+                extra += int(rest.sum())
         if extra:
             self.get_logger().info(f"{extra} committed message(s) of the last run were not yet in quality.json: "
                                    f"counted now")
