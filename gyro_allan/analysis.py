@@ -10,24 +10,54 @@ each axis on a thread pool (the Allan kernel releases the GIL), and write per ax
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from gyro_allan import report
 from gyro_allan.axes import AXES, parse_axes
-from gyro_allan.core.allan import allan_deviation
-from gyro_allan.core.fit import FitResult, fit_noise_model
 from gyro_allan.errors import GyroAllanError, InputError
 from gyro_allan.io.bag import ImuSeries, read_imu
 from gyro_allan.outputs import Outputs
 
+if TYPE_CHECKING:
+    from gyro_allan.core.fit import FitResult
+
+
+def preload(plot: bool) -> threading.Thread:
+    """Import the Allan, fit (and plot) modules and load the compiled Allan kernel on a daemon
+    thread. Started before a bag is read, this second of imports runs while SQLite and the
+    file reads hold no GIL, instead of before them; a failed import is left to the caller's
+    own import, which reports it."""
+
+    def work() -> None:
+        try:
+            importlib.import_module("gyro_allan.report")          # core.allan (numba), core.fit (scipy)
+            from gyro_allan.core.allan import second_difference_sums
+            second_difference_sums(np.zeros(8), np.array([1]))     # numba's cache, loaded here
+            if plot:
+                import matplotlib
+                matplotlib.use("Agg")
+                importlib.import_module("matplotlib.pyplot")
+        except Exception:  # noqa: BLE001 - reported by the import that needs the module
+            pass
+
+    thread = threading.Thread(target=work, name="preload", daemon=True)
+    thread.start()
+    return thread
+
 def _one_axis(series: ImuSeries, quantity: str, axis: str, o: Outputs,
               taus: str | list[float], overlapping: bool, ci: float) -> tuple[dict, FitResult]:
+    from gyro_allan import report
+    from gyro_allan.core.allan import allan_deviation
+    from gyro_allan.core.fit import fit_noise_model
+
     data = series.gyro_rad_s if quantity == "gyro" else series.accel_m_s2
     y = np.ascontiguousarray(data[:, AXES[axis]])
     t0 = time.perf_counter()
@@ -87,6 +117,7 @@ def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, 
                "errors": errors}
     o.path("summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
     if results:
+        from gyro_allan import report
         report.write_kalibr_yaml(o.path("imu.yaml"), {k: fit for k, (_, fit) in results.items()}, series.topic,
                                  f"{label or series.topic}, topic {series.topic}, frame {series.frame_id}, "
                                  f"{n_used / series.sample_rate_hz:.1f} s at {series.sample_rate_hz:.6g} Hz")
@@ -153,7 +184,10 @@ def used_line(used: dict) -> str:
 def analyze_bag(path: str | Path, topic: str, axes: str, stamps: str, out: Path, plot: bool = True,
                 taus: str | list[float] = "log:10", overlapping: bool = True, ci: float = 0.68,
                 progress=None) -> dict:
-    """read_source + analyze_series for one bag or recorder directory."""
+    """read_source + analyze_series for one bag or recorder directory (the analysis modules
+    are imported while it is read: preload)."""
+    loading = preload(plot)
     series = read_source(path, topic, stamps, progress=progress)
+    loading.join()
     return analyze_series(series, parse_axes(axes), out, plot=plot, label=Path(path).name, taus=taus,
                           overlapping=overlapping, ci=ci)

@@ -9,12 +9,18 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
+# One BLAS thread: the fits solve ~20x20 systems a thousand times a curve, where OpenBLAS'
+# threads only add hand-overs, and the axes already run on every core (measured in
+# bench/bench_end_to_end.py: 12.6 -> 8.7 CPU-s on a 6-axis bag). Set before numpy loads it.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402 - after the BLAS thread count
 
 from gyro_allan.errors import GyroAllanError, InputError
 from gyro_allan.outputs import Outputs, check_writable

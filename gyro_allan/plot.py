@@ -98,9 +98,20 @@ def _draw(ax, panel: Panel) -> None:
                     bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "darkred"})
     ax.set_xlabel("averaging time tau (s)")
     ax.set_ylabel(ylabel)
-    ax.set_title(panel.title, fontsize=10)
+    ax.set_title(panel.title, fontsize=10, y=1.0)      # a fixed y: no layout pass to place it
+    _log_ticks(ax)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=6.5, loc="best")
+
+
+def _log_ticks(ax) -> None:
+    """Minor ticks at 2 and 5 of each decade only: every tick is an artist, and matplotlib's
+    default eight per decade on both log axes made ticks most of a six-panel figure's cost."""
+    from matplotlib.ticker import LogLocator, NullFormatter
+
+    for axis in (ax.xaxis, ax.yaxis):
+        axis.set_minor_locator(LogLocator(base=10.0, subs=(2.0, 5.0)))
+        axis.set_minor_formatter(NullFormatter())
 
 
 def plot_allan(path: Path, panels: list[Panel], title: str) -> Path | None:
@@ -125,7 +136,10 @@ def plot_allan(path: Path, panels: list[Panel], title: str) -> Path | None:
     for ax in list(axes.flat)[len(panels):]:
         ax.set_visible(False)
     fig.suptitle(title)
-    fig.tight_layout()
+    # fixed margins, not tight_layout: its layout pass draws every tick label once more
+    # (half of a six-panel figure's time); the panels' labels fit these margins at this size
+    fig.subplots_adjust(left=0.07, right=0.99, bottom=0.1 / nrows, top=1 - 0.1 / nrows, wspace=0.18,
+                        hspace=0.25)
     path = Path(path)
     fig.savefig(path)
     plt.close(fig)

@@ -21,6 +21,7 @@ import math
 from functools import lru_cache
 
 import numpy as np
+from scipy import special
 
 _J_MAX = 100
 _D = 2  # Allan variance: second difference of phase
@@ -29,6 +30,24 @@ _TABLE2_D2 = {2: (35.0 / 18.0, 1.0), 1: (790.0, 410.0), 0: (2.0 / 3.0, 1.0 / 3.0
               -1: (0.852, 0.375), -2: (1.079, 0.368)}
 # Greenhall & Riley (2003) Table 3, d = 2, alpha = 1: (b0, b1).
 _TABLE3_D2 = (15.23, 12.0)
+
+
+# Chi-square and normal quantiles from scipy.special, the functions scipy.stats' chi2 and
+# norm call (chi2._ppf = 2 gammaincinv(df/2, p), chi2._sf = chdtrc, norm._ppf = ndtri):
+# the same numbers without importing scipy.stats, half a second of every run's start-up.
+def chi2_ppf(p, df):
+    """Quantile of the chi-square distribution with df degrees of freedom at probability p."""
+    return 2.0 * special.gammaincinv(np.asarray(df, dtype=float) / 2.0, p)
+
+
+def chi2_sf(x, df) -> float | np.ndarray:
+    """Survival function P(X > x) of the chi-square distribution with df degrees of freedom."""
+    return special.chdtrc(df, np.maximum(x, 0.0))
+
+
+def norm_ppf(p):
+    """Quantile of the standard normal distribution at probability p."""
+    return special.ndtri(p)
 
 
 def _sw(t: np.ndarray, alpha: int) -> np.ndarray:

@@ -29,14 +29,12 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
-from scipy.linalg import solve_triangular
+from scipy.linalg.lapack import dtrtrs
 from scipy.optimize import nnls
-from scipy.stats import chi2 as chi2_dist
-from scipy.stats import norm
 from scipy.special import digamma, polygamma
 
 from gyro_allan.core.allan import AllanResult, chi2_interval
-from gyro_allan.core.edf import avar_correlation, edf_segments
+from gyro_allan.core.edf import avar_correlation, chi2_ppf, chi2_sf, edf_segments, norm_ppf
 from gyro_allan.core.model import (ALL_TERM_NAMES, FLICKER_ADEV_FACTOR, PARAMETRIC_TERMS, TERM_BY_NAME,
                                    TERM_NAMES, NoiseModel, avar_basis)
 from gyro_allan.errors import FitError
@@ -131,7 +129,7 @@ class FitResult:
         model = self.model.adev(r.tau_s)
         lo, hi = r.adev_lo, r.adev_hi
         if with_floor and self.model_error_floor > 0:
-            f = self.model_error_floor * float(norm.ppf(0.5 + r.ci / 2.0))
+            f = self.model_error_floor * float(norm_ppf(0.5 + r.ci / 2.0))
             lo = np.sqrt(np.maximum(lo**2 - f * r.avar, 0.0))
             hi = np.sqrt(hi**2 + f * r.avar)
         return float(np.mean((model >= lo) & (model <= hi)))
@@ -164,7 +162,7 @@ def _model_stats(c2: np.ndarray, names: tuple[str, ...], res: AllanResult,
     total = parts.sum(axis=1)
     shares = parts / np.where(total > 0, total, 1.0)[:, None]
     dominant = np.argmax(parts, axis=1) if parts.size else np.zeros(res.tau_s.size, int)
-    table = _edf_table(tuple(int(m) for m in res.m), res.segment_phase_points, res.overlapping)
+    table = _edf_table(tuple(res.m.tolist()), res.segment_phase_points, res.overlapping)
     rows = np.arange(res.tau_s.size)
     alphas = _term_alphas(names, res.tau_s, params)[rows, dominant]
     edf = table[_ALPHA_ROW[0] - alphas, rows]
@@ -186,6 +184,17 @@ def _rho_matrix(alpha: int, ms: tuple[int, ...]) -> np.ndarray:
     return np.array([[avar_correlation(alpha, a, b) for b in ms] for a in ms])
 
 
+@lru_cache(maxsize=256)
+def _rho_stack(alphas: tuple[int, ...], ms: tuple[int, ...]) -> np.ndarray:
+    """_rho_matrix of each alpha, stacked (n_terms, n_tau, n_tau)."""
+    return np.stack([_rho_matrix(a, ms) for a in alphas])
+
+
+def _close(new: np.ndarray, old: np.ndarray, rtol: float) -> bool:
+    """np.allclose(new, old, rtol, atol=0) for finite arrays, without its generality's cost."""
+    return bool(np.all(np.abs(new - old) <= rtol * np.abs(old)))
+
+
 def avar_covariance(model_avar: np.ndarray, edf: np.ndarray, shares: np.ndarray,
                     names: tuple[str, ...], res: AllanResult, floor: float = 0.0,
                     params: Mapping[str, float] | None = None) -> np.ndarray:
@@ -201,25 +210,38 @@ def avar_covariance(model_avar: np.ndarray, edf: np.ndarray, shares: np.ndarray,
     if not res.overlapping or not np.all(res.m & (res.m - 1) == 0):
         rho = np.eye(n)  # correlations are tabulated for overlapping octave estimates only
     else:
-        rho = np.zeros((n, n))
-        ms = tuple(int(m) for m in res.m)
+        ms = tuple(res.m.tolist())
         alphas = _term_alphas(names, res.tau_s, params)
-        for t in range(len(names)):
-            a = alphas[:, t]
-            if np.all(a == a[0]):
-                r_t = _rho_matrix(int(a[0]), ms)
-            else:
-                pair = np.ceil((a[:, None] + a[None, :]) / 2.0).astype(int)
-                r_t = np.zeros((n, n))
-                for al in np.unique(pair):
-                    r_t = np.where(pair == al, _rho_matrix(int(al), ms), r_t)
-            w = np.sqrt(shares[:, t])
-            rho += np.outer(w, w) * r_t
+        w = np.sqrt(shares)
+        if np.all(alphas == alphas[:1]):
+            # every term keeps one alpha over the taus (the IEEE terms): one product
+            rho = np.einsum("it,tij,jt->ij", w, _rho_stack(tuple(alphas[0].tolist()), ms), w)
+        else:
+            rho = np.zeros((n, n))
+            for t in range(len(names)):
+                a = alphas[:, t]
+                if np.all(a == a[0]):
+                    r_t = _rho_matrix(int(a[0]), ms)
+                else:
+                    pair = np.ceil((a[:, None] + a[None, :]) / 2.0).astype(int)
+                    r_t = np.zeros((n, n))
+                    for al in np.unique(pair):
+                        r_t = np.where(pair == al, _rho_matrix(int(al), ms), r_t)
+                rho += np.outer(w[:, t], w[:, t]) * r_t
         np.fill_diagonal(rho, 1.0)
     sd = model_avar * np.sqrt(2.0 / edf)
     cov = rho * np.outer(sd, sd)
     cov[np.diag_indices(n)] += (floor * model_avar) ** 2
     return cov
+
+
+def _lower_solve(chol: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """L^-1 b for lower-triangular L: LAPACK dtrtrs, the routine scipy.linalg.solve_triangular
+    calls, without its argument checks, a quarter of a selection's time (~1000 calls a curve)."""
+    x, info = dtrtrs(chol, b, lower=1)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"singular whitener (dtrtrs info {info})")
+    return x
 
 
 def _whitener(cov: np.ndarray) -> np.ndarray:
@@ -252,7 +274,7 @@ def coefficient_covariance(res: AllanResult, names: tuple[str, ...], c2: np.ndar
     if not correlated:
         cov = np.diag(np.diag(cov))
     chol = _whitener(cov)
-    a = solve_triangular(chol, g, lower=True)
+    a = _lower_solve(chol, g)
     col = np.linalg.norm(a, axis=0)
     col[col == 0] = 1.0
     an = a / col
@@ -305,8 +327,8 @@ def gls_fit(res: AllanResult, names: tuple[str, ...], floor: float = 0.0, correl
         if not corr:
             cov = np.diag(np.diag(cov))
         chol = _whitener(cov)
-        a = solve_triangular(chol, g, lower=True)
-        b = solve_triangular(chol, avar, lower=True)
+        a = _lower_solve(chol, g)
+        b = _lower_solve(chol, avar)
         col = np.linalg.norm(a, axis=0)
         col[col == 0] = 1.0
         x, _ = nnls(a / col, b)
@@ -323,7 +345,7 @@ def gls_fit(res: AllanResult, names: tuple[str, ...], floor: float = 0.0, correl
         if np.any(model <= 0):
             break
         new, chol, _ = solve(model, c2, False)
-        if np.allclose(new, c2, rtol=1e-6, atol=0):
+        if _close(new, c2, 1e-6):
             c2 = new
             break
         c2 = new
@@ -340,21 +362,21 @@ def gls_fit(res: AllanResult, names: tuple[str, ...], floor: float = 0.0, correl
         m = cand @ g.T
         valid = np.all(m > 0, axis=1)
         m_safe = np.where(valid[:, None], m, 1.0)
-        r = solve_triangular(chol, ((avar - m_safe) * model / m_safe).T, lower=True)
+        r = _lower_solve(chol, ((avar - m_safe) * model / m_safe).T)
         obj = np.where(valid, 0.5 * np.sum(r * r, axis=0) + np.sum(np.log(m_safe), axis=1), np.inf)
         base = obj[-1]
         better = np.flatnonzero(obj[:-1] <= base)
         if not better.size:
             break   # no step lowers it: the damped fixed point
         new = cand[better[0]]
-        converged = np.allclose(new, c2, rtol=1e-9, atol=0)
+        converged = _close(new, c2, 1e-9)
         c2 = new
         if converged:
             break
     model = g @ c2
     sigma = np.where(model > 0, model, avar)
     cov, chol = coefficient_covariance(res, names, c2, sigma, floor, params, correlated, g)
-    resid = solve_triangular(chol, avar - g @ c2, lower=True)
+    resid = _lower_solve(chol, avar - g @ c2)
     dof = max(1, avar.size - len(names))
     logdet = 2.0 * float(np.sum(np.log(np.abs(np.diag(chol)))))
     return GlsFit(c2, cov, float(resid @ resid), dof, logdet, chol)
@@ -446,7 +468,7 @@ def log_likelihood_stats(res: AllanResult, names: tuple[str, ...], fit: GlsFit, 
     sd_log = np.sqrt(polygamma(1, half) + floor**2)
     d = np.sqrt(np.sum(fit.whitener**2, axis=1))
     chol = fit.whitener / d[:, None] * sd_log[:, None]   # the AVAR estimates' correlation
-    z = solve_triangular(chol, r, lower=True)
+    z = _lower_solve(chol, r)
     return float(z @ z), 2.0 * float(np.sum(np.log(np.abs(np.diag(chol)))))
 
 
@@ -465,7 +487,7 @@ def _subset_fit(res: AllanResult, names: tuple[str, ...], floor: float,
     k = _n_params(names)
     dof = max(1, res.tau_s.size - k)
     score = q + logdet + k * math.log(res.tau_s.size) + sum(PRIOR_PENALTY.get(n, 0.0) for n in names)
-    return SubsetFit(names, fit, q, dof, float(chi2_dist.sf(q, dof)), q + logdet, float(score),
+    return SubsetFit(names, fit, q, dof, float(chi2_sf(q, dof)), q + logdet, float(score),
                      tuple(float(share[i, t]) for t, i in enumerate(i_max)),
                      tuple(float(res.tau_s[i]) for i in i_max),
                      {n: float(params[n]) for n in names if TERM_BY_NAME[n].param} if params else {})
@@ -496,8 +518,8 @@ def _param_grid(name: str, res: AllanResult) -> np.ndarray:
 def _screen(res: AllanResult, names: tuple[str, ...], params: Mapping[str, float], whitener: np.ndarray
             ) -> float:
     """GLS residual norm of names at a fixed whitener (one non-negative solve)."""
-    g = solve_triangular(whitener, avar_basis(res.tau_s, names, params), lower=True)
-    b = solve_triangular(whitener, res.avar, lower=True)
+    g = _lower_solve(whitener, avar_basis(res.tau_s, names, params))
+    b = _lower_solve(whitener, res.avar)
     col = np.linalg.norm(g, axis=0)
     col[col == 0] = 1.0
     return float(nnls(g / col, b)[1])
@@ -614,7 +636,7 @@ def _omit_reason(name: str, chosen: SubsetFit, sel: list[SubsetFit]) -> str:
     k = _n_params(with_it.names) - _n_params(chosen.names)
     d_chi2 = chosen.chi2 - with_it.chi2
     d2ll = chosen.neg2_log_l - with_it.neg2_log_l
-    p = float(chi2_dist.sf(max(d2ll, 0.0), k))
+    p = float(chi2_sf(max(d2ll, 0.0), k))
     return (f"{label}: adding it to {chosen.label}{where} lowers chi2 by {d_chi2:.2f} and -2 ln L by "
             f"{d2ll:.2f} for {k} dof (p = {p:.2g}); BIC {with_it.score:.1f} against {chosen.score:.1f}")
 
@@ -886,8 +908,8 @@ def expected_band(model: NoiseModel, res: AllanResult, ci: float = 0.95,
     c2 = np.array([model.coefficients[n] ** 2 for n in names])
     edf, _ = _model_stats(c2, names, res, model.parameters)
     avar = model.avar(res.tau_s)
-    lo = avar * chi2_dist.ppf(0.5 - ci / 2.0, edf) / edf
-    hi = avar * chi2_dist.ppf(0.5 + ci / 2.0, edf) / edf
+    lo = avar * chi2_ppf(0.5 - ci / 2.0, edf) / edf
+    hi = avar * chi2_ppf(0.5 + ci / 2.0, edf) / edf
     return np.sqrt(lo), np.sqrt(hi)
 
 

@@ -30,9 +30,7 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
-from scipy.linalg import expm
 from scipy.optimize import nnls
-from scipy.signal import lfilter
 
 from gyro_allan.core.model import FLICKER_AVAR_FACTOR, NoiseModel, markov_basis, markov_g
 from gyro_allan.errors import FitError
@@ -135,6 +133,8 @@ class SecondOrderStep:
         bb[1, 1] = 1.0                                  # times q^2 dt_sub^3, applied below
         m = np.zeros((6, 6))
         m[:3, :3], m[:3, 3:], m[3:, 3:] = -a, bb, a.T
+        from scipy.linalg import expm      # imported where used: analyses never need it
+
         e = expm(m)
         phi = e[3:, 3:].T
         cov = phi @ e[:3, 3:]
@@ -296,6 +296,8 @@ class Simulator:
             self._e_prev = float(e[-1])
         if self._n > 0:
             y += self._rng["angle_random_walk"].standard_normal(n) * (self._n / math.sqrt(self.dt))
+        if self._gm or self._markov:
+            from scipy.signal import lfilter   # imported where used: scipy.signal costs 0.3 s to import
         if self._gm:
             rng = self._rng["bias_instability"]
             if self._gm_x is None:

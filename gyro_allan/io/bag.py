@@ -233,11 +233,19 @@ def _prefetch(blocks, depth: int = 2):
 
 
 def _deserializer(reader, ros1: bool):
+    """rosbags' deserialiser for the slow path; without a reader its type store is built on
+    the first message that needs it (most bags have none: 0.1 s saved)."""
     if reader is not None:
         return reader.deserialize
-    from rosbags.typesys import Stores, get_typestore
-    store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_KILTED)
-    return store.deserialize_ros1 if ros1 else store.deserialize_cdr
+    store = None
+
+    def deserialize(raw: bytes, msgtype: str):
+        nonlocal store
+        if store is None:
+            from rosbags.typesys import Stores, get_typestore
+            store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_KILTED)
+        return store.deserialize_ros1(raw, msgtype) if ros1 else store.deserialize_cdr(raw, msgtype)
+    return deserialize
 
 
 def _blocks(path: Path, topic: str, reader, conns, with_log: bool):
