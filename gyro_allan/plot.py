@@ -141,7 +141,8 @@ def plot_allan(path: Path, panels: list[Panel], title: str) -> Path | None:
     fig.subplots_adjust(left=0.07, right=0.99, bottom=0.1 / nrows, top=1 - 0.1 / nrows, wspace=0.18,
                         hspace=0.25)
     path = Path(path)
-    fig.savefig(path)
+    # zlib level 1: a fifth of level 6's time for a 2640x1210 figure, the file ~1.5x larger
+    fig.savefig(path, pil_kwargs={"compress_level": 1})
     plt.close(fig)
     return path
 

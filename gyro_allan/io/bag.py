@@ -209,29 +209,6 @@ def _bag_info(path: Path):
     return topics, reader
 
 
-def _prefetch(blocks, depth: int = 2):
-    """Run an iterator on a thread, ``depth`` items ahead; re-raise its error here."""
-    import queue
-    import threading
-
-    q: queue.Queue = queue.Queue(maxsize=depth)
-    done = object()
-
-    def work() -> None:
-        try:
-            for item in blocks:
-                q.put(item)
-        except BaseException as exc:  # noqa: BLE001 - handed to the consumer
-            q.put(exc)
-        q.put(done)
-
-    threading.Thread(target=work, daemon=True).start()
-    while (item := q.get()) is not done:
-        if isinstance(item, BaseException):
-            raise item
-        yield item
-
-
 def _deserializer(reader, ros1: bool):
     """rosbags' deserialiser for the slow path; without a reader its type store is built on
     the first message that needs it (most bags have none: 0.1 s saved)."""
@@ -255,8 +232,8 @@ def _blocks(path: Path, topic: str, reader, conns, with_log: bool):
     if reader is None or path.suffix == ".mcap":
         kind, files = bag_raw.storage_files(path)
         if kind == "sqlite3":
-            # SQLite works with the GIL released: fetch the next block while this one decodes
-            yield from _prefetch(bag_raw.sqlite_blocks(files, topic, with_log))
+            # reader threads fetch the next blocks while this one decodes
+            yield from bag_raw.sqlite_blocks(files, topic, with_log)
         else:
             yield from bag_raw.mcap_blocks(files, topic)
         return

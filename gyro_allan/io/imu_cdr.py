@@ -59,22 +59,21 @@ def frame_id_len(raw: bytes | memoryview, ros1: bool) -> int:
 def decode_block(buf: np.ndarray, layout: Layout) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(stamp_ns int64, gyro (n,3), accel (n,3)) from an (n, size) uint8 array.
 
-    Strided views into buf (no copy of the 37 floats), copied once into the results.
+    Column views of buf (its rows may be strided, as an MCAP chunk's records are), copied
+    once into the results; the 37 floats are never copied whole.
     """
     n = buf.shape[0]
     if n == 0:
         return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3))
-    buf = np.ascontiguousarray(buf)          # a no-op for the blocks the readers make
-    row = buf.shape[1]
 
-    def view(offset: int, dtype: str, width: int, step: int) -> np.ndarray:
-        return np.ndarray((n, width), dtype, buffer=buf, offset=offset, strides=(row, step))
+    def view(offset: int, dtype: str, width: int) -> np.ndarray:
+        return buf[:, offset:offset + width * np.dtype(dtype).itemsize].view(dtype)
 
-    sec = view(layout.stamp, "<u4" if layout.ros1 else "<i4", 1, 4)[:, 0].astype(np.int64)
-    nsec = view(layout.stamp + 4, "<u4", 1, 4)[:, 0].astype(np.int64)
+    sec = view(layout.stamp, "<u4" if layout.ros1 else "<i4", 1)[:, 0].astype(np.int64)
+    nsec = view(layout.stamp + 4, "<u4", 1)[:, 0].astype(np.int64)
     f8 = layout.f8
-    gyro = np.array(view(f8 + 8 * ANGULAR_VELOCITY, "<f8", 3, 8))
-    accel = np.array(view(f8 + 8 * LINEAR_ACCELERATION, "<f8", 3, 8))
+    gyro = np.array(view(f8 + 8 * ANGULAR_VELOCITY, "<f8", 3), dtype=np.float64)
+    accel = np.array(view(f8 + 8 * LINEAR_ACCELERATION, "<f8", 3), dtype=np.float64)
     return sec * 1_000_000_000 + nsec, gyro, accel
 
 
