@@ -23,7 +23,8 @@ setup(
     # matplotlib is a dependency, not an extra: the CLI writes allan.png by default
     install_requires=["numpy>=1.24", "scipy>=1.10", "numba>=0.58", "pyserial>=3.5", "rosbags>=0.10", "PyYAML>=6",
                       "matplotlib>=3.6"],
-    extras_require={"arma": ["statsmodels>=0.14"], "spidev": ["spidev>=3.5"]},
+    extras_require={"arma": ["statsmodels>=0.14"], "spidev": ["spidev>=3.5"],
+                    "fleet": ["dask[distributed]>=2024.1"]},
     zip_safe=True,
     maintainer="gyro_allan developers",
     maintainer_email="gyro-allan@example.com",

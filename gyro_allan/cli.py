@@ -158,6 +158,9 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     if len(args.input) != 1:
         raise InputError(f"{len(args.input)} inputs given — several inputs must all be bags")
     args.input = args.input[0]
+    if args.workers is not None or args.scheduler is not None:
+        raise InputError(f"--workers/--scheduler spread bags over a Dask cluster; {args.input} is a sample file — "
+                         f"drop the option")
     if args.units is None:
         raise InputError(f"{args.input} is a sample file — say its unit with --units rad/s|deg/s|deg/h|counts")
     out = _out_dir(args.out)
@@ -174,7 +177,7 @@ _NOT_FOR_BAGS = {"rate": "--rate (a bag's stamps give the rate)", "units": "--un
 
 
 def _analyze_bags(args: argparse.Namespace) -> int:
-    from gyro_allan.analysis import analyze_bag, summary_table, used_line
+    from gyro_allan.analysis import analyze_bag
     from gyro_allan.io.bag import is_bag
     from gyro_allan.recording import is_recording_dir
 
@@ -188,53 +191,72 @@ def _analyze_bags(args: argparse.Namespace) -> int:
     from gyro_allan.axes import parse_axes
     parse_axes(args.axes)                     # a bad --axes is refused before any bag is read
     out = _out_dir(args.out)
-    fleet, failed = [], []
-    for path in args.input:
-        where = out if len(args.input) == 1 else out / Path(path).name.replace(".", "_")
+    engine = args.scheduler is not None or args.workers is not None
+    if args.scheduler is not None and args.workers is not None:
+        raise InputError("--scheduler and --workers both given — use --scheduler ADDRESS for a running "
+                         "cluster or --workers N for a local one")
+    if len(args.input) == 1 and not engine:
         t0 = time.perf_counter()
-        try:
-            summary = analyze_bag(path, args.topic, args.axes, args.stamps, where, plot=not args.no_plot,
-                                  taus=_parse_taus(args.taus), overlapping=args.overlap, ci=args.ci,
-                                  progress=Progress(f"reading {Path(path).name}", unit="messages"))
-        except GyroAllanError as exc:
-            if len(args.input) == 1:
-                raise
-            print(f"error: {exc}", file=sys.stderr)
-            failed.append((path, str(exc)))
-            continue
-        tm = summary["timing_check"]
-        print(f"{path}: {summary['topic']} [{summary['frame_id']}], {tm['messages']} messages, "
-              f"{summary['sample_rate_hz']:.6g} Hz ({args.stamps} stamps); read {summary['read_s']:.2f} s, "
-              f"axes {summary['axes_s']:.2f} s, total {time.perf_counter() - t0:.2f} s")
-        print(f"timing: {tm['out_of_order']} out of order (first at {tm['out_of_order_at']}), "
-              f"{tm['duplicates_dropped']} duplicates dropped (at {tm['duplicates_at']}), {tm['gaps']} gaps "
-              f"({tm['gap_seconds']:.3f} s, first at {tm['gaps_at']}), "
-              + (f"{tm['corrupt_messages']} corrupt messages skipped as gaps (first at {tm['corrupt_at']}), "
-                 if tm.get("corrupt_messages") else "")
-              + f"step jitter between gaps {tm['step_jitter_relative']:.2%}"
-              + ("; NON-UNIFORM sampling" if tm["non_uniform"] else ""))
-        print(used_line(summary["used"]))
-        print(summary_table(summary))
-        print(f"wrote {where}/summary.json, imu.yaml" + ("" if args.no_plot else ", allan.png")
-              + " and one model.json per axis")
-        fleet.append((path, summary))
-    if len(args.input) > 1:
-        lines = ["| recording | axis | term | value | unit |", "|---|---|---|---|---|"]
-        for path, summary in fleet:
-            for key, doc in summary["axes"].items():
-                for name, t in doc["terms"].items():
-                    lines.append(f"| {Path(path).name} | {key} | {name} | {t['display_value']:.4g} | {t['display_unit']} |")
-        for path, why in failed:
-            lines.append(f"| {Path(path).name} | — | not analysed | {why} | |")
-        with Outputs(out) as o:
-            o.path("fleet_summary.md").write_text("\n".join(lines) + "\n")
-        print(f"wrote {out / 'fleet_summary.md'} ({len(fleet)} recordings analysed, {len(failed)} failed)")
-        if failed:
-            print(f"error: {len(failed)} of {len(args.input)} bags could not be analysed "
-                  f"({', '.join(Path(p).name for p, _ in failed)}) — see the lines above; the others are written",
-                  file=sys.stderr)
-            return EXIT_USAGE
+        summary = analyze_bag(args.input[0], args.topic, args.axes, args.stamps, out, plot=not args.no_plot,
+                              taus=_parse_taus(args.taus), overlapping=args.overlap, ci=args.ci,
+                              progress=Progress(f"reading {Path(args.input[0]).name}", unit="messages"))
+        _print_bag(args.input[0], summary, time.perf_counter() - t0, args, out)
+        return 0
+    from gyro_allan import fleet
+
+    taus = _parse_taus(args.taus)
+    jobs = [fleet.BagJob(str(path), str(out / Path(path).name.replace(".", "_")), args.topic, args.axes,
+                         args.stamps, not args.no_plot, tuple(taus) if isinstance(taus, list) else taus,
+                         args.overlap, args.ci) for path in args.input]
+    t0 = time.perf_counter()
+    results = []
+    for r in fleet.run(jobs, args.scheduler, args.workers,
+                       progress=lambda job: Progress(f"reading {Path(job.path).name}", unit="messages")):
+        if r.summary is None:
+            print(f"error: {r.job.path}: {r.error}", file=sys.stderr)
+        else:
+            _print_bag(r.job.path, r.summary, r.wall_s, args, Path(r.job.out))
+        results.append(r)
+    wall = time.perf_counter() - t0
+    order = {job.path: i for i, job in enumerate(jobs)}
+    results.sort(key=lambda r: order[r.job.path])
+    text, doc = fleet.fleet_summary(results)
+    doc["wall_s"] = wall
+    doc["engine"] = (f"dask scheduler {args.scheduler}" if args.scheduler else
+                     f"dask LocalCluster, {args.workers} worker processes" if args.workers else "this process")
+    with Outputs(out) as o:
+        o.path("fleet_summary.md").write_text(text)
+        o.path("fleet_summary.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    failed = [r for r in results if r.summary is None]
+    print(f"wrote {out / 'fleet_summary.md'} and .json ({len(results) - len(failed)} recordings analysed, "
+          f"{len(failed)} failed, {len(doc['outliers'])} outlier values) in {wall:.2f} s on {doc['engine']}")
+    if failed:
+        print(f"error: {len(failed)} of {len(results)} bags could not be analysed "
+              f"({', '.join(Path(r.job.path).name for r in failed)}) — see the lines above; the others are written",
+              file=sys.stderr)
+        return EXIT_USAGE
     return 0
+
+
+def _print_bag(path: str, summary: dict, total_s: float, args: argparse.Namespace, where: Path) -> None:
+    """What a bag's analysis prints: source, timing check, what was used, the terms, the files."""
+    from gyro_allan.analysis import summary_table, used_line
+
+    tm = summary["timing_check"]
+    print(f"{path}: {summary['topic']} [{summary['frame_id']}], {tm['messages']} messages, "
+          f"{summary['sample_rate_hz']:.6g} Hz ({args.stamps} stamps); read {summary['read_s']:.2f} s, "
+          f"axes {summary['axes_s']:.2f} s, total {total_s:.2f} s")
+    print(f"timing: {tm['out_of_order']} out of order (first at {tm['out_of_order_at']}), "
+          f"{tm['duplicates_dropped']} duplicates dropped (at {tm['duplicates_at']}), {tm['gaps']} gaps "
+          f"({tm['gap_seconds']:.3f} s, first at {tm['gaps_at']}), "
+          + (f"{tm['corrupt_messages']} corrupt messages skipped as gaps (first at {tm['corrupt_at']}), "
+             if tm.get("corrupt_messages") else "")
+          + f"step jitter between gaps {tm['step_jitter_relative']:.2%}"
+          + ("; NON-UNIFORM sampling" if tm["non_uniform"] else ""))
+    print(used_line(summary["used"]))
+    print(summary_table(summary))
+    print(f"wrote {where}/summary.json, imu.yaml" + ("" if args.no_plot else ", allan.png")
+          + " and one model.json per axis")
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
@@ -460,6 +482,9 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--rostopic", default="/imu/data_raw", help="topic written to imu.yaml")
     a.add_argument("--no-plot", action="store_true", help="skip allan.png (no matplotlib needed)")
     a.add_argument("--out", required=True, help="output directory")
+    a.add_argument("--workers", type=int, help="bags: analyse them on a local Dask cluster of N worker processes")
+    a.add_argument("--scheduler", help="bags: analyse them on the Dask cluster at this address (tcp://host:8786); "
+                                       "its workers must see the bags and --out at the same paths")
     a.set_defaults(func=cmd_analyze)
 
     s = sub.add_parser("simulate", help="rate samples (rad/s) from a model.json")
