@@ -40,7 +40,7 @@ def preload(plot: bool) -> threading.Thread:
         try:
             importlib.import_module("gyro_allan.report")          # core.allan (numba), core.fit (scipy)
             from gyro_allan.core.allan import second_difference_sums
-            second_difference_sums(np.zeros(8), np.array([1]))     # numba's cache, loaded here
+            second_difference_sums(np.zeros(8), np.array([1]))     # the kernel from numba's cache (core.jit)
             if plot:
                 import matplotlib
                 matplotlib.use("Agg")

@@ -20,6 +20,8 @@ _gyro_allan_env() {
   fi
   "$venv/bin/python" -m pip install --quiet --disable-pip-version-check --no-deps --force-reinstall "$root" \
     >/dev/null || return 1
+  # numba's kernels compiled into its cache now, not by the first analysis (gyro_allan/core/jit.py)
+  (cd / && "$venv/bin/python" -m gyro_allan.core.jit) || return 1
   ROOT="$root"
   VENV="$venv"
 }

@@ -136,7 +136,7 @@ class SecondOrderStep:
         from scipy.linalg import expm      # imported where used: analyses never need it
 
         e = expm(m)
-        phi = e[3:, 3:].T
+        phi = np.ascontiguousarray(e[3:, 3:].T)       # C layout: the one compiled signature (core.jit)
         cov = phi @ e[:3, 3:]
         for _ in range(doublings):
             cov = phi @ cov @ phi.T + cov
