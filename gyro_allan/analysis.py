@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import importlib
 import json
-import os
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -52,18 +51,24 @@ def preload(plot: bool) -> threading.Thread:
     thread.start()
     return thread
 
-def _one_axis(series: ImuSeries, quantity: str, axis: str, o: Outputs,
-              taus: str | list[float], overlapping: bool, ci: float) -> tuple[dict, FitResult]:
-    from gyro_allan import report
+def _axis_curve(series: ImuSeries, quantity: str, axis: str, taus: str | list[float], overlapping: bool,
+                ci: float):
+    """The Allan curve of one axis (its passes on every core) and the seconds it took."""
     from gyro_allan.core.allan import allan_deviation
-    from gyro_allan.core.fit import fit_noise_model
 
     data = series.gyro_rad_s if quantity == "gyro" else series.accel_m_s2
-    y = np.ascontiguousarray(data[:, AXES[axis]])
+    y = np.ascontiguousarray(data[:, AXES[axis]])     # no copy for a bag's column-major samples
     t0 = time.perf_counter()
     res = allan_deviation(y, series.sample_rate_hz, taus, overlapping=overlapping, ci=ci, with_octaves=True,
                           segments=series.timing["segments"])
-    t_allan = time.perf_counter() - t0
+    return res, time.perf_counter() - t0
+
+
+def _axis_fit(series: ImuSeries, quantity: str, axis: str, res, t_allan: float, o: Outputs) -> tuple[dict, FitResult]:
+    """Select and fit one axis' model and write its allan.csv and model.json."""
+    from gyro_allan import report
+    from gyro_allan.core.fit import fit_noise_model
+
     t1 = time.perf_counter()
     fit = fit_noise_model(res.octave())
     t_fit = time.perf_counter() - t1
@@ -76,15 +81,15 @@ def _one_axis(series: ImuSeries, quantity: str, axis: str, o: Outputs,
 
 
 def analyze_series(series: ImuSeries, axes: list[tuple[str, str]], out: Path, *, plot: bool = True,
-                   workers: int | None = None, label: str = "", taus: str | list[float] = "log:10",
+                   label: str = "", taus: str | list[float] = "log:10",
                    overlapping: bool = True, ci: float = 0.68) -> dict:
     """Fit every axis of an Imu series; write the per-axis and summary files into out (all
     of them or, on a failure, none: outputs.Outputs)."""
     with Outputs(out) as o:
-        return _analyze_series(series, axes, o, plot, workers, label, taus, overlapping, ci)
+        return _analyze_series(series, axes, o, plot, label, taus, overlapping, ci)
 
 
-def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, plot: bool, workers: int | None,
+def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, plot: bool,
                     label: str, taus: str | list[float], overlapping: bool, ci: float) -> dict:
     if series.sample_rate_hz <= 0:
         raise InputError(f"{series.topic}: stamps do not advance — cannot estimate a sample rate")
@@ -95,10 +100,19 @@ def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, 
                          f"({len(segs)} segments between gaps) — record longer without interruption")
     n_used = sum(b - a for a, b in segs)
     t0 = time.perf_counter()
-    with ThreadPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
-        jobs = {(q, a): pool.submit(_one_axis, series, q, a, o, taus, overlapping, ci) for q, a in axes}
-        results = {}
-        errors = {}
+    # One axis' Allan passes at a time, on every core (the kernel releases the GIL), so one
+    # angle record is alive beside the samples; each fit (GIL-bound) runs on its own thread
+    # while the next axis' passes run.
+    results, errors, jobs = {}, {}, {}
+    with ThreadPoolExecutor(max_workers=1) as fits:
+        for q, a in axes:
+            try:
+                res, t_allan = _axis_curve(series, q, a, taus, overlapping, ci)
+            except GyroAllanError as exc:
+                errors[f"{q}_{a}"] = str(exc)
+                continue
+            jobs[(q, a)] = fits.submit(_axis_fit, series, q, a, res, t_allan, o)
+            del res
         for key, job in jobs.items():
             try:
                 results[key] = job.result()

@@ -102,8 +102,9 @@ def read_imu(path: str | Path, topic: str, stamps: str = "header", progress=None
         want_log = stamps == "receive"
         receive = np.empty(cap if want_log else 0, np.int64)
         header_ns = np.empty(cap, np.int64)
-        gyro = np.empty((cap, 3))
-        accel = np.empty((cap, 3))
+        # column-major: each axis is one contiguous column, analysed without a copy
+        gyro = np.empty((cap, 3), order="F")
+        accel = np.empty((cap, 3), order="F")
         frame_id = ""
         n_fast = n_slow = 0
         count = corrupt = 0
@@ -122,7 +123,7 @@ def read_imu(path: str | Path, topic: str, stamps: str = "header", progress=None
                     cap = max(2 * cap, count + k)
                     receive = np.resize(receive, cap if want_log else 0)
                     header_ns = np.resize(header_ns, cap)
-                    gyro, accel = np.resize(gyro, (cap, 3)), np.resize(accel, (cap, 3))
+                    gyro, accel = _grown(gyro, count, cap), _grown(accel, count, cap)
                 if want_log:
                     receive[count:count + k] = log
                 header_ns[count:count + k] = h
@@ -158,6 +159,13 @@ def read_imu(path: str | Path, topic: str, stamps: str = "header", progress=None
     rate = 1e9 / timing["median_step_ns"] if timing["median_step_ns"] > 0 else 0.0
     return ImuSeries(topic, frame_id, stamp, gyro, accel, rate, stamps, timing,
                      time.perf_counter() - t0, n_fast, n_slow)
+
+
+def _grown(a: np.ndarray, count: int, cap: int) -> np.ndarray:
+    """a's first count rows in a column-major (cap, 3) array."""
+    out = np.empty((cap, 3), order="F")
+    out[:count] = a[:count]
+    return out
 
 
 def _bag_info(path: Path):
