@@ -27,23 +27,20 @@ from gyro_allan.outputs import Outputs
 
 if TYPE_CHECKING:
     from gyro_allan.core.fit import FitResult
+    from gyro_allan.plot import PlotProcess
 
 
-def preload(plot: bool) -> threading.Thread:
-    """Import the Allan, fit (and plot) modules and load the compiled Allan kernel on a daemon
-    thread. Started before a bag is read, this second of imports runs while SQLite and the
-    file reads hold no GIL, instead of before them; a failed import is left to the caller's
-    own import, which reports it."""
+def preload() -> threading.Thread:
+    """Import the Allan and fit modules and load the compiled Allan kernel on a daemon
+    thread. Started before a bag is read, these imports run while SQLite and the file
+    reads hold no GIL, instead of before them; a failed import is left to the caller's
+    own import, which reports it. (matplotlib is imported by plot.PlotProcess' child.)"""
 
     def work() -> None:
         try:
             importlib.import_module("gyro_allan.report")          # core.allan (numba), core.fit (scipy)
             from gyro_allan.core.allan import second_difference_sums
             second_difference_sums(np.zeros(8), np.array([1]))     # the kernel from numba's cache (core.jit)
-            if plot:
-                import matplotlib
-                matplotlib.use("Agg")
-                importlib.import_module("matplotlib.pyplot")
         except Exception:  # noqa: BLE001 - reported by the import that needs the module
             pass
 
@@ -82,15 +79,16 @@ def _axis_fit(series: ImuSeries, quantity: str, axis: str, res, t_allan: float, 
 
 def analyze_series(series: ImuSeries, axes: list[tuple[str, str]], out: Path, *, plot: bool = True,
                    label: str = "", taus: str | list[float] = "log:10",
-                   overlapping: bool = True, ci: float = 0.68) -> dict:
+                   overlapping: bool = True, ci: float = 0.68, plotter: PlotProcess | None = None) -> dict:
     """Fit every axis of an Imu series; write the per-axis and summary files into out (all
     of them or, on a failure, none: outputs.Outputs)."""
     with Outputs(out) as o:
-        return _analyze_series(series, axes, o, plot, label, taus, overlapping, ci)
+        return _analyze_series(series, axes, o, plot, label, taus, overlapping, ci, plotter)
 
 
 def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, plot: bool,
-                    label: str, taus: str | list[float], overlapping: bool, ci: float) -> dict:
+                    label: str, taus: str | list[float], overlapping: bool, ci: float,
+                    plotter: PlotProcess | None) -> dict:
     if series.sample_rate_hz <= 0:
         raise InputError(f"{series.topic}: stamps do not advance — cannot estimate a sample rate")
     segs = series.timing["segments"]
@@ -123,6 +121,16 @@ def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, 
         key, why = next(iter(errors.items())) if errors else ("", "no axes selected")
         raise InputError(f"no axis of {series.topic} could be analysed ({key}: {why.split(' — ')[0]}) — "
                          f"{why.split(' — ')[-1] if ' — ' in why else 'check the recording'}")
+    if plot:
+        from gyro_allan.plot import Panel, plot_allan
+        figure = (o.path("allan.png"), [Panel(f"{q} {a}", [(f"{q} {a}", fit.allan)], fit, q)
+                                        for (q, a), (_, fit) in results.items()],
+                  f"{label or series.topic}: {n_used / series.sample_rate_hz / 3600:.2f} h at "
+                  f"{series.sample_rate_hz:.4g} Hz")
+        if plotter is not None:
+            plotter.draw(*figure)           # rendered by the child while the files below are written
+        else:
+            plot_allan(*figure)
     summary = {"recording": label or series.topic, "topic": series.topic, "frame_id": series.frame_id,
                "stamps": series.stamps, "sample_rate_hz": series.sample_rate_hz, "timing_check": series.timing,
                "used": used_summary(series),
@@ -130,17 +138,12 @@ def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, 
                "decoded_slow": series.decoded_slow, "axes": {f"{q}_{a}": doc for (q, a), (doc, _) in results.items()},
                "errors": errors}
     o.path("summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
-    if results:
-        from gyro_allan import report
-        report.write_kalibr_yaml(o.path("imu.yaml"), {k: fit for k, (_, fit) in results.items()}, series.topic,
-                                 f"{label or series.topic}, topic {series.topic}, frame {series.frame_id}, "
-                                 f"{n_used / series.sample_rate_hz:.1f} s at {series.sample_rate_hz:.6g} Hz")
-    if plot and results:
-        from gyro_allan.plot import Panel, plot_allan
-        plot_allan(o.path("allan.png"), [Panel(f"{q} {a}", [(f"{q} {a}", fit.allan)], fit, q)
-                                         for (q, a), (_, fit) in results.items()],
-                   title=f"{label or series.topic}: {n_used / series.sample_rate_hz / 3600:.2f} h at "
-                         f"{series.sample_rate_hz:.4g} Hz")
+    from gyro_allan import report
+    report.write_kalibr_yaml(o.path("imu.yaml"), {k: fit for k, (_, fit) in results.items()}, series.topic,
+                             f"{label or series.topic}, topic {series.topic}, frame {series.frame_id}, "
+                             f"{n_used / series.sample_rate_hz:.1f} s at {series.sample_rate_hz:.6g} Hz")
+    if plot and plotter is not None:
+        plotter.wait()
     return summary
 
 
@@ -198,10 +201,15 @@ def used_line(used: dict) -> str:
 def analyze_bag(path: str | Path, topic: str, axes: str, stamps: str, out: Path, plot: bool = True,
                 taus: str | list[float] = "log:10", overlapping: bool = True, ci: float = 0.68,
                 progress=None) -> dict:
-    """read_source + analyze_series for one bag or recorder directory (the analysis modules
-    are imported while it is read: preload)."""
-    loading = preload(plot)
-    series = read_source(path, topic, stamps, progress=progress)
-    loading.join()
-    return analyze_series(series, parse_axes(axes), out, plot=plot, label=Path(path).name, taus=taus,
-                          overlapping=overlapping, ci=ci)
+    """read_source + analyze_series for one bag or recorder directory. The analysis modules
+    (preload) and matplotlib (plot.PlotProcess' child) are imported while it is read."""
+    from contextlib import nullcontext
+
+    from gyro_allan.plot import PlotProcess
+
+    with PlotProcess() if plot else nullcontext() as plotter:
+        loading = preload()
+        series = read_source(path, topic, stamps, progress=progress)
+        loading.join()
+        return analyze_series(series, parse_axes(axes), out, plot=plot, label=Path(path).name, taus=taus,
+                              overlapping=overlapping, ci=ci, plotter=plotter)

@@ -99,9 +99,65 @@ def _draw(ax, panel: Panel) -> None:
     ax.set_xlabel("averaging time tau (s)")
     ax.set_ylabel(ylabel)
     ax.set_title(panel.title, fontsize=10, y=1.0)      # a fixed y: no layout pass to place it
-    _log_ticks(ax)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=6.5, loc="best")
+
+
+class _Ref:
+    """A recorded call's result, or an attribute of the axes, resolved when replayed."""
+
+    def __init__(self, call: int | None, attr: str = "") -> None:
+        self.call, self.attr = call, attr
+
+    def __iter__(self):
+        yield _Ref(self.call, "[0]")              # ``line, = ax.loglog(...)``
+
+    def get_color(self) -> _Ref:
+        return _Ref(self.call, self.attr + ".get_color")
+
+
+class _Recorder:
+    """Stands in for a matplotlib Axes: _draw's calls are recorded as plain data (numpy
+    arrays, strings, _Ref), so a panel is described where its fit lives and drawn by
+    _replay wherever matplotlib is, even in another process (PlotProcess)."""
+
+    def __init__(self) -> None:
+        self.calls: list[tuple[str, tuple, dict]] = []
+
+    @property
+    def transAxes(self) -> _Ref:  # noqa: N802 - matplotlib's name
+        return _Ref(None, "transAxes")
+
+    def __getattr__(self, name: str):
+        def call(*args, **kwargs) -> _Ref:
+            self.calls.append((name, args, kwargs))
+            return _Ref(len(self.calls) - 1)
+        return call
+
+
+def describe(panel: Panel) -> list[tuple[str, tuple, dict]]:
+    """The drawing calls of one panel, as plain data (see _Recorder)."""
+    rec = _Recorder()
+    _draw(rec, panel)
+    return rec.calls
+
+
+def _replay(ax, calls: list[tuple[str, tuple, dict]]) -> None:
+    done: list = []
+
+    def resolve(v):
+        if not isinstance(v, _Ref):
+            return v
+        if v.call is None:
+            return getattr(ax, v.attr)
+        out = done[v.call]
+        for step in filter(None, v.attr.split(".")):
+            out = out[0] if step == "[0]" else getattr(out, step)()
+        return out
+
+    for name, args, kwargs in calls:
+        done.append(getattr(ax, name)(*map(resolve, args), **{k: resolve(v) for k, v in kwargs.items()}))
+    _log_ticks(ax)
 
 
 def _log_ticks(ax) -> None:
@@ -114,9 +170,10 @@ def _log_ticks(ax) -> None:
         axis.set_minor_formatter(NullFormatter())
 
 
-def plot_allan(path: Path, panels: list[Panel], title: str) -> Path | None:
+def plot_allan(path: Path, panels: list[Panel] | list[list], title: str) -> Path | None:
     """Write the panels (up to three per row) as one figure; None (and one note on stderr)
-    when matplotlib is missing: every other output is still written."""
+    when matplotlib is missing: every other output is still written. A panel is a Panel
+    or what describe() made of one."""
     try:
         import matplotlib
     except ImportError:
@@ -132,19 +189,82 @@ def plot_allan(path: Path, panels: list[Panel], title: str) -> Path | None:
     nrows = math.ceil(len(panels) / ncols)
     fig, axes = plt.subplots(nrows, ncols, figsize=(8 * ncols, 5.5 * nrows), dpi=110, squeeze=False)
     for ax, panel in zip(axes.flat, panels):
-        _draw(ax, panel)
+        _replay(ax, describe(panel) if isinstance(panel, Panel) else panel)
     for ax in list(axes.flat)[len(panels):]:
         ax.set_visible(False)
     fig.suptitle(title)
     # fixed margins, not tight_layout: its layout pass draws every tick label once more
     # (half of a six-panel figure's time); the panels' labels fit these margins at this size
-    fig.subplots_adjust(left=0.07, right=0.99, bottom=0.1 / nrows, top=1 - 0.1 / nrows, wspace=0.18,
+    fig.subplots_adjust(left=0.07, right=0.99, bottom=0.1 / nrows, top=1 - 0.13 / nrows, wspace=0.18,
                         hspace=0.25)
     path = Path(path)
     # zlib level 1: a fifth of level 6's time for a 2640x1210 figure, the file ~1.5x larger
     fig.savefig(path, pil_kwargs={"compress_level": 1})
     plt.close(fig)
     return path
+
+
+class PlotProcess:
+    """plot_allan in a child process started before the data exist.
+
+    The child imports numpy and matplotlib (half a second) on another core while the
+    parent reads and fits; ``draw`` sends it the panels as describe() data (no fit
+    objects, so the child imports nothing else) and the child renders them while the
+    parent writes its other files; ``wait`` returns plot_allan's result. A context
+    manager: leaving it early stops the child. Its stderr is the parent's.
+    """
+
+    def __init__(self) -> None:
+        import subprocess
+        import sys
+
+        self._proc = subprocess.Popen([sys.executable, "-c", "from gyro_allan.plot import _serve; _serve()"],
+                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+
+    def draw(self, path: Path, panels: list[Panel], title: str) -> None:
+        """Describe the panels here and send them to the child (once)."""
+        import pickle
+
+        job = (Path(path), [describe(p) for p in panels], title)
+        pickle.dump(job, self._proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
+        self._proc.stdin.close()
+
+    def wait(self) -> Path | None:
+        """The path written, or None when matplotlib is missing; a child that failed raises."""
+        out = self._proc.stdout.read().decode().strip()
+        if self._proc.wait() != 0:
+            raise RuntimeError(f"the plot process failed (exit {self._proc.returncode}); its traceback is above")
+        return Path(out) if out else None
+
+    def __enter__(self) -> PlotProcess:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._proc.poll() is None:
+            self._proc.kill()
+        self._proc.wait()
+        for f in (self._proc.stdin, self._proc.stdout):
+            if not f.closed:
+                f.close()
+
+
+def _serve() -> None:
+    """PlotProcess' child: import matplotlib now, then render the one figure sent on stdin."""
+    import pickle
+    import sys
+
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot  # noqa: F401 - imported while the parent reads
+    except ImportError:
+        pass                                       # plot_allan says so when the job comes
+    try:
+        job = pickle.load(sys.stdin.buffer)
+    except EOFError:
+        return                                     # the parent stopped before drawing
+    path = plot_allan(*job)
+    sys.stdout.write("" if path is None else str(path))
 
 
 def plot_plan(path: Path, plan, model) -> Path:
