@@ -626,8 +626,13 @@ def _omit_reason(name: str, chosen: SubsetFit, sel: list[SubsetFit]) -> str:
                 f"Allan variance (at {tau:.4g} s){where}, under the {DOMINANCE_SHARE:.0%} a term needs to "
                 "be told apart from the others")
     if with_it.param_at_edge:
-        return (f"{label}: its best {param}, {with_it.params[name]:.4g}, lies at the edge of what the "
-                "measured taus can show, so it is not told apart from the power-law terms")
+        if name in with_it.params:
+            return (f"{label}: its best {param}, {with_it.params[name]:.4g}, lies at the edge of what the "
+                    "measured taus can show, so it is not told apart from the power-law terms")
+        # the subset's other parametric term sits at the edge once this one is added
+        edge = ", ".join(f"{n.replace('_', ' ')} {TERM_BY_NAME[n].param} {v:.4g}" for n, v in with_it.params.items())
+        return (f"{label}: fitted beside {chosen.label}, the best {edge} lies at the edge of what the "
+                "measured taus can show, so that model is not told apart from the power-law terms")
     if not with_it.identifiable:
         weak = [with_it.names[j].replace("_", " ") for j, (c, sh) in
                 enumerate(zip(with_it.gls.c2, with_it.max_share)) if c <= 0 or sh < DOMINANCE_SHARE]

@@ -270,3 +270,21 @@ def test_every_real_axis_is_described_or_says_where_not(adis_path):
     assert fit.adequate and "markov_1" in fit.model.names and fit.model_error_floor == 0.0
     n = TERM_BY_NAME["angle_random_walk"].to_display(fit.estimates["angle_random_walk"].value)
     assert abs(n / 1.94 - 1) < 0.02
+
+
+def test_an_omitted_term_beside_a_parametric_one_at_its_edge_gets_a_true_reason():
+    """bench_end_to_end's fleet bag 3, accel y (1 h at 200 Hz, white + rate random walk):
+    no IEEE subset fits, N + Markov wins, and adding rate ramp puts the Markov T_c at its
+    grid's edge. The reason for leaving out rate ramp named rate ramp's own parameter,
+    which it has none of (a KeyError that stopped the whole fleet)."""
+    n, dt = 3600 * 200, 1.0 / 200
+    rng = np.random.default_rng(103)
+    for _ in range(2):                     # the gyro's three axes are drawn first
+        white = rng.standard_normal((n, 3)) * (1e-3 / np.sqrt(dt))
+        walk = np.cumsum(rng.standard_normal((n, 3)) * (2e-5 * np.sqrt(dt)), axis=0)
+    y = (white + walk)[:, 1] * 10.0
+    res = allan_deviation(y, 200.0, "log:10", with_octaves=True).octave()
+    fit = fit_noise_model(res)
+    reasons = fit.selection.omitted
+    assert "markov_1" in fit.model.names
+    assert "rate_ramp" in reasons and "edge" in reasons["rate_ramp"] and "markov 1 correlation_time_s" in reasons["rate_ramp"]
