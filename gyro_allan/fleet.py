@@ -57,6 +57,8 @@ class BagResult:
     error: str | None
     wall_s: float
     worker: str = ""
+    #: the traceback of an internal error (a bug), kept for the report
+    traceback: str = ""
 
 
 def _where() -> str:
@@ -81,6 +83,11 @@ def analyze_one(job: BagJob, progress=None) -> BagResult:
         return BagResult(job, summary, None, time.perf_counter() - t0, _where())
     except GyroAllanError as exc:
         return BagResult(job, None, str(exc), time.perf_counter() - t0, _where())
+    except Exception as exc:  # noqa: BLE001 - a bug on one bag must not lose the fleet's other results
+        import traceback
+        return BagResult(job, None, f"internal error ({type(exc).__name__}: {exc}) — a bug in gyro_allan: "
+                                    f"please report it with this bag (traceback in fleet_summary.json)",
+                         time.perf_counter() - t0, _where(), traceback.format_exc())
 
 
 def run(jobs: Sequence[BagJob], scheduler: str | None = None, workers: int | None = None,
@@ -180,7 +187,8 @@ def fleet_summary(results: Sequence[BagResult]) -> tuple[str, dict]:
         if len(vals) < len(analysed):
             lines.append(f"| ({len(analysed) - len(vals)} recordings) | {axis} | {term} | not kept | | | | |")
     for r in failed:
-        doc["not_analysed"].append({"recording": Path(r.job.path).name, "error": r.error})
+        doc["not_analysed"].append({"recording": Path(r.job.path).name, "error": r.error,
+                                    **({"traceback": r.traceback} if r.traceback else {})})
         lines.append(f"| {Path(r.job.path).name} | — | not analysed | {r.error} | | | | |")
     for r in results:
         doc["bags"].append({"recording": Path(r.job.path).name, "path": r.job.path, "out": r.job.out,

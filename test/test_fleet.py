@@ -6,6 +6,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -117,3 +118,23 @@ def test_an_outlier_needs_both_the_fleet_spread_and_its_own_interval():
     text, doc = fleet_summary([_result("a", [1.0]), failed])
     assert doc["not_analysed"] == [{"recording": "gone", "error": "bag gone does not exist — check the path"}]
     assert "| gone | — | not analysed |" in text
+
+
+def test_a_bug_on_one_bag_is_reported_and_the_others_are_kept(bags, tmp_path, monkeypatch):
+    from gyro_allan import analysis, fleet
+
+    d, paths, _ = bags
+    real = analysis.analyze_bag
+
+    def flaky(path, *a, **kw):
+        if Path(path).name == "bag1":
+            raise KeyError("rate_ramp")
+        return real(path, *a, **kw)
+
+    monkeypatch.setattr(analysis, "analyze_bag", flaky)
+    jobs = [BagJob(str(p), str(tmp_path / p.name), "/imu/data_raw", "z", plot=False) for p in paths[:3]]
+    results = list(fleet.run(jobs))
+    assert [r.summary is None for r in results] == [False, True, False]
+    assert results[1].error.startswith("internal error (KeyError: 'rate_ramp') — a bug in gyro_allan")
+    _, doc = fleet_summary(results)
+    assert doc["not_analysed"][0]["recording"] == "bag1" and "KeyError" in doc["not_analysed"][0]["traceback"]
