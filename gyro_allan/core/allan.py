@@ -208,30 +208,51 @@ def _overlapping_sum(x: np.ndarray, m: int) -> float:  # pragma: no cover - comp
     return acc
 
 
+@numba.njit(cache=True, nogil=True)
+def _overlapping_sums(x: np.ndarray, ms: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    # several taus in one call: a thread then needs the GIL once per batch, not once per tau
+    # (with a GIL-bound fit on another thread each hand-over can wait a 5 ms switch interval)
+    out = np.empty(ms.size)
+    for i in range(ms.size):
+        out[i] = _overlapping_sum(x, ms[i])
+    return out
+
+
+#: taus per compiled call on a thread
+_BATCH = 8
+
+
 def second_difference_sums(x: np.ndarray, ms: np.ndarray, overlapping: bool = True,
                            progress: ProgressFn | None = None,
                            workers: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Sum of squared second differences of x at lag m, and how many were summed.
 
-    The overlapping sums run one tau per thread (the compiled kernel releases the GIL).
+    The overlapping sums run in batches of taus on a thread pool (the compiled kernel
+    releases the GIL).
     """
     n_phase = x.size
     ms_list = [int(m) for m in ms]
     if overlapping:
         counts = np.array([n_phase - 2 * m for m in ms_list], dtype=np.int64)
+        m_arr = np.asarray(ms_list, dtype=np.int64)
         if n_phase < _CHUNK:
             # a short segment: a thread pool costs more than the sums
-            sums = np.array([_overlapping_sum(x, m) for m in ms_list])
+            sums = _overlapping_sums(x, m_arr)
             if progress is not None:
                 progress(len(ms_list), len(ms_list))
             return sums, counts
         workers = workers or min(len(ms_list), os.cpu_count() or 1)
         sums = np.zeros(len(ms_list))
-        # the longest sums (small m) first, so the threads finish together
+        # batches of taus, the longest sums (small m) first, so the threads finish together
+        starts = range(0, len(ms_list), _BATCH)
+        done = 0
         with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
-            futures = {pool.submit(_overlapping_sum, x, m): i for i, m in enumerate(ms_list)}
-            for done, fut in enumerate(as_completed(futures), start=1):
-                sums[futures[fut]] = fut.result()
+            futures = {pool.submit(_overlapping_sums, x, m_arr[a:a + _BATCH]): a for a in starts}
+            for fut in as_completed(futures):
+                a = futures[fut]
+                got = fut.result()
+                sums[a:a + got.size] = got
+                done += got.size
                 if progress is not None:
                     progress(done, len(ms_list))
         return sums, counts

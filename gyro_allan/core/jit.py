@@ -14,10 +14,10 @@ import numpy as np
 
 def warm() -> None:
     """Call each kernel once with the argument types real use passes (float64 arrays, int64)."""
-    from gyro_allan.core.allan import _overlapping_sum
+    from gyro_allan.core.allan import _overlapping_sums
     from gyro_allan.core.simulate import _second_order_run
 
-    _overlapping_sum(np.zeros(8), 1)
+    _overlapping_sums(np.zeros(8), np.ones(1, dtype=np.int64))
     _second_order_run(np.eye(3), np.eye(3), np.zeros(2), np.zeros((4, 3)), 1)
 
 

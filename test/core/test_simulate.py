@@ -189,13 +189,13 @@ def test_real_use_hits_the_kernels_core_jit_compiled(tmp_path):
     subprocess.run([sys.executable, "-m", "gyro_allan.core.jit"], check=True, timeout=300)
     code = """
 import numpy as np
-from gyro_allan.core.allan import _overlapping_sum, allan_deviation
+from gyro_allan.core.allan import _overlapping_sums, allan_deviation
 from gyro_allan.core.model import NoiseModel
 from gyro_allan.core.simulate import Simulator, _second_order_run
 allan_deviation(np.random.default_rng(0).standard_normal(300_000), 100.0)
 Simulator(NoiseModel({"angle_random_walk": 1e-3, "rate_ramp": 1e-6}), 100.0, np.random.default_rng(0),
           rate_ramp="second-order").generate(1000)
-for f in (_overlapping_sum, _second_order_run):
+for f in (_overlapping_sums, _second_order_run):
     print(sum(f.stats.cache_hits.values()), sum(f.stats.cache_misses.values()))
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300)
