@@ -99,7 +99,7 @@ def _draw(ax, panel: Panel) -> None:
     ax.set_xlabel("averaging time tau (s)")
     ax.set_ylabel(ylabel)
     ax.set_title(panel.title, fontsize=10, y=1.0)      # a fixed y: no layout pass to place it
-    ax.grid(True, which="both", alpha=0.3)
+    ax.grid(True, which="major", alpha=0.3)
     ax.legend(fontsize=6.5, loc="best")
 
 
@@ -161,13 +161,25 @@ def _replay(ax, calls: list[tuple[str, tuple, dict]]) -> None:
 
 
 def _log_ticks(ax) -> None:
-    """Minor ticks at 2 and 5 of each decade only: every tick is an artist, and matplotlib's
-    default eight per decade on both log axes made ticks most of a six-panel figure's cost."""
-    from matplotlib.ticker import LogLocator, NullFormatter
+    """Major ticks only, with the minor grid (2 and 5 of each decade) as one line collection:
+    every tick is an artist with its own text, and matplotlib's eight minor ticks per decade
+    on both log axes made ticks most of a six-panel figure's drawing time."""
+    from matplotlib.collections import LineCollection
+    from matplotlib.ticker import NullLocator
 
-    for axis in (ax.xaxis, ax.yaxis):
-        axis.set_minor_locator(LogLocator(base=10.0, subs=(2.0, 5.0)))
-        axis.set_minor_formatter(NullFormatter())
+    ax.xaxis.set_minor_locator(NullLocator())
+    ax.yaxis.set_minor_locator(NullLocator())
+    ax.autoscale_view()
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+
+    def minor(lo: float, hi: float) -> list[float]:
+        decades = range(math.floor(math.log10(lo)), math.ceil(math.log10(hi)) + 1)
+        return [m * 10.0**d for d in decades for m in (2.0, 5.0) if lo < m * 10.0**d < hi]
+
+    segs = [[(x, y0), (x, y1)] for x in minor(x0, x1)] + [[(x0, y), (x1, y)] for y in minor(y0, y1)]
+    ax.add_collection(LineCollection(segs, colors="0.5", linewidths=0.5, alpha=0.15, zorder=0.5), autolim=False)
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
 
 
 def plot_allan(path: Path, panels: list[Panel] | list[list], title: str) -> Path | None:
