@@ -61,14 +61,24 @@ def _axis_curve(series: ImuSeries, quantity: str, axis: str, taus: str | list[fl
     return res, time.perf_counter() - t0
 
 
-def _axis_fit(series: ImuSeries, quantity: str, axis: str, res, t_allan: float, o: Outputs) -> tuple[dict, FitResult]:
-    """Select and fit one axis' model and write its allan.csv and model.json."""
+def _panel(quantity: str, axis: str, fit: FitResult):
+    from gyro_allan.plot import Panel
+
+    return Panel(f"{quantity} {axis}", [(f"{quantity} {axis}", fit.allan)], fit, quantity)
+
+
+def _axis_fit(series: ImuSeries, quantity: str, axis: str, res, t_allan: float, o: Outputs,
+              plot_to: tuple[PlotProcess, int] | None = None) -> tuple[dict, FitResult]:
+    """Select and fit one axis' model and write its allan.csv and model.json (and send its
+    panel to plot_to's process, to be drawn there at that position)."""
     from gyro_allan import report
     from gyro_allan.core.fit import fit_noise_model
 
     t1 = time.perf_counter()
     fit = fit_noise_model(res.octave())
     t_fit = time.perf_counter() - t1
+    if plot_to is not None:
+        plot_to[0].panel(plot_to[1], _panel(quantity, axis, fit))
     key = f"{quantity}_{axis}"
     report.write_allan_csv(o.path(f"{key}/allan.csv"), res)
     doc = report.model_dict(fit, axis, {"timing_s": {"allan": t_allan, "fit": t_fit}, "topic": series.topic},
@@ -109,7 +119,8 @@ def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, 
             except GyroAllanError as exc:
                 errors[f"{q}_{a}"] = str(exc)
                 continue
-            jobs[(q, a)] = fits.submit(_axis_fit, series, q, a, res, t_allan, o)
+            jobs[(q, a)] = fits.submit(_axis_fit, series, q, a, res, t_allan, o,
+                                       (plotter, len(jobs)) if plot and plotter is not None else None)
             del res
         for key, job in jobs.items():
             try:
@@ -122,15 +133,15 @@ def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, 
         raise InputError(f"no axis of {series.topic} could be analysed ({key}: {why.split(' — ')[0]}) — "
                          f"{why.split(' — ')[-1] if ' — ' in why else 'check the recording'}")
     if plot:
-        from gyro_allan.plot import Panel, plot_allan
-        figure = (o.path("allan.png"), [Panel(f"{q} {a}", [(f"{q} {a}", fit.allan)], fit, q)
-                                        for (q, a), (_, fit) in results.items()],
-                  f"{label or series.topic}: {n_used / series.sample_rate_hz / 3600:.2f} h at "
-                  f"{series.sample_rate_hz:.4g} Hz")
+        title = (f"{label or series.topic}: {n_used / series.sample_rate_hz / 3600:.2f} h at "
+                 f"{series.sample_rate_hz:.4g} Hz")
         if plotter is not None:
-            plotter.draw(*figure)           # rendered by the child while the files below are written
+            # the panels were sent by the fits, numbered in the order of the axes submitted
+            position = {key: i for i, key in enumerate(jobs)}
+            plotter.finish(o.path("allan.png"), [position[key] for key in results], title)
         else:
-            plot_allan(*figure)
+            from gyro_allan.plot import plot_allan
+            plot_allan(o.path("allan.png"), [_panel(q, a, fit) for (q, a), (_, fit) in results.items()], title)
     summary = {"recording": label or series.topic, "topic": series.topic, "frame_id": series.frame_id,
                "stamps": series.stamps, "sample_rate_hz": series.sample_rate_hz, "timing_check": series.timing,
                "used": used_summary(series),

@@ -182,48 +182,85 @@ def _log_ticks(ax) -> None:
     ax.set_ylim(y0, y1)
 
 
-def plot_allan(path: Path, panels: list[Panel] | list[list], title: str) -> Path | None:
-    """Write the panels (up to three per row) as one figure; None (and one note on stderr)
-    when matplotlib is missing: every other output is still written. A panel is a Panel
-    or what describe() made of one."""
+#: one panel: inches and dots per inch; the axes' margins inside it (fractions)
+PANEL_IN, DPI = (8.0, 5.5), 110
+_MARGINS = {"left": 0.1, "right": 0.98, "bottom": 0.1, "top": 0.93}
+#: the title strip above the panels, inches
+_TITLE_IN = 0.45
+
+
+def render_panel(calls: list[tuple[str, tuple, dict]]) -> np.ndarray:
+    """One panel (describe() data) drawn on its own Agg canvas: RGBA pixels, (h, w, 4) uint8.
+
+    Panels are drawn one by one and pasted into the figure (compose), so a panel is drawn
+    as soon as its fit exists (PlotProcess) instead of all of them at the end."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=PANEL_IN, dpi=DPI)
+    canvas = FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    fig.subplots_adjust(**_MARGINS)         # fixed margins: tight_layout would draw every label twice
+    _replay(ax, calls)
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba()).copy()
+
+
+def compose(path: Path, images: list[np.ndarray], title: str) -> Path:
+    """The panels' pixels, three per row under a title strip, as one PNG."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from PIL import Image
+
+    ncols = min(3, len(images))
+    nrows = math.ceil(len(images) / ncols)
+    h, w = images[0].shape[:2]
+    strip = Figure(figsize=(PANEL_IN[0] * ncols, _TITLE_IN), dpi=DPI)
+    canvas = FigureCanvasAgg(strip)
+    strip.text(0.5, 0.5, title, ha="center", va="center", fontsize=12)
+    canvas.draw()
+    head = np.asarray(canvas.buffer_rgba())
+    out = np.full((head.shape[0] + nrows * h, ncols * w, 4), 255, np.uint8)
+    out[:head.shape[0], :head.shape[1]] = head[:, :ncols * w]
+    for i, img in enumerate(images):
+        r, c = divmod(i, ncols)
+        out[head.shape[0] + r * h:head.shape[0] + (r + 1) * h, c * w:(c + 1) * w] = img
+    path = Path(path)
+    # zlib level 1: a fifth of level 6's time for a six-panel figure, the file ~1.5x larger
+    Image.fromarray(out, "RGBA").save(path, compress_level=1)
+    return path
+
+
+def _matplotlib_missing(path: Path) -> bool:
     try:
         import matplotlib
     except ImportError:
         import sys
         print(f"note: {Path(path).name} not written: matplotlib is not installed — pip install matplotlib",
               file=sys.stderr)
-        return None
-
+        return True
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    return False
 
-    ncols = min(3, len(panels))
-    nrows = math.ceil(len(panels) / ncols)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(8 * ncols, 5.5 * nrows), dpi=110, squeeze=False)
-    for ax, panel in zip(axes.flat, panels):
-        _replay(ax, describe(panel) if isinstance(panel, Panel) else panel)
-    for ax in list(axes.flat)[len(panels):]:
-        ax.set_visible(False)
-    fig.suptitle(title)
-    # fixed margins, not tight_layout: its layout pass draws every tick label once more
-    # (half of a six-panel figure's time); the panels' labels fit these margins at this size
-    fig.subplots_adjust(left=0.07, right=0.99, bottom=0.1 / nrows, top=1 - 0.13 / nrows, wspace=0.18,
-                        hspace=0.25)
-    path = Path(path)
-    # zlib level 1: a fifth of level 6's time for a 2640x1210 figure, the file ~1.5x larger
-    fig.savefig(path, pil_kwargs={"compress_level": 1})
-    plt.close(fig)
-    return path
+
+def plot_allan(path: Path, panels: list[Panel] | list[list], title: str) -> Path | None:
+    """Write the panels (up to three per row) as one figure; None (and one note on stderr)
+    when matplotlib is missing: every other output is still written. A panel is a Panel
+    or what describe() made of one."""
+    if _matplotlib_missing(path):
+        return None
+    return compose(path, [render_panel(describe(p) if isinstance(p, Panel) else p) for p in panels], title)
 
 
 class PlotProcess:
     """plot_allan in a child process started before the data exist.
 
     The child imports numpy and matplotlib (half a second) on another core while the
-    parent reads and fits; ``draw`` sends it the panels as describe() data (no fit
-    objects, so the child imports nothing else) and the child renders them while the
-    parent writes its other files; ``wait`` returns plot_allan's result. A context
-    manager: leaving it early stops the child. Its stderr is the parent's.
+    parent reads; ``panel`` sends it one panel as describe() data (no fit objects, so the
+    child imports nothing else) as soon as that axis' fit exists, and the child draws it
+    while the parent works on; ``finish`` has it compose the figure, ``wait`` returns the
+    path (None when matplotlib is missing). A context manager: leaving it early stops the
+    child. Its stderr is the parent's.
     """
 
     def __init__(self) -> None:
@@ -233,12 +270,19 @@ class PlotProcess:
         self._proc = subprocess.Popen([sys.executable, "-c", "from gyro_allan.plot import _serve; _serve()"],
                                       stdin=subprocess.PIPE, stdout=subprocess.PIPE)
 
-    def draw(self, path: Path, panels: list[Panel], title: str) -> None:
-        """Describe the panels here and send them to the child (once)."""
+    def _send(self, message: tuple) -> None:
         import pickle
 
-        job = (Path(path), [describe(p) for p in panels], title)
-        pickle.dump(job, self._proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
+        pickle.dump(message, self._proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
+        self._proc.stdin.flush()
+
+    def panel(self, index: int, panel: Panel) -> None:
+        """Describe one panel here and send it to be drawn at position ``index``."""
+        self._send(("panel", index, describe(panel)))
+
+    def finish(self, path: Path, order: list[int], title: str) -> None:
+        """Compose the panels sent at these positions, in this order, into ``path``."""
+        self._send(("finish", Path(path), list(order), title))
         self._proc.stdin.close()
 
     def wait(self) -> Path | None:
@@ -261,22 +305,35 @@ class PlotProcess:
 
 
 def _serve() -> None:
-    """PlotProcess' child: import matplotlib now, then render the one figure sent on stdin."""
+    """PlotProcess' child: import matplotlib now, draw each panel as it comes, then compose."""
     import pickle
     import sys
 
     try:
         import matplotlib
         matplotlib.use("Agg")
-        import matplotlib.pyplot  # noqa: F401 - imported while the parent reads
+        # while the parent reads: the imports, then one small log-log panel with a legend and a
+        # title, which loads the fonts and mathtext's parser the real panels' labels need
+        render_panel([("loglog", ([1e-2, 1e3], [1.0, 1e2]), {"label": "warm-up"}),
+                      ("set_title", ("warm-up",), {}), ("legend", (), {"fontsize": 6.5})])
     except ImportError:
-        pass                                       # plot_allan says so when the job comes
-    try:
-        job = pickle.load(sys.stdin.buffer)
-    except EOFError:
-        return                                     # the parent stopped before drawing
-    path = plot_allan(*job)
-    sys.stdout.write("" if path is None else str(path))
+        pass                                       # said once, when the figure is composed
+    images: dict[int, np.ndarray] = {}
+    while True:
+        try:
+            message = pickle.load(sys.stdin.buffer)
+        except EOFError:
+            return                                 # the parent stopped before finishing
+        if message[0] == "panel":
+            if "matplotlib" in sys.modules:
+                images[message[1]] = render_panel(message[2])
+            continue
+        _, path, order, title = message
+        if _matplotlib_missing(path):
+            return
+        compose(path, [images[i] for i in order], title)
+        sys.stdout.write(str(path))
+        return
 
 
 def plot_plan(path: Path, plan, model) -> Path:

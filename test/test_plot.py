@@ -23,7 +23,9 @@ def test_the_child_process_draws_the_same_png_as_this_process(tmp_path):
     panels = _panels()
     here = plot_allan(tmp_path / "here.png", panels, "title")
     with PlotProcess() as child:
-        child.draw(tmp_path / "child.png", panels, "title")
+        for i in (1, 0):                               # panels arrive as their fits finish
+            child.panel(i, panels[i])
+        child.finish(tmp_path / "child.png", [0, 1], "title")
         there = child.wait()
     assert there == tmp_path / "child.png"
     assert here.read_bytes() == there.read_bytes() and there.stat().st_size > 10_000
