@@ -26,20 +26,41 @@ def gap_mask(step_ns: np.ndarray, nominal_step_ns: float) -> np.ndarray:
     return np.asarray(step_ns) > GAP_FACTOR * nominal_step_ns
 
 
-def nominal_step(stamp_ns: np.ndarray) -> float:
-    """The nominal period, ns: the median positive step in stored order (0 when none)."""
-    step = np.diff(stamp_ns)
+def nominal_step(stamp_ns: np.ndarray, step_ns: np.ndarray | None = None) -> float:
+    """The nominal period, ns: the median positive step in stored order (0 when none);
+    step_ns: np.diff(stamp_ns) when the caller has it."""
+    step = np.diff(stamp_ns) if step_ns is None else step_ns
     forward = step[step > 0]
-    return float(np.median(forward)) if forward.size else 0.0
+    # forward is this function's own copy: the median may reorder it (no second copy)
+    return float(np.median(forward, overwrite_input=True)) if forward.size else 0.0
 
 
-def segment_bounds(stamp_ns: np.ndarray, nominal_step_ns: float) -> list[tuple[int, int]]:
-    """[start, stop) index pairs of the gap-free runs of sorted stamps."""
+def segment_bounds(stamp_ns: np.ndarray, nominal_step_ns: float, step_ns: np.ndarray | None = None
+                   ) -> list[tuple[int, int]]:
+    """[start, stop) index pairs of the gap-free runs of sorted stamps (step_ns: their np.diff)."""
     if stamp_ns.size == 0:
         return []
-    gaps = np.flatnonzero(gap_mask(np.diff(stamp_ns), nominal_step_ns)) if nominal_step_ns > 0 else np.zeros(0, int)
+    step = np.diff(stamp_ns) if step_ns is None else step_ns
+    gaps = np.flatnonzero(gap_mask(step, nominal_step_ns)) if nominal_step_ns > 0 else np.zeros(0, int)
     edges = np.concatenate(([0], gaps + 1, [stamp_ns.size]))
     return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+
+
+def _relative_std(d: np.ndarray, gaps: np.ndarray, nominal: float, chunk: int = 1 << 20) -> float:
+    """std of the steps that are not gaps, over the nominal step; in chunks, so a 36 M-step
+    record needs no record-sized temporaries (np.std would make two)."""
+    keep = np.ones(d.size, bool)
+    keep[gaps] = False
+    n = int(keep.sum())
+    if n == 0 or nominal <= 0:
+        return 0.0
+    total = sum(float(np.sum(d[a:a + chunk][keep[a:a + chunk]], dtype=np.float64)) for a in range(0, d.size, chunk))
+    mean = total / n
+    ss = 0.0
+    for a in range(0, d.size, chunk):
+        v = d[a:a + chunk][keep[a:a + chunk]].astype(np.float64) - mean
+        ss += float(v @ v)
+    return float(np.sqrt(ss / n) / nominal)
 
 
 def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, source: str = "the stamps"):
@@ -53,7 +74,7 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
     step = np.diff(stamp_ns)
     back = np.flatnonzero(step < 0)
     # the nominal period from the order of storage (see the module docstring)
-    nominal = nominal_step(stamp_ns)
+    nominal = nominal_step(stamp_ns, step)
     if back.size == 0 and not np.any(step == 0):
         # already in order and unique (the usual case): no copies of big arrays
         order = np.arange(0)
@@ -80,9 +101,8 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
     gaps = np.flatnonzero(gap_mask(d, nominal)) if nominal > 0 else np.zeros(0, int)
     # the jitter of the steps that are not gaps: a gap is reported as a gap, and the analysed
     # segments lie between gaps, so their steps are what the Allan estimator sees
-    steady = np.delete(d, gaps) if gaps.size else d
-    jitter = float(np.std(steady) / nominal) if nominal > 0 and steady.size else 0.0
-    segs = segment_bounds(s, nominal)
+    jitter = _relative_std(d, gaps, nominal)
+    segs = segment_bounds(s, nominal, d)
     lengths = [b - a for a, b in segs]
     report = {
         "messages": int(n), "used": int(s.size), "median_step_ns": nominal,
