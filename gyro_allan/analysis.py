@@ -1,9 +1,10 @@
-"""From a bag to noise parameters: every selected IMU axis, in parallel, with one summary.
+"""From a bag to noise parameters: every selected IMU axis, with one summary.
 
 The orchestration the CLI (``gyro-allan analyze BAG|REC_DIR``) and the analysis node
 share: read the Imu topic (io.bag, or recording.read_recording for a recorder directory),
-pool every uniform segment between gaps (core.allan), run the Allan curve and the fit on
-each axis on a thread pool (the Allan kernel releases the GIL), and write per axis
+pool every uniform segment between gaps (core.allan), run each axis' Allan passes on
+every core (the kernel releases the GIL) and its fit on a thread while the next axis'
+passes run, and write per axis
 ``<quantity>_<axis>/model.json``, ``allan.csv``; for the recording ``summary.json``,
 ``imu.yaml`` (Kalibr, all four noise fields, the worst axis) and ``allan.png`` (all axes).
 """
@@ -48,6 +49,7 @@ def preload() -> threading.Thread:
     thread.start()
     return thread
 
+
 def _axis_curve(series: ImuSeries, quantity: str, axis: str, taus: str | list[float], overlapping: bool,
                 ci: float):
     """The Allan curve of one axis (its passes on every core) and the seconds it took."""
@@ -62,6 +64,7 @@ def _axis_curve(series: ImuSeries, quantity: str, axis: str, taus: str | list[fl
 
 
 def _panel(quantity: str, axis: str, fit: FitResult):
+    """One axis' plot panel: its curve and its fit."""
     from gyro_allan.plot import Panel
 
     return Panel(f"{quantity} {axis}", [(f"{quantity} {axis}", fit.allan)], fit, quantity)

@@ -264,11 +264,14 @@ class PlotProcess:
     """
 
     def __init__(self) -> None:
+        import os
         import subprocess
         import sys
 
+        # the parent's module path, so the child imports this very gyro_allan
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
         self._proc = subprocess.Popen([sys.executable, "-c", "from gyro_allan.plot import _serve; _serve()"],
-                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
 
     def _send(self, message: tuple) -> None:
         import pickle
