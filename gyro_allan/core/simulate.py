@@ -270,6 +270,11 @@ class Simulator:
         self._markov = [(GaussMarkovStep.from_ratio(self.dt / model.parameters[name]), c[name], extra[name])
                         for name in ("markov_1", "markov_2") if c.get(name, 0.0) > 0]
         self._markov_x: list[float | None] = [None] * len(self._markov)
+        if self._gm or self._markov:
+            # scipy.signal (0.3 s to import) only for a simulator that filters, and here, not in
+            # the first generate(): a real-time stream (the emulator) must not stall on it
+            from scipy.signal import lfilter
+            self._lfilter = lfilter
         self._sin: tuple[float, float, float] | None = None
         if c.get("sinusoid", 0.0) > 0:
             f0 = model.parameters["sinusoid"]
@@ -296,8 +301,6 @@ class Simulator:
             self._e_prev = float(e[-1])
         if self._n > 0:
             y += self._rng["angle_random_walk"].standard_normal(n) * (self._n / math.sqrt(self.dt))
-        if self._gm or self._markov:
-            from scipy.signal import lfilter   # imported where used: scipy.signal costs 0.3 s to import
         if self._gm:
             rng = self._rng["bias_instability"]
             if self._gm_x is None:
@@ -306,7 +309,7 @@ class Simulator:
             for j, (step, s) in enumerate(self._gm):
                 z1 = z[:, j, 0]
                 x_prev0 = self._gm_x[j]
-                x, _ = lfilter([step.l11], [1.0, -step.phi], z1, zi=[step.phi * x_prev0])
+                x, _ = self._lfilter([step.l11], [1.0, -step.phi], z1, zi=[step.phi * x_prev0])
                 x_prev = np.concatenate(([x_prev0], x[:-1]))
                 y += s * (step.c * x_prev + step.l21 * z1 + step.l22 * z[:, j, 1])
                 self._gm_x[j] = x[-1]
@@ -314,7 +317,7 @@ class Simulator:
             if self._markov_x[j] is None:
                 self._markov_x[j] = float(rng.standard_normal())
             z = rng.standard_normal((n, 2))
-            x, _ = lfilter([step.l11], [1.0, -step.phi], z[:, 0], zi=[step.phi * self._markov_x[j]])
+            x, _ = self._lfilter([step.l11], [1.0, -step.phi], z[:, 0], zi=[step.phi * self._markov_x[j]])
             x_prev = np.concatenate(([self._markov_x[j]], x[:-1]))
             y += sd * (step.c * x_prev + step.l21 * z[:, 0] + step.l22 * z[:, 1])
             self._markov_x[j] = float(x[-1])
