@@ -114,9 +114,9 @@ def _floor(code: str) -> float:
     return json.loads(r.stdout.strip().splitlines()[-1])["peak_mb"]
 
 
-def gyro_allan_cmd(bag: Path, out: Path, extra: list[str] | None = None) -> list[str]:
+def gyro_allan_cmd(bag: Path, out: Path) -> list[str]:
     exe = shutil.which("gyro-allan") or "gyro-allan"
-    return [exe, "analyze", str(bag), "--axes", "all", "--out", str(out), *(extra or [])]
+    return [exe, "analyze", str(bag), "--axes", "all", "--out", str(out)]
 
 
 def part_3h(work: Path, repeat: int) -> tuple[list[str], dict]:

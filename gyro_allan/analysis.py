@@ -40,8 +40,8 @@ def preload() -> threading.Thread:
     def work() -> None:
         try:
             importlib.import_module("gyro_allan.report")          # core.allan (numba), core.fit (scipy)
-            from gyro_allan.core.allan import second_difference_sums
-            second_difference_sums(np.zeros(8), np.array([1]))     # the kernel from numba's cache (core.jit)
+            from gyro_allan.core.jit import warm
+            warm()                                                 # the kernels from numba's cache
         except Exception:  # noqa: BLE001 - reported by the import that needs the module
             pass
 

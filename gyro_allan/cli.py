@@ -16,8 +16,9 @@ from collections.abc import Sequence
 from pathlib import Path
 
 # One BLAS thread: the fits solve ~20x20 systems a thousand times a curve, where OpenBLAS'
-# threads only add hand-overs, and the axes already run on every core (measured in
-# bench/bench_end_to_end.py: 12.6 -> 8.7 CPU-s on a 6-axis bag). Set before numpy loads it.
+# threads only add hand-overs, and the axes already run on every core (`/usr/bin/time
+# gyro-allan analyze` on bench_end_to_end's 3 h 6-axis bag: 12.6 -> 8.7 CPU-s). Set before
+# numpy loads it.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402 - after the BLAS thread count

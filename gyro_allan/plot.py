@@ -226,7 +226,7 @@ def compose(path: Path, images: list[np.ndarray], title: str) -> Path:
         r, c = divmod(i, ncols)
         out[head.shape[0] + r * h:head.shape[0] + (r + 1) * h, c * w:(c + 1) * w] = img
     path = Path(path)
-    # zlib level 1: a fifth of level 6's time for a six-panel figure, the file ~1.5x larger
+    # zlib level 1: half of level 6's encoding time for a six-panel figure (0.22 -> 0.10 s)
     Image.fromarray(out, "RGBA").save(path, compress_level=1)
     return path
 

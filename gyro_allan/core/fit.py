@@ -237,7 +237,7 @@ def avar_covariance(model_avar: np.ndarray, edf: np.ndarray, shares: np.ndarray,
 
 def _lower_solve(chol: np.ndarray, b: np.ndarray) -> np.ndarray:
     """L^-1 b for lower-triangular L: LAPACK dtrtrs, the routine scipy.linalg.solve_triangular
-    calls, without its argument checks, a quarter of a selection's time (~1000 calls a curve)."""
+    calls, without its argument checks (5 against 19 us a call for 20x20, ~1000 calls a curve)."""
     x, info = dtrtrs(chol, b, lower=1)
     if info != 0:
         raise np.linalg.LinAlgError(f"singular whitener (dtrtrs info {info})")

@@ -78,8 +78,9 @@ def sqlite_blocks(files: list[Path], topic: str, with_log: bool = True, batch: i
     """Blocks of (log_ns or None, payload) in insertion (id) order.
 
     One query per range of ``batch`` ids concatenates the topic's payloads inside SQLite
-    (_sqlite_block): 2.5x faster than an ordered LIMIT subquery and 4x faster than a row
-    object per message; 20 000 ids keep a block in cache. ``readers`` threads, each with
+    (_sqlite_block): 2.16 M messages in 1.2 s, against 2.9 s for an ordered LIMIT subquery
+    and 1.6 s to merely step through a row object per message (measured by hand on the
+    bench_end_to_end 3 h bag); 20 000 ids keep a block in cache. ``readers`` threads, each with
     its own read-only connection, run the queries (SQLite releases the GIL) a few ranges
     ahead of the consumer, which receives them in order.
     """
