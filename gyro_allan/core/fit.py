@@ -12,8 +12,8 @@ cover only ~50 %).
 
 Model selection (select_model): every subset of the candidate terms is fitted and scored
 by BIC; only subsets whose every term carries at least DOMINANCE_SHARE of the model AVAR
-somewhere in the measured tau range and whose chi2 is plausible (p >= P_FIT) may win. A
-model-error floor is added only when no subset fits, and then said in words.
+somewhere in the measured tau range and whose chi2 is plausible (p >= P_FIT, chi2/dof <= 3)
+may win. A model-error floor is added only when no subset fits, and then said in words.
 
 Second method: the classic slope read-off (IEEE Std 952 annex C, fig. C.8): N at tau = 1 s
 on the -1/2 line, K at tau = 3 s on the +1/2 line, B = min / 0.6643, Q at tau = sqrt(3) s
@@ -47,6 +47,10 @@ TERM_ALPHA = {"quantization": 2, "angle_random_walk": 0, "bias_instability": -1,
               "sinusoid": 0}
 #: a subset whose chi2 has a smaller p-value does not describe the curve
 P_FIT = 1e-3
+#: nor one whose chi2/dof is larger: with fewer than 10 dof the p-value gate alone lets
+#: chi2/dof reach 10.8 (1 dof), which no reader takes for a fit; from 10 dof on P_FIT is
+#: the stricter of the two (chi2 at p = 1e-3 with 10 dof is 2.96 per dof)
+MAX_CHI2_PER_DOF = 3.0
 #: extra BIC a subset pays per term, as a prior (2 ln prior odds against): rate ramp is
 #: "more of a deterministic error than a random noise" (IEEE Std 952 C.1.5) and its tau^2
 #: also comes from any slow drift, so a rise that rate random walk explains as well stays K.
@@ -55,7 +59,7 @@ P_FIT = 1e-3
 #: (20 without) and the weak top-octave R of N+K+R (10 h) was lost in 9 of 20 (4 without).
 PRIOR_PENALTY = {"rate_ramp": 3.0}
 SELECTION_CRITERION = ("BIC on the log-AVAR likelihood (log-gamma marginals, AVAR correlations), "
-                       "+3 prior penalty for rate ramp; eligible: identifiable and p >= 1e-3")
+                       "+3 prior penalty for rate ramp; eligible: identifiable, p >= 1e-3 and chi2/dof <= 3")
 #: a kept term carries at least this share of the model AVAR at some measured tau (a term
 #: below it is never the largest one there, so the curve cannot separate it)
 DOMINANCE_SHARE = 0.3
@@ -86,7 +90,7 @@ class FitResult:
     readoff: dict[str, float | None]
     readoff_points: dict[str, tuple[float, float]]
     allan: AllanResult
-    #: GLS chi2/dof of the kept terms without a model-error floor
+    #: chi2/dof of the kept terms without a model-error floor (Selection.chi2_per_dof)
     chi2_per_dof: float
     #: relative AVAR model-error floor used (0 when a subset of the terms fits)
     model_error_floor: float = 0.0
@@ -416,8 +420,8 @@ class SubsetFit:
 
     @property
     def fits(self) -> bool:
-        """The curve is a plausible draw of this model: p >= P_FIT."""
-        return self.p_value >= P_FIT
+        """The curve is a plausible draw of this model: p >= P_FIT and chi2/dof <= MAX_CHI2_PER_DOF."""
+        return self.p_value >= P_FIT and self.chi2 <= MAX_CHI2_PER_DOF * self.dof
 
     @property
     def label(self) -> str:
@@ -439,7 +443,8 @@ class Selection:
     #: the plain statement when no subset fits, else None
     statement: str | None
     omitted: dict[str, str]
-    #: GLS chi2/dof of the chosen terms without a model-error floor (what the data say)
+    #: chi2/dof of the chosen terms without a model-error floor (what the data say): the
+    #: log-AVAR statistic that gates the selection (SubsetFit.chi2), not the GLS one
     chi2_per_dof: float
 
     def by_names(self, names: tuple[str, ...]) -> SubsetFit | None:
@@ -682,9 +687,10 @@ def select_model(res: AllanResult, candidates: tuple[str, ...] = TERM_NAMES, par
     annex-C terms come in only where the power-law terms cannot describe the curve.
     Eligible are the identifiable subsets (every term above zero and >= DOMINANCE_SHARE
     of the AVAR at some tau, with its own fitted value) whose chi2 is plausible
-    (p >= P_FIT); the lowest score wins. When no identifiable subset fits, the curve has
-    structure the terms do not describe: a relative model-error floor (model_error_floor)
-    is added, the selection runs again with it, and Selection.statement says so in words.
+    (p >= P_FIT and chi2/dof <= MAX_CHI2_PER_DOF); the lowest score wins. When no
+    identifiable subset fits, the curve has structure the terms do not describe: a
+    relative model-error floor (model_error_floor) is added, the selection runs again
+    with it, and Selection.statement says so in words.
     """
     names = tuple(n for n in TERM_NAMES if n in candidates)
     fits, eligible = _select(res, names, 0.0, parametric)
@@ -712,8 +718,11 @@ def select_model(res: AllanResult, candidates: tuple[str, ...] = TERM_NAMES, par
                    "annex-C terms are tried only when none does)")
                for n in pool if n not in chosen.names}
     same = unfloored.get((chosen.names, tuple(sorted(chosen.params.items()))))
-    raw = (same.gls.chi2_per_dof if same is not None else
-           gls_fit(res, chosen.names, params=chosen.params).chi2_per_dof)
+    if same is None:
+        same = _subset_fit(res, chosen.names, 0.0, chosen.params)
+    # the statistic that gated the choice, so a reported chi2/dof above MAX_CHI2_PER_DOF
+    # always comes with the statement (the GLS chi2 in AVAR is heavy-tailed at edf ~ 1)
+    raw = same.chi2 / same.dof
     return Selection(tuple(fits), chosen, runner, ok, floor, statement, omitted, raw)
 
 
