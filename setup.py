@@ -22,7 +22,7 @@ setup(
     python_requires=">=3.10",
     # matplotlib is a dependency, not an extra: the CLI writes allan.png by default
     install_requires=["numpy>=1.24", "scipy>=1.10", "numba>=0.58", "pyserial>=3.5", "rosbags>=0.10", "PyYAML>=6",
-                      "matplotlib>=3.6"],
+                      "matplotlib>=3.6", "threadpoolctl>=3.1"],
     extras_require={"arma": ["statsmodels>=0.14"], "spidev": ["spidev>=3.5"],
                     "fleet": ["dask[distributed]>=2024.1"]},
     zip_safe=True,

@@ -34,9 +34,10 @@ from scipy.optimize import nnls
 from scipy.special import digamma, polygamma
 
 from gyro_allan.core.allan import AllanResult, chi2_interval
+from gyro_allan.core.blas import single_blas_thread
 from gyro_allan.core.edf import avar_correlation, chi2_ppf, chi2_sf, edf_segments, norm_ppf
 from gyro_allan.core.model import (ALL_TERM_NAMES, FLICKER_ADEV_FACTOR, PARAMETRIC_TERMS, TERM_BY_NAME,
-                                   TERM_NAMES, NoiseModel, avar_basis)
+                                   TERM_NAMES, NoiseModel, avar_basis, markov_g)
 from gyro_allan.errors import FitError
 
 #: power-law alpha of the rate PSD per term (rate ramp has none; treated as -2)
@@ -140,35 +141,58 @@ class FitResult:
 
 
 def _term_alphas(names: tuple[str, ...], tau_s: np.ndarray, params: Mapping[str, float] | None) -> np.ndarray:
-    """Power-law alpha of each term at each tau, shape (n_tau, n_terms).
-
-    A Markov term's rate PSD is a Lorentzian with its knee at 1/(2 pi T_c); the AVAR at tau
-    looks near f = 0.37/tau, i.e. at 2.3 T_c/tau times the knee: RRW-like (-2) where that
-    is above 2 (tau < 1.2 T_c), white (0) where below 1/2 (tau > 4.6 T_c), flicker-like
-    (-1) between."""
-    out = np.empty((tau_s.size, len(names)), dtype=np.int64)
+    """Power-law alpha of each term at each tau, shape (n_tau, n_terms): integers for the
+    IEEE terms; for a Markov term the alpha of the power law with its local AVAR slope,
+    alpha = -1 - d ln AVAR / d ln tau = 1 - u g'(u) / g(u), u = tau/T_c (model.markov_g,
+    g' = (1 - e^-u)^2), which runs smoothly from -2 (RRW-like, tau << T_c) to 0 (white,
+    tau >> T_c). Smoothly, so the EDF and the correlations move with T_c and its profile
+    likelihood has no steps (a stepped alpha put the best T_c on a grid point with an
+    interval of +-0.01 %)."""
+    if not any(n.startswith("markov") for n in names):
+        return np.broadcast_to(np.array([TERM_ALPHA[n] for n in names], dtype=np.int64),
+                               (tau_s.size, len(names)))
+    out = np.empty((tau_s.size, len(names)))
     for j, n in enumerate(names):
         if n.startswith("markov"):
             u = tau_s / params[n]
-            out[:, j] = np.where(u < 1.2, -2, np.where(u < 4.6, -1, 0))
+            out[:, j] = 1.0 - u * (-np.expm1(-u)) ** 2 / markov_g(u)
         else:
             out[:, j] = TERM_ALPHA[n]
     return out
 
 
+def _edf_at(table: np.ndarray, alphas: np.ndarray) -> np.ndarray:
+    """EDF per tau at possibly fractional alphas: log-linear between the integer rows of
+    _edf_table (exact at an integer alpha)."""
+    rows = np.arange(table.shape[1])
+    lo = np.floor(alphas)
+    w = alphas - lo
+    e_lo = table[(_ALPHA_ROW[0] - lo).astype(np.int64), rows]
+    if not np.any(w):
+        return e_lo
+    e_hi = table[(_ALPHA_ROW[0] - lo - 1).clip(0).astype(np.int64), rows]
+    return np.exp((1.0 - w) * np.log(e_lo) + w * np.log(e_hi))
+
+
 def _model_stats(c2: np.ndarray, names: tuple[str, ...], res: AllanResult,
                  params: Mapping[str, float] | None = None, design: np.ndarray | None = None
                  ) -> tuple[np.ndarray, np.ndarray]:
-    """EDF per tau for the model's dominant term, and each term's share of the model AVAR
-    (design: avar_basis of names, when the caller has it)."""
+    """EDF per tau, and each term's share of the model AVAR (design: avar_basis of names,
+    when the caller has it). The EDF is that of the model's dominant term; with a Markov
+    term, whose alpha moves with T_c, that of the share-weighted alpha, so it does not jump
+    where two terms swap dominance as T_c moves."""
     g = avar_basis(res.tau_s, names, params) if design is None else design
     parts = g * c2[None, :]
     total = parts.sum(axis=1)
     shares = parts / np.where(total > 0, total, 1.0)[:, None]
-    dominant = np.argmax(parts, axis=1) if parts.size else np.zeros(res.tau_s.size, int)
     table = _edf_table(tuple(res.m.tolist()), res.segment_phase_points, res.overlapping)
     rows = np.arange(res.tau_s.size)
-    alphas = _term_alphas(names, res.tau_s, params)[rows, dominant]
+    term_alphas = _term_alphas(names, res.tau_s, params)
+    if term_alphas.dtype.kind == "f":
+        alphas = np.clip(np.sum(shares * term_alphas, axis=1), -2.0, 2.0)
+        return _edf_at(table, alphas), shares
+    dominant = np.argmax(parts, axis=1) if parts.size else np.zeros(res.tau_s.size, int)
+    alphas = term_alphas[rows, dominant]
     edf = table[_ALPHA_ROW[0] - alphas, rows]
     return edf, shares
 
@@ -208,7 +232,8 @@ def avar_covariance(model_avar: np.ndarray, edf: np.ndarray, shares: np.ndarray,
     edf.avar_correlation per term, mixed by the terms' AVAR shares,
     rho_ij = sum_t sqrt(p_it p_jt) rho_t(m_i, m_j); plus an independent relative model
     error (floor * model)^2 on the diagonal. A term whose alpha changes with tau (a Markov
-    term) takes, for each pair of taus, the alpha halfway between theirs, rounded up.
+    term) takes, for each pair of taus, the alpha halfway between theirs, its correlation
+    linear between those of the integer alphas around it.
     """
     n = model_avar.size
     if not res.overlapping or not np.all(res.m & (res.m - 1) == 0):
@@ -217,20 +242,27 @@ def avar_covariance(model_avar: np.ndarray, edf: np.ndarray, shares: np.ndarray,
         ms = tuple(res.m.tolist())
         alphas = _term_alphas(names, res.tau_s, params)
         w = np.sqrt(shares)
-        if np.all(alphas == alphas[:1]):
+        if alphas.dtype.kind == "i":
             # every term keeps one alpha over the taus (the IEEE terms): one product
             rho = np.einsum("it,tij,jt->ij", w, _rho_stack(tuple(alphas[0].tolist()), ms), w)
         else:
             rho = np.zeros((n, n))
+            stack = None
             for t in range(len(names)):
                 a = alphas[:, t]
-                if np.all(a == a[0]):
+                if np.all(a == a[0]) and float(a[0]).is_integer():
                     r_t = _rho_matrix(int(a[0]), ms)
                 else:
-                    pair = np.ceil((a[:, None] + a[None, :]) / 2.0).astype(int)
-                    r_t = np.zeros((n, n))
-                    for al in np.unique(pair):
-                        r_t = np.where(pair == al, _rho_matrix(int(al), ms), r_t)
+                    # the alpha halfway between the pair's, linear between the integer alphas'
+                    # correlation matrices (smooth in T_c, as the EDF)
+                    stack = _rho_stack(_ALPHA_ROW, ms) if stack is None else stack
+                    pair = np.clip((a[:, None] + a[None, :]) / 2.0, -2.0, 2.0)
+                    lo = np.floor(pair)
+                    wt = pair - lo
+                    i_lo = (_ALPHA_ROW[0] - lo).astype(np.int64)
+                    i_hi = (i_lo - 1).clip(0)
+                    ii, jj = np.indices((n, n))
+                    r_t = (1.0 - wt) * stack[i_lo, ii, jj] + wt * stack[i_hi, ii, jj]
                 rho += np.outer(w[:, t], w[:, t]) * r_t
         np.fill_diagonal(rho, 1.0)
     sd = model_avar * np.sqrt(2.0 / edf)
@@ -410,6 +442,8 @@ class SubsetFit:
     param_ci68: dict[str, tuple[float, float]] = field(default_factory=dict)
     #: a parametric term's best parameter sat at the edge of its profile grid
     param_at_edge: bool = False
+    #: what the parameters' profile intervals add to gls.cov (delta method; _profile)
+    param_spread: np.ndarray | None = None
 
     @property
     def identifiable(self) -> bool:
@@ -531,9 +565,12 @@ def _screen(res: AllanResult, names: tuple[str, ...], params: Mapping[str, float
 
 
 def _profile(res: AllanResult, names: tuple[str, ...], name: str, fixed: dict[str, float],
-             floor: float, grid: np.ndarray, whitener: np.ndarray) -> SubsetFit:
+             floor: float, grid: np.ndarray, whitener: np.ndarray, carry: SubsetFit | None = None
+             ) -> SubsetFit:
     """Best fit over the grid of ``name``'s parameter (the others fixed), refined by halving
-    the grid step twice around the best; carries the 68 % profile interval (-2 ln L within 1)."""
+    the grid step twice around the best; carries the 68 % profile interval (-2 ln L within 1).
+    carry: an earlier profile of the same names over another parameter, whose interval and
+    covariance spread are kept (its interval is conditional on the value this one had)."""
     tried: dict[float, SubsetFit] = {}
 
     def at(p: float) -> SubsetFit:
@@ -569,15 +606,22 @@ def _profile(res: AllanResult, names: tuple[str, ...], name: str, fixed: dict[st
         # the linear coefficients move with the parameter: add that to their covariance
         # (delta method, d c2 / d ln p from the neighbours, var(ln p) = half^2)
         d = (hi_fit.gls.c2 - lo_fit.gls.c2) / (2.0 * step)
-        gls = GlsFit(fit.gls.c2, fit.gls.cov + np.outer(d, d) * half**2, fit.gls.chi2, fit.gls.dof,
-                     fit.gls.logdet, fit.gls.whitener)
-        fit = SubsetFit(**{**fit.__dict__, "gls": gls})
+        spread = np.outer(d, d) * half**2
     else:
         ps = np.array(sorted(tried))
         nll = np.array([tried[p].neg2_log_l for p in ps])
         inside = ps[nll <= fit.neg2_log_l + 1.0]
         ci = (float(inside.min()), float(inside.max()))
-    return SubsetFit(**{**fit.__dict__, "param_ci68": {**fit.param_ci68, name: ci},
+        spread = np.zeros_like(fit.gls.cov)
+    kept = {}
+    if carry is not None and carry.names == fit.names:
+        kept = {n: v for n, v in carry.param_ci68.items() if n != name}
+        edge = edge or carry.param_at_edge
+        if carry.param_spread is not None:
+            spread = spread + carry.param_spread
+    gls = GlsFit(fit.gls.c2, fit.gls.cov + spread, fit.gls.chi2, fit.gls.dof, fit.gls.logdet, fit.gls.whitener)
+    return SubsetFit(**{**fit.__dict__, "gls": gls, "param_spread": spread,
+                        "param_ci68": {**fit.param_ci68, **kept, name: ci},
                         "param_at_edge": fit.param_at_edge or edge})
 
 
@@ -600,7 +644,8 @@ def _parametric_fits(res: AllanResult, bases: list[SubsetFit], floor: float,
         two = _profile(res, base.names + ("markov_1", "markov_2"), "markov_2", {"markov_1": t1},
                        floor, grid_t[np.abs(np.log2(grid_t / t1)) >= 1.0], w)
         two = _profile(res, two.names, "markov_1", {"markov_2": two.params["markov_2"]}, floor,
-                       grid_t[np.abs(np.log2(grid_t / two.params["markov_2"])) >= 1.0], two.gls.whitener)
+                       grid_t[np.abs(np.log2(grid_t / two.params["markov_2"])) >= 1.0], two.gls.whitener,
+                       carry=two)
         out.append(two)
         out.append(_profile(res, base.names + ("sinusoid",), "sinusoid", {}, floor, grid_f, base.gls.whitener))
     return out
@@ -669,6 +714,7 @@ def _select(res: AllanResult, candidates: tuple[str, ...], floor: float, paramet
     return fits, (good or ok)
 
 
+@single_blas_thread
 def select_model(res: AllanResult, candidates: tuple[str, ...] = TERM_NAMES, parametric: bool = True
                  ) -> Selection:
     """Best subset of the candidate terms for this Allan curve.
@@ -793,6 +839,7 @@ def _scaled_allan(res: AllanResult, k: float) -> AllanResult:
     return dataclasses.replace(res, adev=res.adev * k, adev_lo=res.adev_lo * k, adev_hi=res.adev_hi * k)
 
 
+@single_blas_thread
 def fit_noise_model(res: AllanResult, candidates: tuple[str, ...] = TERM_NAMES,
                     parametric: bool = True) -> FitResult:
     """Select and fit the terms the Allan curve supports, with 68 % intervals.

@@ -69,7 +69,7 @@ UNIT_FROM_SI = {
     "rad/s": lambda v: v, "deg/h": lambda v: math.degrees(v) * 3600.0, "rad/s^2/sqrt(Hz)": lambda v: v,
     "rad": lambda v: v, "rad/s^2": lambda v: v, "rad2/s2": lambda v: v,
     "m/s": lambda v: v, "m/s^2/sqrt(Hz)": lambda v: v, "m/s^2": lambda v: v, "m/s^3/sqrt(Hz)": lambda v: v,
-    "m/s^3": lambda v: v, "m2/s4": lambda v: v,
+    "m/s^3": lambda v: v, "m2/s4": lambda v: v, "s": lambda v: v, "Hz": lambda v: v,
 }
 
 #: the units each term may be pushed in, per quantity (accelerometer terms by their own names)
@@ -77,12 +77,29 @@ UNITS_BY_TERM = {
     "gyro": {"quantization": ("rad",), "angle_random_walk": ("rad/s/sqrt(Hz)", "rad/sqrt(s)", "deg/sqrt(h)"),
              "bias_instability": ("rad/s", "deg/h"), "rate_random_walk": ("rad/s^2/sqrt(Hz)",),
              "rate_ramp": ("rad/s^2",), "imu_variance": ("rad2/s2",),
-             "markov_1": ("rad/s", "deg/h"), "markov_2": ("rad/s", "deg/h"), "sinusoid": ("rad/s", "deg/h")},
+             "markov_1": ("rad/s", "deg/h"), "markov_2": ("rad/s", "deg/h"), "sinusoid": ("rad/s", "deg/h"),
+             **{t: ("s",) for t in ("markov_1_correlation_time", "markov_2_correlation_time",
+                                    "bias_gm_correlation_time")},
+             "sinusoid_frequency": ("Hz",), "bias_gm_sd": ("rad/s", "deg/h"),
+             "white_noise_density": ("rad/s/sqrt(Hz)", "rad/sqrt(s)", "deg/sqrt(h)")},
     "accel": {"velocity_quantization": ("m/s",), "velocity_random_walk": ("m/s^2/sqrt(Hz)",),
               "bias_instability": ("m/s^2",), "acceleration_random_walk": ("m/s^3/sqrt(Hz)",),
               "acceleration_ramp": ("m/s^3",), "imu_variance": ("m2/s4",),
-              "markov_1": ("m/s^2",), "markov_2": ("m/s^2",), "sinusoid": ("m/s^2",)},
+              "markov_1": ("m/s^2",), "markov_2": ("m/s^2",), "sinusoid": ("m/s^2",),
+              **{t: ("s",) for t in ("markov_1_correlation_time", "markov_2_correlation_time",
+                                     "bias_gm_correlation_time")},
+              "sinusoid_frequency": ("Hz",), "bias_gm_sd": ("m/s^2",), "white_noise_density": ("m/s^2/sqrt(Hz)",)},
 }
+#: map terms that are a fitted term's nonlinear parameter: (term, model.json field)
+PARAMETER_TERMS = {"markov_1_correlation_time": ("markov_1", "correlation_time_s"),
+                   "markov_2_correlation_time": ("markov_2", "correlation_time_s"),
+                   "sinusoid_frequency": ("sinusoid", "frequency_hz")}
+#: map terms from model.json's EKF summary (report.ekf_summary): its field
+EKF_TERMS = {"white_noise_density": "white_noise_density", "bias_gm_sd": "bias_gm_sd",
+             "bias_gm_correlation_time": "bias_gm_correlation_time_s"}
+#: a parameter pushed without an axis comes from the axis with the largest of this amplitude
+PAIRED_AMPLITUDE = {**{t: name for t, (name, _) in PARAMETER_TERMS.items()},
+                    "bias_gm_correlation_time": "bias_gm_sd"}
 #: sensor_msgs/Imu covariance field of each quantity
 COVARIANCE_FIELD = {"gyro": "angular_velocity_covariance", "accel": "linear_acceleration_covariance"}
 VECTOR_FIELD = {"gyro": "angular_velocity", "accel": "linear_acceleration"}
@@ -329,14 +346,28 @@ class NoiseAnalysis(Node):
         """The SI value of a map entry, or None when the term was omitted (it is not pushed)."""
         if key is None:
             quantity = term_quantity(term)
-            values = [v for k in self.docs if k.startswith(quantity) and (v := self._push_value(k, term, unit))
-                      is not None]
+            keys = [k for k in self.docs if k.startswith(quantity)]
+            amplitude = PAIRED_AMPLITUDE.get(term)
+            if amplitude is not None:
+                # a correlation time or frequency has no worst value of its own: it comes from
+                # the axis whose amplitude is pushed, so the pair (sd, T_c) is one axis' fit
+                unit_si = UNITS_BY_TERM[quantity][amplitude][0]
+                ranked = [(a, k) for k in keys if (a := self._push_value(k, amplitude, unit_si)) is not None]
+                return self._push_value(max(ranked)[1], term, unit) if ranked else None
+            values = [v for k in keys if (v := self._push_value(k, term, unit)) is not None]
             return max(values) if values else None    # the worst axis, as Kalibr's imu.yaml
         doc = self.docs.get(key)
         if doc is None:
             return None
         if term == "imu_variance":
             return per_sample_variance(doc)
+        if term in EKF_TERMS:
+            v = doc.get("ekf", {}).get(EKF_TERMS[term])
+            return None if v is None else UNIT_FROM_SI[unit](v)
+        if term in PARAMETER_TERMS:
+            name, field = PARAMETER_TERMS[term]
+            t = doc["terms"].get(name)
+            return UNIT_FROM_SI[unit](t[field]) if t else None
         t = doc["terms"].get(term)
         return UNIT_FROM_SI[unit](t["value"]) if t else None
 

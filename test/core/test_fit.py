@@ -238,6 +238,45 @@ class TestAnnexCTerms:
         assert model.parameters["markov_1"] == pytest.approx(fit.estimates["markov_1"].param)
         np.testing.assert_allclose(model.avar(fit.allan.tau_s), fit.model.avar(fit.allan.tau_s), rtol=1e-12)
 
+    def test_the_markov_profile_is_smooth_so_its_interval_is_honest(self):
+        # -2 ln L against T_c on a fine grid: the EDF and the correlations follow T_c smoothly.
+        # With alpha stepped at tau/T_c = 1.2 and 4.6 this profile jumped by 4 and by 2.6e5
+        # between neighbouring points, and the interval collapsed to a grid point (+-0.01 %;
+        # 68 % intervals covered T_c in 43 % of 100 recordings)
+        from gyro_allan.core.fit import _scaled_allan, _subset_fit, power_of_two_scale
+        res = allan_deviation(simulate(self.TRUTH, 3600, 100.0, np.random.default_rng(41)), 100.0, "octave")
+        fit = fit_noise_model(res)
+        names = fit.selection.chosen.names
+        assert "markov_1" in names
+        scaled = _scaled_allan(res, 1.0 / power_of_two_scale(res.adev))
+        grid = np.geomspace(12.0, 60.0, 71)
+        nll = np.array([_subset_fit(scaled, names, 0.0, {"markov_1": t}).neg2_log_l for t in grid])
+        assert np.max(np.abs(np.diff(nll, 2))) < 1.5   # 0.62 here: a kink where K meets zero
+        # the fit's interval (from the curvature at its best) is the profile's own: where
+        # -2 ln L has risen by 1 on the grid
+        lo, hi = fit.estimates["markov_1"].param_ci68
+        inside = grid[nll <= nll.min() + 1.0]
+        assert inside.min() > grid[0] and inside.max() < grid[-1]
+        assert lo == pytest.approx(inside.min(), rel=0.06) and hi == pytest.approx(inside.max(), rel=0.06)
+
+    def test_two_markov_terms_keep_both_intervals(self):
+        # the second term's interval (profiled first, with the first held) survives the
+        # first term's re-profile, and so does its share of the coefficient covariance
+        from gyro_allan.core.fit import _param_grid, _parametric_fits, select_model
+        truth = NoiseModel({"angle_random_walk": 1e-4, "markov_1": 1e-3, "markov_2": 5e-4},
+                           parameters={"markov_1": 2.0, "markov_2": 100.0})
+        res = allan_deviation(simulate(truth, 3600, 100.0, np.random.default_rng(3)), 100.0, "octave")
+        sel = select_model(res, parametric=False)
+        assert _param_grid("markov_1", res).size > 4
+        two = [s for s in _parametric_fits(res, [sel.chosen], 0.0, []) if len(s.params) == 2]
+        assert two, "no two-Markov fit tried"
+        s = two[0]
+        assert set(s.param_ci68) == {"markov_1", "markov_2"}
+        for name, (lo, hi) in s.param_ci68.items():
+            assert lo <= s.params[name] <= hi and hi > lo
+        assert s.param_spread is not None and np.all(np.diag(s.param_spread) >= 0)
+        assert np.all(np.diag(s.gls.cov) >= np.diag(s.param_spread))
+
     def test_ekf_summary_of_a_flicker_floor_is_an_equivalent_gm(self):
         fit = fit_of(crm100_truth(), 1800, 100.0, 7)
         ekf = model_dict(fit, "z")["ekf"]

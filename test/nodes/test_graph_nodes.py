@@ -8,8 +8,10 @@ import math
 import os
 import signal
 import time
+from pathlib import Path
 
 import numpy as np
+import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from gyro_allan.core.simulate import simulate
@@ -129,6 +131,85 @@ def test_analysis_node_latches_parameters_pushes_them_and_simulates(spawn, liste
     assert future.result().success and "started" in future.result().message
 
 
+MARKOV_EKF = r"""
+import rclpy
+from rclpy.node import Node
+from rcl_interfaces.msg import SetParametersResult
+rclpy.init()
+n = Node("gm_ekf")
+for name in ("bias_sd", "bias_tc", "gm_sd", "gm_tc", "noise_density"):
+    n.declare_parameter(name, 0.0)
+def cb(params):
+    for p in params:
+        print(f"SET {p.name}={p.value!r}", flush=True)
+    return SetParametersResult(successful=True)
+n.add_on_set_parameters_callback(cb)
+rclpy.spin(n)
+"""
+
+
+def test_a_markov_bias_reaches_the_parameters_the_ekf_push_and_the_simulation(spawn, listener, tmp_path):
+    """An N + Gauss-Markov gyro (sd 1e-3 rad/s, T_c 5 s): the fitted Markov term, its T_c and the EKF
+    summary on noise/parameters, (sd, T_c) pushed as one axis' pair, imu/simulated inside its band."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from sensor_msgs.msg import Imu
+
+    from gyro_allan.core.allan import allan_deviation
+    from gyro_allan.core.fit import closed_loop_fraction
+    from gyro_allan.core.model import NoiseModel
+    from gyro_allan.report import load_model_json
+
+    truth = NoiseModel({"angle_random_walk": 1e-4, "markov_1": 1e-3}, parameters={"markov_1": 5.0})
+    n = 120_000
+    y = simulate(truth, n / 100.0, 100.0, np.random.default_rng(2))
+    st = 1_700_000_000_000_000_000 + np.arange(n, dtype=np.int64) * 10_000_000
+    g = np.zeros((n, 3))
+    g[:, 2] = y
+    write_imu_bag(tmp_path / "gm", "/imu/data_raw", st, g, np.zeros((n, 3)))
+    ana = spawn("analysis", "gyro_allan.nodes.analysis", "--ros-args", "-p", f"bag_path:={tmp_path / 'gm'}",
+                "-p", f"output_dir:={tmp_path / 'out'}", "-p", "ekf_targets:=[gm_ekf]",
+                "-p", "ekf_parameter_map:=['markov_1:bias_sd:rad/s','markov_1_correlation_time:bias_tc:s',"
+                      "'bias_gm_sd:gm_sd:rad/s','bias_gm_correlation_time:gm_tc:s',"
+                      "'white_noise_density:noise_density:rad/s/sqrt(Hz)']",
+                "-p", "push_retry_period_s:=1.0", "-p", "simulation_seed:=5")
+    ekf = spawn("ekf", "-c", MARKOV_EKF)
+    wait_for(ana, "fitted gm", 180)
+    got: dict = {"params": None, "sim": []}
+    latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
+    listener.create_subscription(DiagnosticStatus, "noise/parameters",
+                                 lambda m: got.__setitem__("params", {kv.key: kv.value for kv in m.values}), latched)
+    listener.create_subscription(Imu, "imu/simulated", lambda m: got["sim"].append(m.angular_velocity.z), 1000)
+    listener.spin_for(15.0, until=lambda: got["params"] is not None)
+    p = got["params"]
+    assert p is not None, "no latched parameters"
+    assert p["gyro_z.selection_chosen"] == "N+M1", p.get("gyro_z.selection_chosen")
+    sd = float(p["gyro_z.markov_1_rad_per_s"])
+    tc = float(p["gyro_z.markov_1_correlation_time_s"])
+    assert abs(sd / 1e-3 - 1) < 0.2 and abs(tc / 5.0 - 1) < 0.3, (sd, tc)
+    assert float(p["gyro_z.markov_1_ci68_low_rad_per_s"]) < sd < float(p["gyro_z.markov_1_ci68_high_rad_per_s"])
+    assert p["gyro_z.ekf_bias_gm_source"] == "markov_1 fit"
+    assert float(p["gyro_z.ekf_bias_gm_correlation_time_s"]) == pytest.approx(tc, rel=1e-8)
+    doc = json.loads(Path(p["gyro_z.model_json"]).read_text())
+    lo, hi = doc["terms"]["markov_1"]["correlation_time_s_ci68"]
+    assert lo < tc < hi and hi / lo < 2.0, (lo, hi)     # an interval, not a point or decades
+
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and ekf.text().count("SET ") < 5:
+        listener.spin_for(0.5)
+    sent = {line.split("=")[0][4:]: float(line.split("=")[1]) for line in ekf.text().splitlines()
+            if line.startswith("SET ")}
+    assert sent["bias_sd"] == pytest.approx(sd, rel=1e-6) and sent["bias_tc"] == pytest.approx(tc, rel=1e-6)
+    assert sent["gm_sd"] == pytest.approx(sd, rel=1e-6) and sent["gm_tc"] == pytest.approx(tc, rel=1e-6)
+    assert sent["noise_density"] == pytest.approx(float(p["gyro_z.angle_random_walk_rad_per_s_per_sqrtHz"]), rel=1e-6)
+
+    got["sim"].clear()
+    listener.spin_for(40.0, until=lambda: len(got["sim"]) >= 3000)
+    assert len(got["sim"]) >= 3000, len(got["sim"])
+    model = load_model_json(p["gyro_z.model_json"])
+    assert "markov_1" in model.names and model.parameters["markov_1"] == pytest.approx(tc, rel=1e-8)
+    assert closed_loop_fraction(model, allan_deviation(np.array(got["sim"]), 100.0, "octave")) >= 0.95
+
+
 def start_stream(spawn, tmp_path, *emulator_args, speed="5"):
     port = tmp_path / "tty"
     drv = spawn("driver", "gyro_allan.nodes.crm100_driver", "--ros-args", "-p", f"port:={port}",
@@ -239,3 +320,26 @@ def test_the_parameter_map_takes_axis_prefixed_terms_and_refuses_axes_not_analys
         parse_parameter_map(["gyro_x.angle_random_walk:gx:rad/s/sqrt(Hz)"], ["gyro_z"])
     with pytest.raises(GyroAllanError, match="must be"):
         parse_parameter_map(["accel_x.angle_random_walk:gx:rad/s/sqrt(Hz)"], keys)   # a gyro name on an accel axis
+
+
+def test_a_correlation_time_without_an_axis_comes_with_its_amplitude_from_one_axis():
+    from types import SimpleNamespace
+
+    from gyro_allan.nodes.analysis import NoiseAnalysis, parse_parameter_map
+
+    def doc(sd, tc):
+        return {"terms": {"markov_1": {"value": sd, "correlation_time_s": tc}},
+                "ekf": {"bias_gm_sd": sd, "bias_gm_correlation_time_s": tc, "white_noise_density": sd / 10}}
+
+    # x has the larger sd, z the longer T_c: the pushed pair is x's, never (x's sd, z's T_c)
+    node = SimpleNamespace(docs={"gyro_x": doc(2e-3, 3.0), "gyro_z": doc(1e-3, 50.0)})
+    node._push_value = lambda key, term, unit: NoiseAnalysis._push_value(node, key, term, unit)
+    assert node._push_value(None, "markov_1", "rad/s") == 2e-3
+    assert node._push_value(None, "markov_1_correlation_time", "s") == 3.0
+    assert node._push_value(None, "bias_gm_correlation_time", "s") == 3.0
+    assert node._push_value("gyro_z", "bias_gm_correlation_time", "s") == 50.0
+    assert node._push_value(None, "bias_gm_sd", "deg/h") == pytest.approx(math.degrees(2e-3) * 3600)
+    assert node._push_value(None, "sinusoid_frequency", "Hz") is None       # not fitted: not pushed
+    assert parse_parameter_map(["gyro_z.markov_1_correlation_time:tc:s", "sinusoid_frequency:f:Hz"],
+                               ["gyro_z"]) == [("gyro_z", "markov_1_correlation_time", "tc", "s"),
+                                               (None, "sinusoid_frequency", "f", "Hz")]
