@@ -13,7 +13,7 @@ import numpy as np
 
 from gyro_allan import __version__
 from gyro_allan.core.allan import AllanResult
-from gyro_allan.core.fit import DOMINANCE_SHARE, P_FIT, SELECTION_CRITERION, FitResult
+from gyro_allan.core.fit import DOMINANCE_SHARE, MAX_CHI2_PER_DOF, P_FIT, SELECTION_CRITERION, FitResult
 from gyro_allan.core.model import (ACCEL_TERMS, ALL_TERM_NAMES, FLICKER_ADEV_FACTOR, FLICKER_AVAR_FACTOR, TERM_BY_NAME, TERM_NAMES,
                                    NoiseModel)
 from gyro_allan.errors import FitError
@@ -155,7 +155,7 @@ def selection_dict(fit: FitResult, names: dict | None = None) -> dict:
     rows = [{"terms": [names[n][0] for n in s.names], "label": s.label, "chi2": s.chi2, "dof": s.dof,
              "p_value": s.p_value, "score": s.score, "identifiable": s.identifiable,
              "parameters": s.params, "chosen": s is sel.chosen} for s in sel.subsets]
-    return {"criterion": SELECTION_CRITERION, "p_fit_min": P_FIT,
+    return {"criterion": SELECTION_CRITERION, "p_fit_min": P_FIT, "chi2_per_dof_max": MAX_CHI2_PER_DOF,
             "dominance_share_min": DOMINANCE_SHARE, "a_subset_fits": sel.fits,
             "statement": sel.statement, "chosen": sel.chosen.label,
             "runner_up": sel.runner_up.label if sel.runner_up else None, "subsets": rows}

@@ -18,22 +18,43 @@ from gyro_allan.core.simulate import simulate
 from gyro_allan.crm100 import crm100_truth
 from gyro_allan.io.bag import write_imu_bag
 
-DUMMY_EKF = r"""
+def ekf_script(node: str, parameters: tuple[str, ...]) -> str:
+    """A stand-in EKF node: declares the float parameters and prints every SetParameters it gets."""
+    return f"""
 import rclpy
 from rclpy.node import Node
 from rcl_interfaces.msg import SetParametersResult
 rclpy.init()
-n = Node("dummy_ekf")
-n.declare_parameter("gyro_noise_density", 0.0)
-n.declare_parameter("imu0_angular_velocity_variance", 0.0)
-n.declare_parameter("gyro_z_arw_deg_sqrt_h", 0.0)
+n = Node({node!r})
+for name in {parameters!r}:
+    n.declare_parameter(name, 0.0)
 def cb(params):
     for p in params:
-        print(f"SET {p.name}={p.value!r}", flush=True)
+        print(f"SET {{p.name}}={{p.value!r}}", flush=True)
     return SetParametersResult(successful=True)
 n.add_on_set_parameters_callback(cb)
 rclpy.spin(n)
 """
+
+
+DUMMY_EKF = ekf_script("dummy_ekf", ("gyro_noise_density", "imu0_angular_velocity_variance", "gyro_z_arw_deg_sqrt_h"))
+
+
+def write_z_bag(path, truth, n: int, seed: int) -> None:
+    """n samples at 100 Hz of truth on the z gyro (x, y and the accelerometer zero)."""
+    y = simulate(truth, n / 100.0, 100.0, np.random.default_rng(seed))
+    st = 1_700_000_000_000_000_000 + np.arange(n, dtype=np.int64) * 10_000_000
+    g = np.zeros((n, 3))
+    g[:, 2] = y
+    write_imu_bag(path, "/imu/data_raw", st, g, np.zeros((n, 3)))
+
+
+def spawn_analysis(spawn, bag, out, ekf: str, entries: list[str]):
+    """noise_analysis on a bag, pushing the map entries to the EKF node (retried each second)."""
+    return spawn("analysis", "gyro_allan.nodes.analysis", "--ros-args", "-p", f"bag_path:={bag}",
+                 "-p", f"output_dir:={out}", "-p", f"ekf_targets:=[{ekf}]",
+                 "-p", "ekf_parameter_map:=[" + ",".join(f"'{e}'" for e in entries) + "]",
+                 "-p", "push_retry_period_s:=1.0", "-p", "simulation_seed:=5")
 
 
 def wait_for(proc, text: str, timeout: float, listener=None) -> None:
@@ -57,18 +78,11 @@ def test_analysis_node_latches_parameters_pushes_them_and_simulates(spawn, liste
     from gyro_allan.report import load_model_json
 
     truth = crm100_truth()
-    n = 120_000
-    y = simulate(truth, n / 100.0, 100.0, np.random.default_rng(3))
-    st = 1_700_000_000_000_000_000 + np.arange(n, dtype=np.int64) * 10_000_000
-    g = np.zeros((n, 3))
-    g[:, 2] = y
-    write_imu_bag(tmp_path / "static", "/imu/data_raw", st, g, np.zeros((n, 3)))
-    ana = spawn("analysis", "gyro_allan.nodes.analysis", "--ros-args", "-p", f"bag_path:={tmp_path / 'static'}",
-                "-p", f"output_dir:={tmp_path / 'out'}", "-p", "ekf_targets:=[dummy_ekf]",
-                "-p", "ekf_parameter_map:=['angle_random_walk:gyro_noise_density:rad/s/sqrt(Hz)',"
-                      "'imu_variance:imu0_angular_velocity_variance:rad2/s2',"
-                      "'gyro_z.angle_random_walk:gyro_z_arw_deg_sqrt_h:deg/sqrt(h)']",
-                "-p", "push_retry_period_s:=1.0", "-p", "simulation_seed:=5")
+    write_z_bag(tmp_path / "static", truth, 120_000, 3)
+    ana = spawn_analysis(spawn, tmp_path / "static", tmp_path / "out", "dummy_ekf",
+                         ["angle_random_walk:gyro_noise_density:rad/s/sqrt(Hz)",
+                          "imu_variance:imu0_angular_velocity_variance:rad2/s2",
+                          "gyro_z.angle_random_walk:gyro_z_arw_deg_sqrt_h:deg/sqrt(h)"])
     wait_for(ana, "fitted static", 90)
     # the EKF starts after the fit: the push must be retried until it is there
     ekf = spawn("ekf", "-c", DUMMY_EKF)
@@ -131,21 +145,7 @@ def test_analysis_node_latches_parameters_pushes_them_and_simulates(spawn, liste
     assert future.result().success and "started" in future.result().message
 
 
-MARKOV_EKF = r"""
-import rclpy
-from rclpy.node import Node
-from rcl_interfaces.msg import SetParametersResult
-rclpy.init()
-n = Node("gm_ekf")
-for name in ("bias_sd", "bias_tc", "gm_sd", "gm_tc", "noise_density"):
-    n.declare_parameter(name, 0.0)
-def cb(params):
-    for p in params:
-        print(f"SET {p.name}={p.value!r}", flush=True)
-    return SetParametersResult(successful=True)
-n.add_on_set_parameters_callback(cb)
-rclpy.spin(n)
-"""
+MARKOV_EKF = ekf_script("gm_ekf", ("bias_sd", "bias_tc", "gm_sd", "gm_tc", "noise_density"))
 
 
 def test_a_markov_bias_reaches_the_parameters_the_ekf_push_and_the_simulation(spawn, listener, tmp_path):
@@ -160,18 +160,10 @@ def test_a_markov_bias_reaches_the_parameters_the_ekf_push_and_the_simulation(sp
     from gyro_allan.report import load_model_json
 
     truth = NoiseModel({"angle_random_walk": 1e-4, "markov_1": 1e-3}, parameters={"markov_1": 5.0})
-    n = 120_000
-    y = simulate(truth, n / 100.0, 100.0, np.random.default_rng(2))
-    st = 1_700_000_000_000_000_000 + np.arange(n, dtype=np.int64) * 10_000_000
-    g = np.zeros((n, 3))
-    g[:, 2] = y
-    write_imu_bag(tmp_path / "gm", "/imu/data_raw", st, g, np.zeros((n, 3)))
-    ana = spawn("analysis", "gyro_allan.nodes.analysis", "--ros-args", "-p", f"bag_path:={tmp_path / 'gm'}",
-                "-p", f"output_dir:={tmp_path / 'out'}", "-p", "ekf_targets:=[gm_ekf]",
-                "-p", "ekf_parameter_map:=['markov_1:bias_sd:rad/s','markov_1_correlation_time:bias_tc:s',"
-                      "'bias_gm_sd:gm_sd:rad/s','bias_gm_correlation_time:gm_tc:s',"
-                      "'white_noise_density:noise_density:rad/s/sqrt(Hz)']",
-                "-p", "push_retry_period_s:=1.0", "-p", "simulation_seed:=5")
+    write_z_bag(tmp_path / "gm", truth, 120_000, 2)
+    ana = spawn_analysis(spawn, tmp_path / "gm", tmp_path / "out", "gm_ekf",
+                         ["markov_1:bias_sd:rad/s", "markov_1_correlation_time:bias_tc:s", "bias_gm_sd:gm_sd:rad/s",
+                          "bias_gm_correlation_time:gm_tc:s", "white_noise_density:noise_density:rad/s/sqrt(Hz)"])
     ekf = spawn("ekf", "-c", MARKOV_EKF)
     wait_for(ana, "fitted gm", 180)
     got: dict = {"params": None, "sim": []}
