@@ -153,12 +153,17 @@ def _term_alphas(names: tuple[str, ...], tau_s: np.ndarray, params: Mapping[str,
                                (tau_s.size, len(names)))
     out = np.empty((tau_s.size, len(names)))
     for j, n in enumerate(names):
-        if n.startswith("markov"):
-            u = tau_s / params[n]
-            out[:, j] = 1.0 - u * (-np.expm1(-u)) ** 2 / markov_g(u)
-        else:
-            out[:, j] = TERM_ALPHA[n]
+        out[:, j] = _markov_alpha(tuple(tau_s.tolist()), float(params[n])) if n.startswith("markov") \
+            else TERM_ALPHA[n]
     return out
+
+
+@lru_cache(maxsize=4096)
+def _markov_alpha(tau_s: tuple[float, ...], correlation_time_s: float) -> np.ndarray:
+    """alpha = 1 - u g'(u) / g(u) at u = tau/T_c (_term_alphas); cached, as every GLS step of
+    a profile asks for the same T_c again (markov_g's series costs 0.1 ms a call)."""
+    u = np.array(tau_s) / correlation_time_s
+    return 1.0 - u * (-np.expm1(-u)) ** 2 / markov_g(u)
 
 
 def _edf_at(table: np.ndarray, alphas: np.ndarray) -> np.ndarray:
@@ -180,7 +185,8 @@ def _model_stats(c2: np.ndarray, names: tuple[str, ...], res: AllanResult,
     """EDF per tau, and each term's share of the model AVAR (design: avar_basis of names,
     when the caller has it). The EDF is that of the model's dominant term; with a Markov
     term, whose alpha moves with T_c, that of the share-weighted alpha, so it does not jump
-    where two terms swap dominance as T_c moves."""
+    where two terms swap dominance as T_c moves; with a sinusoid, raised by what its
+    deterministic share takes out of the scatter."""
     g = avar_basis(res.tau_s, names, params) if design is None else design
     parts = g * c2[None, :]
     total = parts.sum(axis=1)
@@ -190,10 +196,15 @@ def _model_stats(c2: np.ndarray, names: tuple[str, ...], res: AllanResult,
     term_alphas = _term_alphas(names, res.tau_s, params)
     if term_alphas.dtype.kind == "f":
         alphas = np.clip(np.sum(shares * term_alphas, axis=1), -2.0, 2.0)
-        return _edf_at(table, alphas), shares
-    dominant = np.argmax(parts, axis=1) if parts.size else np.zeros(res.tau_s.size, int)
-    alphas = term_alphas[rows, dominant]
-    edf = table[_ALPHA_ROW[0] - alphas, rows]
+        edf = _edf_at(table, alphas)
+    else:
+        dominant = np.argmax(parts, axis=1) if parts.size else np.zeros(res.tau_s.size, int)
+        edf = table[_ALPHA_ROW[0] - term_alphas[rows, dominant], rows]
+    if "sinusoid" in names:
+        # a sinusoid's own AVAR A_s does not scatter: of the variance 2 (A_s + A_n)^2 / edf
+        # only the noise's own and its cross term with the sinusoid remain, 2 (A^2 - A_s^2) / edf,
+        # so the estimate has edf / (1 - p_s^2) degrees of freedom (p_s the sinusoid's share)
+        edf = edf / np.maximum(1.0 - shares[:, names.index("sinusoid")] ** 2, 1e-3)
     return edf, shares
 
 
