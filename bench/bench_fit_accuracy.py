@@ -1,11 +1,11 @@
 """Accuracy of the noise-term identification against recording length and compute time.
 
-    python bench/bench_fit_accuracy.py [--seeds 100] [--seed-base 10000] [--jobs 2] [--quick]
+    python bench/bench_fit_accuracy.py [--seeds 100] [--seed-base 20000] [--jobs 2] [--quick]
         [--only CASE:HOURS] [--out bench/results]
 
 Monte Carlo on synthetic data with known truth (gyro_allan.core.simulate), every seed a
 new recording. Thresholds were chosen on --seed-base 0; the tables report --seed-base
-10000 (fresh seeds). Methods, all on the same Allan curve (log:10 grid plus its octave taus):
+20000 (fresh seeds; 10000 was used up by earlier rounds). Methods, all on the same Allan curve (log:10 grid plus its octave taus):
 
 - allan-gls: this package (fit_noise_model: iterated GLS on the octave AVAR with the
   correlation between taus, term selection, 68 % intervals);
@@ -366,8 +366,8 @@ def plot(rows: list[dict], path: Path) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, default=100)
-    ap.add_argument("--seed-base", type=int, default=10000,
-                    help="first seed (thresholds were chosen on 0; reported tables use 10000)")
+    ap.add_argument("--seed-base", type=int, default=20000,
+                    help="first seed (thresholds were chosen on 0; reported tables use 20000)")
     ap.add_argument("--jobs", type=int, default=mp.cpu_count())
     ap.add_argument("--quick", action="store_true", help="crm100 at 1 h only (a smoke run)")
     ap.add_argument("--only", help="one case and length, e.g. crm100:3 (for a tighter coverage estimate)")

@@ -185,8 +185,10 @@ def _model_stats(c2: np.ndarray, names: tuple[str, ...], res: AllanResult,
     """EDF per tau, and each term's share of the model AVAR (design: avar_basis of names,
     when the caller has it). The EDF is that of the model's dominant term; with a Markov
     term, whose alpha moves with T_c, that of the share-weighted alpha, so it does not jump
-    where two terms swap dominance as T_c moves; with a sinusoid, raised by what its
-    deterministic share takes out of the scatter."""
+    where two terms swap dominance as T_c moves. A sinusoid counts as white: taking its
+    deterministic share out of the scatter (edf / (1 - p_s^2)) halved the f0 error but its
+    amplitude's 68 % intervals then covered 55 % of 100 recordings (85 % as it is), since
+    one realisation's AVAR of a sinusoid also moves with its phase."""
     g = avar_basis(res.tau_s, names, params) if design is None else design
     parts = g * c2[None, :]
     total = parts.sum(axis=1)
@@ -200,11 +202,6 @@ def _model_stats(c2: np.ndarray, names: tuple[str, ...], res: AllanResult,
     else:
         dominant = np.argmax(parts, axis=1) if parts.size else np.zeros(res.tau_s.size, int)
         edf = table[_ALPHA_ROW[0] - term_alphas[rows, dominant], rows]
-    if "sinusoid" in names:
-        # a sinusoid's own AVAR A_s does not scatter: of the variance 2 (A_s + A_n)^2 / edf
-        # only the noise's own and its cross term with the sinusoid remain, 2 (A^2 - A_s^2) / edf,
-        # so the estimate has edf / (1 - p_s^2) degrees of freedom (p_s the sinusoid's share)
-        edf = edf / np.maximum(1.0 - shares[:, names.index("sinusoid")] ** 2, 1e-3)
     return edf, shares
 
 
