@@ -192,7 +192,7 @@ def markdown(rows: list[dict], seeds: int, seed_base: int) -> str:
              f"length, seeds {seed_base}..{seed_base + seeds - 1}.", "",
              "| length | K omitted: Allan selection | K omitted: exact likelihood of the full data | "
              "both omit it | data barely tell (best model without K within 2 in -2 ln L) | "
-             "K median abs err, exact likelihood | Cramer-Rao bound | chosen by the exact likelihood | "
+             "K median abs err, exact likelihood (runs that kept K) | Cramer-Rao bound | chosen by the exact likelihood | "
              "time per recording (reference) |",
              "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
