@@ -39,6 +39,7 @@ import json
 import math
 import multiprocessing as mp
 import time
+from collections import Counter
 from pathlib import Path
 
 import numba
@@ -173,18 +174,10 @@ def summarise(runs: list[dict]) -> list[dict]:
                                                  for r in sub])),
                      "reference_k_median_abs_err": float(np.median(err)) if err else None,
                      "crb_k_median_abs_err": crb_median_rel_err_k(hours),
-                     "reference_chosen": dict(sorted(_count(r["reference_chosen"] for r in sub).items(),
-                                                     key=lambda kv: -kv[1])),
-                     "avar_chosen": dict(sorted(_count(r["avar_chosen"] for r in sub).items(), key=lambda kv: -kv[1])),
+                     "reference_chosen": dict(Counter(r["reference_chosen"] for r in sub).most_common()),
+                     "avar_chosen": dict(Counter(r["avar_chosen"] for r in sub).most_common()),
                      "reference_s_median": float(np.median([r["reference_s"] for r in sub]))})
     return rows
-
-
-def _count(labels) -> dict[str, int]:
-    out: dict[str, int] = {}
-    for lab in labels:
-        out[lab] = out.get(lab, 0) + 1
-    return out
 
 
 def markdown(rows: list[dict], seeds: int, seed_base: int) -> str:

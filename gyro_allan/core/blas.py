@@ -3,7 +3,7 @@
 A fit solves thousands of 20x20 systems (fit.gls_fit); OpenBLAS threads on them only add
 hand-overs, and on a loaded machine (a robot's other nodes, a second fit) they spin against
 each other: a Markov-term fit took 31 CPU-s with two threads beside two busy processes,
-3.3 CPU-s with one (both measured under cProfile). threadpoolctl sets the limit at run
+3.3 CPU-s with one (both measured by hand under cProfile). threadpoolctl sets the limit at run
 time for every BLAS numpy and scipy loaded, so it holds for library users and nodes as
 well as the CLI, which also sets OPENBLAS_NUM_THREADS before numpy loads.
 """

@@ -187,8 +187,9 @@ def _model_stats(c2: np.ndarray, names: tuple[str, ...], res: AllanResult,
     term, whose alpha moves with T_c, that of the share-weighted alpha, so it does not jump
     where two terms swap dominance as T_c moves. A sinusoid counts as white: taking its
     deterministic share out of the scatter (edf / (1 - p_s^2)) halved the f0 error but its
-    amplitude's 68 % intervals then covered 55 % of 100 recordings (85 % as it is), since
-    one realisation's AVAR of a sinusoid also moves with its phase."""
+    amplitude's 68 % intervals then covered 55 % of 100 recordings (85 % as it is;
+    bench/results/sinusoid_edf_reverted), likely because one realisation's AVAR of a
+    sinusoid also moves with its phase."""
     g = avar_basis(res.tau_s, names, params) if design is None else design
     parts = g * c2[None, :]
     total = parts.sum(axis=1)

@@ -72,24 +72,6 @@ UNIT_FROM_SI = {
     "m/s^3": lambda v: v, "m2/s4": lambda v: v, "s": lambda v: v, "Hz": lambda v: v,
 }
 
-#: the units each term may be pushed in, per quantity (accelerometer terms by their own names)
-UNITS_BY_TERM = {
-    "gyro": {"quantization": ("rad",), "angle_random_walk": ("rad/s/sqrt(Hz)", "rad/sqrt(s)", "deg/sqrt(h)"),
-             "bias_instability": ("rad/s", "deg/h"), "rate_random_walk": ("rad/s^2/sqrt(Hz)",),
-             "rate_ramp": ("rad/s^2",), "imu_variance": ("rad2/s2",),
-             "markov_1": ("rad/s", "deg/h"), "markov_2": ("rad/s", "deg/h"), "sinusoid": ("rad/s", "deg/h"),
-             **{t: ("s",) for t in ("markov_1_correlation_time", "markov_2_correlation_time",
-                                    "bias_gm_correlation_time")},
-             "sinusoid_frequency": ("Hz",), "bias_gm_sd": ("rad/s", "deg/h"),
-             "white_noise_density": ("rad/s/sqrt(Hz)", "rad/sqrt(s)", "deg/sqrt(h)")},
-    "accel": {"velocity_quantization": ("m/s",), "velocity_random_walk": ("m/s^2/sqrt(Hz)",),
-              "bias_instability": ("m/s^2",), "acceleration_random_walk": ("m/s^3/sqrt(Hz)",),
-              "acceleration_ramp": ("m/s^3",), "imu_variance": ("m2/s4",),
-              "markov_1": ("m/s^2",), "markov_2": ("m/s^2",), "sinusoid": ("m/s^2",),
-              **{t: ("s",) for t in ("markov_1_correlation_time", "markov_2_correlation_time",
-                                     "bias_gm_correlation_time")},
-              "sinusoid_frequency": ("Hz",), "bias_gm_sd": ("m/s^2",), "white_noise_density": ("m/s^2/sqrt(Hz)",)},
-}
 #: map terms that are a fitted term's nonlinear parameter: (term, model.json field)
 PARAMETER_TERMS = {"markov_1_correlation_time": ("markov_1", "correlation_time_s"),
                    "markov_2_correlation_time": ("markov_2", "correlation_time_s"),
@@ -100,6 +82,23 @@ EKF_TERMS = {"white_noise_density": "white_noise_density", "bias_gm_sd": "bias_g
 #: a parameter pushed without an axis comes from the axis with the largest of this amplitude
 PAIRED_AMPLITUDE = {**{t: name for t, (name, _) in PARAMETER_TERMS.items()},
                     "bias_gm_correlation_time": "bias_gm_sd"}
+#: the unit of a time or a frequency, whatever the quantity
+_PARAMETER_UNITS = {**{t: ("Hz",) if field == "frequency_hz" else ("s",) for t, (_, field) in PARAMETER_TERMS.items()},
+                    "bias_gm_correlation_time": ("s",)}
+#: the units each term may be pushed in, per quantity (accelerometer terms by their own names)
+UNITS_BY_TERM = {
+    "gyro": {"quantization": ("rad",), "angle_random_walk": ("rad/s/sqrt(Hz)", "rad/sqrt(s)", "deg/sqrt(h)"),
+             "bias_instability": ("rad/s", "deg/h"), "rate_random_walk": ("rad/s^2/sqrt(Hz)",),
+             "rate_ramp": ("rad/s^2",), "imu_variance": ("rad2/s2",),
+             "markov_1": ("rad/s", "deg/h"), "markov_2": ("rad/s", "deg/h"), "sinusoid": ("rad/s", "deg/h"),
+             "bias_gm_sd": ("rad/s", "deg/h"), "white_noise_density": ("rad/s/sqrt(Hz)", "rad/sqrt(s)", "deg/sqrt(h)"),
+             **_PARAMETER_UNITS},
+    "accel": {"velocity_quantization": ("m/s",), "velocity_random_walk": ("m/s^2/sqrt(Hz)",),
+              "bias_instability": ("m/s^2",), "acceleration_random_walk": ("m/s^3/sqrt(Hz)",),
+              "acceleration_ramp": ("m/s^3",), "imu_variance": ("m2/s4",),
+              "markov_1": ("m/s^2",), "markov_2": ("m/s^2",), "sinusoid": ("m/s^2",),
+              "bias_gm_sd": ("m/s^2",), "white_noise_density": ("m/s^2/sqrt(Hz)",), **_PARAMETER_UNITS},
+}
 #: sensor_msgs/Imu covariance field of each quantity
 COVARIANCE_FIELD = {"gyro": "angular_velocity_covariance", "accel": "linear_acceleration_covariance"}
 VECTOR_FIELD = {"gyro": "angular_velocity", "accel": "linear_acceleration"}
