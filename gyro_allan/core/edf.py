@@ -171,6 +171,84 @@ def edf_allan(alpha: int, m: int, n_phase: int, overlapping: bool = True) -> flo
 
 
 
+#: the power laws a mixture's EDF is built from (edf_mixture_table): quantization (+2),
+#: white rate (0), flicker rate (-1) and random-walk rate (-2), every term's alpha or the
+#: two around it
+MIX_ALPHAS = (2, 0, -1, -2)
+#: Greenhall & Riley (2003) eq. (9) at t = 0, 1, 2 for white phase (alpha = 2, F = m),
+#: relative to t = 0: its second differences are correlated at lags 0, S and 2S only
+_SZ_WHITE_PHASE = (1.0, -4.0 / 6.0, 1.0 / 6.0)
+
+
+def _shat(t: np.ndarray, alpha: int) -> np.ndarray:
+    """sz(t) / sz(0) of a rate noise (alpha <= 0, F = inf): the correlation of the second
+    differences at lag t tau."""
+    return _sz(t, math.inf, alpha) / _sz(np.array(0.0), math.inf, alpha)
+
+
+@lru_cache(maxsize=None)
+def _table2_cross(a: int, b: int) -> tuple[float, float]:
+    """(a0, a1) of Greenhall & Riley (2003) Table 2 for the cross term of rate noises a, b:
+    a0 = 2 int_0^3 s_a s_b du, a1 = 2 int_0^3 u s_a s_b du (s = _shat), the limits their
+    Table 2 tabulates for a = b (reproduced to its three digits, test_edf.py). Simpson on
+    a grid with the kernels' breakpoints (u = 0, 1, 2, 3) on it."""
+    from scipy.integrate import simpson  # only when a mixture needs it
+
+    u = np.linspace(0.0, 3.0, 30_001)
+    prod = _shat(u, a) * _shat(u, b)
+    return 2.0 * float(simpson(prod, x=u)), 2.0 * float(simpson(u * prod, x=u))
+
+
+@lru_cache(maxsize=8192)
+def _cross_sum_ab(j_count: int, stride: float, a: int, b: int) -> tuple[float, float]:
+    """_basic_sum_ab of the cross products s_a s_b (rate noises, F = inf), relative to s(0)^2."""
+    j = np.arange(1, j_count, dtype=float)
+    prod = _shat(j / stride, a) * _shat(j / stride, b)
+    last = float(_shat(np.array(j_count / stride), a) * _shat(np.array(j_count / stride), b))
+    return 1.0 + 2.0 * float(np.sum(prod)) + last, 2.0 * float(np.sum(j * prod)) + j_count * last
+
+
+@lru_cache(maxsize=16384)
+def edf_cross_inverse(a: int, b: int, m: int, n_phase: int, overlapping: bool = True) -> float:
+    """X_ab such that a mixture of power laws whose AVAR shares at m are p_a has
+    1 / edf = sum_ab p_a p_b X_ab; X_aa = 1 / edf_allan(a, m, n_phase).
+
+    The second differences of a sum of independent noises have the sum of their
+    covariances, sum_a p_a s_a(j / S) relative to the variance, and Greenhall & Riley's
+    (2003) eq. (10) sums the squares of that covariance over the lags j: the cross
+    products s_a s_b are summed as their squares are, in the same three cases (exact sum,
+    Table 2's large-M limit, the rescaled sum for few averages). White phase (alpha = 2)
+    is correlated at lags 0, S and 2S only, so its cross terms are that three-term sum.
+    """
+    if a == b:
+        return 1.0 / edf_allan(a, m, n_phase, overlapping)
+    if a not in MIX_ALPHAS or b not in MIX_ALPHAS:
+        raise ValueError(f"alphas {a}, {b} must be in {MIX_ALPHAS}")
+    stride = float(m) if overlapping else 1.0
+    length = 1.0 + m * _D
+    if n_phase < length:
+        raise ValueError(f"{m=} needs at least {length:.0f} phase points, got {n_phase}")
+    m_count = 1.0 + math.floor(stride * (n_phase - length) / m)
+    if 2 in (a, b):
+        other = b if a == 2 else a
+        total = _SZ_WHITE_PHASE[0] * float(_shat(np.array(0.0), other))
+        for t in (1, 2):
+            if t * stride < m_count:
+                total += 2.0 * (1.0 - t * stride / m_count) * _SZ_WHITE_PHASE[t] * float(
+                    _shat(np.array(float(t)), other))
+        return total / m_count
+    j_count = int(min(m_count, (_D + 1) * stride))
+    r = m_count / stride
+    if j_count <= _J_MAX:
+        big_a, big_b = _cross_sum_ab(j_count, stride, a, b)
+        return (big_a - big_b / m_count) / m_count
+    if r > _D + 1:
+        a0, a1 = _table2_cross(a, b)
+        return (a0 - a1 / r) / r
+    big_a, big_b = _cross_sum_ab(_J_MAX, _J_MAX / r, a, b)
+    return (big_a - big_b / _J_MAX) / _J_MAX
+
+
 def segment_terms(m: int, n_phase: int, overlapping: bool = True) -> int:
     """Second differences at lag m in one uniform segment of n_phase angle points (0 if it is too short)."""
     if overlapping:
@@ -197,6 +275,27 @@ def edf_segments(alpha: int, m: int, segment_phase_points: tuple[int, ...], over
         weighted += c * c / edf_allan(alpha, m, n, overlapping)
     return total * total / weighted if weighted > 0 else 0.0
 
+
+
+def edf_mixture_table(ms: tuple[int, ...], segment_phase_points: tuple[int, ...],
+                      overlapping: bool = True) -> np.ndarray:
+    """edf_cross_inverse pooled over independent segments, shape (4, 4, len(ms)) over
+    MIX_ALPHAS: 1 / edf(m) = p^T X[:, :, i] p for the AVAR shares p at m. Pooling as in
+    edf_segments, linear in 1 / edf: X = sum_i c_i^2 X_i / (sum_i c_i)^2; inf where no
+    segment reaches m."""
+    k = len(MIX_ALPHAS)
+    out = np.full((k, k, len(ms)), math.inf)
+    for t, m in enumerate(ms):
+        counts = [(segment_terms(m, n, overlapping), n) for n in segment_phase_points]
+        counts = [(c, n) for c, n in counts if c >= 1]
+        total = sum(c for c, _ in counts)
+        if total == 0:
+            continue
+        for i, a in enumerate(MIX_ALPHAS):
+            for j in range(i, k):
+                x = sum(c * c * edf_cross_inverse(a, MIX_ALPHAS[j], m, n, overlapping) for c, n in counts)
+                out[i, j, t] = out[j, i, t] = x / (total * total)
+    return out
 
 #: fewer tau-averages than this give no identification (r1 would scatter by > 0.1)
 MIN_ID_AVERAGES = 100

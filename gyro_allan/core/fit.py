@@ -35,7 +35,8 @@ from scipy.special import digamma, polygamma
 
 from gyro_allan.core.allan import AllanResult, chi2_interval
 from gyro_allan.core.blas import single_blas_thread
-from gyro_allan.core.edf import avar_correlation, chi2_ppf, chi2_sf, edf_segments, norm_ppf
+from gyro_allan.core.edf import (MIX_ALPHAS, avar_correlation, chi2_ppf, chi2_sf, edf_mixture_table,
+                                 norm_ppf)
 from gyro_allan.core.model import (ALL_TERM_NAMES, FLICKER_ADEV_FACTOR, PARAMETRIC_TERMS, TERM_BY_NAME,
                                    TERM_NAMES, NoiseModel, avar_basis, markov_g)
 from gyro_allan.errors import FitError
@@ -166,26 +167,19 @@ def _markov_alpha(tau_s: tuple[float, ...], correlation_time_s: float) -> np.nda
     return 1.0 - u * (-np.expm1(-u)) ** 2 / markov_g(u)
 
 
-def _edf_at(table: np.ndarray, alphas: np.ndarray) -> np.ndarray:
-    """EDF per tau at possibly fractional alphas: log-linear between the integer rows of
-    _edf_table (exact at an integer alpha)."""
-    rows = np.arange(table.shape[1])
-    lo = np.floor(alphas)
-    w = alphas - lo
-    e_lo = table[(_ALPHA_ROW[0] - lo).astype(np.int64), rows]
-    if not np.any(w):
-        return e_lo
-    e_hi = table[(_ALPHA_ROW[0] - lo - 1).clip(0).astype(np.int64), rows]
-    return np.exp((1.0 - w) * np.log(e_lo) + w * np.log(e_hi))
-
-
 def _model_stats(c2: np.ndarray, names: tuple[str, ...], res: AllanResult,
                  params: Mapping[str, float] | None = None, design: np.ndarray | None = None
                  ) -> tuple[np.ndarray, np.ndarray]:
     """EDF per tau, and each term's share of the model AVAR (design: avar_basis of names,
-    when the caller has it). The EDF is that of the model's dominant term; with a Markov
-    term, whose alpha moves with T_c, that of the share-weighted alpha, so it does not jump
-    where two terms swap dominance as T_c moves. A sinusoid counts as white: taking its
+    when the caller has it).
+
+    The EDF is that of the model's mixture of power laws, 1/edf = p^T X p over the AVAR
+    shares p of each alpha (edf.edf_mixture_table, Greenhall & Riley's sums with the cross
+    terms): exact for the IEEE terms. A Markov term, whose alpha moves with tau/T_c
+    (_term_alphas), lends its share to the two integer alphas around its alpha, linearly,
+    so the EDF moves smoothly with T_c. The EDF of the dominant term alone, used before,
+    was 395 where a Monte Carlo of 600 N + K recordings gave 530 (tau = 20 s, K's share
+    65 %), which made the K interval 7 % too wide. A sinusoid counts as white: taking its
     deterministic share out of the scatter (edf / (1 - p_s^2)) halved the f0 error but its
     amplitude's 68 % intervals then covered 55 % of 100 recordings (85 % as it is;
     bench/results/sinusoid_edf_reverted), likely because one realisation's AVAR of a
@@ -194,26 +188,35 @@ def _model_stats(c2: np.ndarray, names: tuple[str, ...], res: AllanResult,
     parts = g * c2[None, :]
     total = parts.sum(axis=1)
     shares = parts / np.where(total > 0, total, 1.0)[:, None]
-    table = _edf_table(tuple(res.m.tolist()), res.segment_phase_points, res.overlapping)
+    table = _mix_table(tuple(res.m.tolist()), res.segment_phase_points, res.overlapping)
+    term_alphas = np.clip(_term_alphas(names, res.tau_s, params), -2, 2)
+    lo = np.floor(term_alphas).astype(np.int64)
+    w = term_alphas - lo
+    by_alpha = np.zeros((res.tau_s.size, len(MIX_ALPHAS)))
     rows = np.arange(res.tau_s.size)
-    term_alphas = _term_alphas(names, res.tau_s, params)
-    if term_alphas.dtype.kind == "f":
-        alphas = np.clip(np.sum(shares * term_alphas, axis=1), -2.0, 2.0)
-        edf = _edf_at(table, alphas)
-    else:
-        dominant = np.argmax(parts, axis=1) if parts.size else np.zeros(res.tau_s.size, int)
-        edf = table[_ALPHA_ROW[0] - term_alphas[rows, dominant], rows]
+    for t in range(len(names)):
+        by_alpha[rows, _MIX_COLUMN[lo[:, t] + 2]] += shares[:, t] * (1.0 - w[:, t])
+        if np.any(w[:, t]):
+            # only a Markov term has a fractional alpha, and it lies in -2..0
+            by_alpha[rows, _MIX_COLUMN[lo[:, t] + 3]] += shares[:, t] * w[:, t]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        inv = np.einsum("ta,abt,tb->t", by_alpha, table, by_alpha)
+        edf = np.where(np.isfinite(inv) & (inv > 0), 1.0 / inv, 0.0)
     return edf, shares
 
 
-#: rows of _edf_table: alpha = 2, 1, 0, -1, -2
+#: rows of the correlation stacks: alpha = 2, 1, 0, -1, -2
 _ALPHA_ROW = (2, 1, 0, -1, -2)
 
 
+#: column of edf.MIX_ALPHAS for alpha + 2 = 0 .. 4 (alpha = 1 is no term's: -1)
+_MIX_COLUMN = np.array([MIX_ALPHAS.index(a) if a in MIX_ALPHAS else -1 for a in (-2, -1, 0, 1, 2)])
+
+
 @lru_cache(maxsize=64)
-def _edf_table(ms: tuple[int, ...], segment_phase_points: tuple[int, ...], overlapping: bool) -> np.ndarray:
-    """edf_segments for every alpha (rows 2..-2) and m, computed once per tau grid and segmentation."""
-    return np.array([[edf_segments(a, m, segment_phase_points, overlapping) for m in ms] for a in _ALPHA_ROW])
+def _mix_table(ms: tuple[int, ...], segment_phase_points: tuple[int, ...], overlapping: bool) -> np.ndarray:
+    """edf_mixture_table, computed once per tau grid and segmentation."""
+    return edf_mixture_table(ms, segment_phase_points, overlapping)
 
 
 @lru_cache(maxsize=64)

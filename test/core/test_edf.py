@@ -9,7 +9,8 @@ import pytest
 from numpy.testing import assert_allclose
 
 from gyro_allan.core.allan import angle_from_rate, second_difference_sums
-from gyro_allan.core.edf import _RHO, avar_correlation, compute_rho_table, edf_allan, lag1_noise_id
+from gyro_allan.core.edf import (_RHO, _TABLE2_D2, MIX_ALPHAS, _table2_cross, avar_correlation, compute_rho_table,
+                                 edf_allan, edf_cross_inverse, edf_mixture_table, lag1_noise_id)
 
 
 class TestEdfAllan:
@@ -42,6 +43,53 @@ class TestEdfAllan:
         e = [edf_allan(-2, m, 10_001) for m in (1, 10, 100, 1000, 5000)]
         assert all(a > b > 0 for a, b in zip(e, e[1:]))
 
+
+
+class TestEdfMixture:
+    def test_the_cross_sums_give_back_each_power_law_and_table_2(self):
+        # the diagonal is edf_allan itself; the integrals behind the cross terms reproduce
+        # Greenhall & Riley's Table 2 (3 digits) when both noises are the same
+        for a in (0, -1, -2):
+            a0, a1 = _table2_cross(a, a)
+            assert (a0, a1) == pytest.approx(_TABLE2_D2[a], abs=6e-4)
+        # one white-phase cross sum checked against the same three-lag sum written out:
+        # Q's second differences are correlated 1, -4/6, 1/6 at lags 0, m, 2m
+        x = edf_mixture_table((1, 8, 64, 4096), (20_001, 3_001), True)
+        for i, m in enumerate((1, 8, 64, 4096)):
+            for j, a in enumerate(MIX_ALPHAS):
+                pooled = sum(c * c / edf_allan(a, m, n) for c, n in ((20_001 - 2 * m, 20_001), (3_001 - 2 * m, 3_001))
+                             if c > 0) / sum(max(0, n - 2 * m) for n in (20_001, 3_001)) ** 2
+                assert x[j, j, i] == pytest.approx(pooled, rel=1e-12)
+            assert np.all(np.linalg.eigvalsh(x[:, :, i]) > 0)  # a variance for every mixture
+        assert edf_cross_inverse(0, -2, 64, 10_001) == edf_cross_inverse(-2, 0, 64, 10_001)
+
+    def test_monte_carlo_edf_where_white_and_random_walk_rate_share_the_curve(self):
+        # 1000 recordings (seeds 0..999) of white + random-walk rate at 1 Hz, 2^15 samples;
+        # K carries 65 % of the AVAR at m = 64 and 88 % at m = 128. The dominant term's EDF
+        # (what the fit took before) is 473 at m = 64, where the recordings scatter as an
+        # EDF of 670-710 and the mixture's is 667 (thresholds set on seeds 1000.. and 5000..)
+        from gyro_allan.core.allan import allan_deviation
+        from gyro_allan.core.model import NoiseModel
+        from gyro_allan.core.simulate import simulate
+
+        n = 1 << 15
+        model = NoiseModel({"angle_random_walk": 1.0, "rate_random_walk": 0.0369})
+        avar = np.array([allan_deviation(simulate(model, n, 1.0, np.random.default_rng(s)), 1.0, "octave").avar
+                         for s in range(1000)])
+        res = allan_deviation(simulate(model, n, 1.0, np.random.default_rng(0)), 1.0, "octave")
+        x = edf_mixture_table(tuple(res.m.tolist()), res.segment_phase_points, True)
+        for m, share in ((64, 0.65), (128, 0.88)):
+            i = int(np.flatnonzero(res.m == m)[0])
+            truth = model.avar(np.array([float(m)]))[0]
+            k_share = (model.coefficients["rate_random_walk"] ** 2 * m / 3.0) / truth
+            assert k_share == pytest.approx(share, abs=0.01)
+            p = np.array([0.0, 1.0 - k_share, 0.0, k_share])
+            mix = 1.0 / float(p @ x[:, :, i] @ p)
+            empirical = 2.0 * truth**2 / np.var(avar[:, i], ddof=1)
+            assert empirical == pytest.approx(mix, rel=0.12), m
+        i = int(np.flatnonzero(res.m == 64)[0])
+        empirical = 2.0 * model.avar(np.array([64.0]))[0] ** 2 / np.var(avar[:, i], ddof=1)
+        assert empirical / edf_allan(-2, 64, n + 1) - 1.0 > 0.25
 
 class TestNoiseId:
     def test_identifies_white_flicker_free_and_random_walk(self):
