@@ -1,6 +1,7 @@
 """Calibration of `gyro-allan plan`: the length it asks for against what recordings of that length give.
 
     python bench/bench_plan.py [--recordings 50] [--seed-base 10000] [--workers 2] [--out FILE.md]
+    python bench/bench_plan.py --plan-only      # each case's plan and its time, no Monte Carlo
 
 For each model and target, core.plan.required_duration gives a length; Monte Carlo
 recordings of exactly that length (core.simulate.simulate, numpy default_rng(seed) for
@@ -84,7 +85,17 @@ def main() -> None:
     ap.add_argument("--seed-base", type=int, default=10_000)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default="")
+    ap.add_argument("--plan-only", action="store_true", help="time each plan (in a warm process), no recordings")
     a = ap.parse_args()
+    if a.plan_only:
+        required_duration(NK, 200.0, "rate_random_walk", 0.5)  # imports and caches warm
+        for label, model, rate, targets in CASES:
+            for term, target in targets:
+                t0 = time.perf_counter()
+                d = required_duration(model, rate, term, target)
+                print(f"{label} @ {rate:g} Hz | {term} to {100 * target:g} %: {d:.0f} s, "
+                      f"planned in {1e3 * (time.perf_counter() - t0):.0f} ms")
+        return
     lines = [f"Planner calibration: `python bench/bench_plan.py --recordings {a.recordings} "
              f"--seed-base {a.seed_base}` ({a.recordings} recordings per case, fresh seeds per case)", "",
              "| model | term | target | planned length | median reported half-width / target | "

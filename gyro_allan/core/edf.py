@@ -183,20 +183,30 @@ _SZ_WHITE_PHASE = (1.0, -4.0 / 6.0, 1.0 / 6.0)
 def _shat(t: np.ndarray, alpha: int) -> np.ndarray:
     """sz(t) / sz(0) of a rate noise (alpha <= 0, F = inf): the correlation of the second
     differences at lag t tau."""
-    return _sz(t, math.inf, alpha) / _sz(np.array(0.0), math.inf, alpha)
+    return _sz(t, math.inf, alpha) / _shat_point(0.0, alpha, normalised=False)
+
+
+@lru_cache(maxsize=64)
+def _shat_point(t: float, alpha: int, normalised: bool = True) -> float:
+    """_shat at one lag (sz itself with normalised=False), cached: the white-phase cross terms
+    ask for t = 0, 1, 2 at every tau."""
+    value = float(_sz(np.array(t), math.inf, alpha))
+    return value / _shat_point(0.0, alpha, normalised=False) if normalised else value
 
 
 @lru_cache(maxsize=None)
 def _table2_cross(a: int, b: int) -> tuple[float, float]:
     """(a0, a1) of Greenhall & Riley (2003) Table 2 for the cross term of rate noises a, b:
     a0 = 2 int_0^3 s_a s_b du, a1 = 2 int_0^3 u s_a s_b du (s = _shat), the limits their
-    Table 2 tabulates for a = b (reproduced to its three digits, test_edf.py). Simpson on
-    a grid with the kernels' breakpoints (u = 0, 1, 2, 3) on it."""
-    from scipy.integrate import simpson  # only when a mixture needs it
-
-    u = np.linspace(0.0, 3.0, 30_001)
-    prod = _shat(u, a) * _shat(u, b)
-    return 2.0 * float(simpson(prod, x=u)), 2.0 * float(simpson(u * prod, x=u))
+    Table 2 tabulates for a = b (reproduced to its three digits, test_edf.py)."""
+    # composite Simpson by hand, on a grid with the kernels' breakpoints u = 0, 1, 2, 3 on
+    # it: scipy.integrate's import alone costs 0.5 s of a run's start-up
+    u, h = np.linspace(0.0, 3.0, 30_001, retstep=True)
+    w = np.full(u.size, 2.0)
+    w[1::2] = 4.0
+    w[0] = w[-1] = 1.0
+    prod = _shat(u, a) * _shat(u, b) * w * (h / 3.0)
+    return 2.0 * float(np.sum(prod)), 2.0 * float(np.sum(u * prod))
 
 
 @lru_cache(maxsize=8192)
@@ -204,7 +214,7 @@ def _cross_sum_ab(j_count: int, stride: float, a: int, b: int) -> tuple[float, f
     """_basic_sum_ab of the cross products s_a s_b (rate noises, F = inf), relative to s(0)^2."""
     j = np.arange(1, j_count, dtype=float)
     prod = _shat(j / stride, a) * _shat(j / stride, b)
-    last = float(_shat(np.array(j_count / stride), a) * _shat(np.array(j_count / stride), b))
+    last = _shat_point(j_count / stride, a) * _shat_point(j_count / stride, b)
     return 1.0 + 2.0 * float(np.sum(prod)) + last, 2.0 * float(np.sum(j * prod)) + j_count * last
 
 
@@ -231,11 +241,10 @@ def edf_cross_inverse(a: int, b: int, m: int, n_phase: int, overlapping: bool = 
     m_count = 1.0 + math.floor(stride * (n_phase - length) / m)
     if 2 in (a, b):
         other = b if a == 2 else a
-        total = _SZ_WHITE_PHASE[0] * float(_shat(np.array(0.0), other))
+        total = _SZ_WHITE_PHASE[0]
         for t in (1, 2):
             if t * stride < m_count:
-                total += 2.0 * (1.0 - t * stride / m_count) * _SZ_WHITE_PHASE[t] * float(
-                    _shat(np.array(float(t)), other))
+                total += 2.0 * (1.0 - t * stride / m_count) * _SZ_WHITE_PHASE[t] * _shat_point(float(t), other)
         return total / m_count
     j_count = int(min(m_count, (_D + 1) * stride))
     r = m_count / stride

@@ -178,8 +178,8 @@ def _model_stats(c2: np.ndarray, names: tuple[str, ...], res: AllanResult,
     terms): exact for the IEEE terms. A Markov term, whose alpha moves with tau/T_c
     (_term_alphas), lends its share to the two integer alphas around its alpha, linearly,
     so the EDF moves smoothly with T_c. The EDF of the dominant term alone, used before,
-    was 395 where a Monte Carlo of 600 N + K recordings gave 530 (tau = 20 s, K's share
-    65 %), which made the K interval 7 % too wide. A sinusoid counts as white: taking its
+    is 473 where K carries 65 % and recordings scatter as 670-710 (the mixture: 667;
+    test_edf.py's Monte Carlo). A sinusoid counts as white: taking its
     deterministic share out of the scatter (edf / (1 - p_s^2)) halved the f0 error but its
     amplitude's 68 % intervals then covered 55 % of 100 recordings (85 % as it is;
     bench/results/sinusoid_edf_reverted), likely because one realisation's AVAR of a
@@ -941,7 +941,7 @@ def taus_outside_band(model: NoiseModel, res: AllanResult, ci: float = 0.95) -> 
     """Mask of the taus where the model leaves the data's simultaneous ci band.
 
     The band is the chi-square interval of each AVAR estimate (NIST SP 1065 eq. 43) with
-    the EDF of the model's dominant term, at level 1 - (1 - ci) / n_taus per tau
+    the EDF of the model's mixture (_model_stats), at level 1 - (1 - ci) / n_taus per tau
     (Bonferroni), so a true model is flagged anywhere with probability <= 1 - ci.
     """
     level = 1.0 - (1.0 - ci) / max(1, res.tau_s.size)
@@ -970,8 +970,8 @@ def expected_band(model: NoiseModel, res: AllanResult, ci: float = 0.95,
                   simultaneous: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Where the ADEV of a recording drawn from ``model`` falls: (lo, hi) in rad/s.
 
-    Chi-square interval around the model AVAR with the EDF of the model's dominant term at
-    each tau of ``res`` (NIST SP 1065 eq. 43 read the other way). With simultaneous, the
+    Chi-square interval around the model AVAR with the EDF of the model's mixture
+    (_model_stats) at each tau of ``res`` (NIST SP 1065 eq. 43 read the other way). With simultaneous, the
     level per tau is 1 - (1 - ci) / n_taus (Bonferroni), so a whole curve from the model
     lies inside with probability >= ci although neighbouring taus are correlated.
     """
