@@ -36,7 +36,7 @@ from scipy.special import digamma, polygamma
 from gyro_allan.core.allan import AllanResult, chi2_interval
 from gyro_allan.core.blas import single_blas_thread
 from gyro_allan.core.edf import (MIX_ALPHAS, avar_correlation, chi2_ppf, chi2_sf, edf_mixture_table,
-                                 norm_ppf)
+                                 finite_record_factor, norm_ppf)
 from gyro_allan.core.model import (ALL_TERM_NAMES, FLICKER_ADEV_FACTOR, PARAMETRIC_TERMS, TERM_BY_NAME,
                                    TERM_NAMES, NoiseModel, avar_basis, markov_g)
 from gyro_allan.errors import FitError
@@ -220,14 +220,20 @@ def _mix_table(ms: tuple[int, ...], segment_phase_points: tuple[int, ...], overl
 
 
 @lru_cache(maxsize=64)
-def _rho_matrix(alpha: int, ms: tuple[int, ...]) -> np.ndarray:
-    return np.array([[avar_correlation(alpha, a, b) for b in ms] for a in ms])
+def _rho_matrix(alpha: int, ms: tuple[int, ...], segment_phase_points: tuple[int, ...]) -> np.ndarray:
+    """Correlations of one power law's AVAR estimates on the grid: many averages
+    (avar_correlation) times the record's finite_record_factor."""
+    rho = np.array([[avar_correlation(alpha, a, b) for b in ms] for a in ms])
+    for i, a in enumerate(ms):
+        for j in range(i + 1, len(ms)):
+            rho[i, j] = rho[j, i] = rho[i, j] * finite_record_factor(alpha, a, ms[j], segment_phase_points)
+    return rho
 
 
 @lru_cache(maxsize=256)
-def _rho_stack(alphas: tuple[int, ...], ms: tuple[int, ...]) -> np.ndarray:
+def _rho_stack(alphas: tuple[int, ...], ms: tuple[int, ...], segment_phase_points: tuple[int, ...]) -> np.ndarray:
     """_rho_matrix of each alpha, stacked (n_terms, n_tau, n_tau)."""
-    return np.stack([_rho_matrix(a, ms) for a in alphas])
+    return np.stack([_rho_matrix(a, ms, segment_phase_points) for a in alphas])
 
 
 def _close(new: np.ndarray, old: np.ndarray, rtol: float) -> bool:
@@ -241,7 +247,8 @@ def avar_covariance(model_avar: np.ndarray, edf: np.ndarray, shares: np.ndarray,
     """Covariance of the AVAR estimates on an octave grid, (rad/s)^4.
 
     Variances 2 model^2 / edf (NIST SP 1065 sec. 5.3); correlations between taus from
-    edf.avar_correlation per term, mixed by the terms' AVAR shares,
+    edf.avar_correlation per term, times the record's edf.finite_record_factor (the last
+    taus hold a few averages), mixed by the terms' AVAR shares,
     rho_ij = sum_t sqrt(p_it p_jt) rho_t(m_i, m_j); plus an independent relative model
     error (floor * model)^2 on the diagonal. A term whose alpha changes with tau (a Markov
     term) takes, for each pair of taus, the alpha halfway between theirs, its correlation
@@ -252,22 +259,23 @@ def avar_covariance(model_avar: np.ndarray, edf: np.ndarray, shares: np.ndarray,
         rho = np.eye(n)  # correlations are tabulated for overlapping octave estimates only
     else:
         ms = tuple(res.m.tolist())
+        segs = res.segment_phase_points
         alphas = _term_alphas(names, res.tau_s, params)
         w = np.sqrt(shares)
         if alphas.dtype.kind == "i":
             # every term keeps one alpha over the taus (the IEEE terms): one product
-            rho = np.einsum("it,tij,jt->ij", w, _rho_stack(tuple(alphas[0].tolist()), ms), w)
+            rho = np.einsum("it,tij,jt->ij", w, _rho_stack(tuple(alphas[0].tolist()), ms, segs), w)
         else:
             rho = np.zeros((n, n))
             stack = None
             for t in range(len(names)):
                 a = alphas[:, t]
                 if np.all(a == a[0]) and float(a[0]).is_integer():
-                    r_t = _rho_matrix(int(a[0]), ms)
+                    r_t = _rho_matrix(int(a[0]), ms, segs)
                 else:
                     # the alpha halfway between the pair's, linear between the integer alphas'
                     # correlation matrices (smooth in T_c, as the EDF)
-                    stack = _rho_stack(_ALPHA_ROW, ms) if stack is None else stack
+                    stack = _rho_stack(_ALPHA_ROW, ms, segs) if stack is None else stack
                     pair = np.clip((a[:, None] + a[None, :]) / 2.0, -2.0, 2.0)
                     lo = np.floor(pair)
                     wt = pair - lo

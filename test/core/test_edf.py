@@ -9,8 +9,9 @@ import pytest
 from numpy.testing import assert_allclose
 
 from gyro_allan.core.allan import angle_from_rate, second_difference_sums
-from gyro_allan.core.edf import (_RHO, _TABLE2_D2, MIX_ALPHAS, _table2_cross, avar_correlation, compute_rho_table,
-                                 edf_allan, edf_cross_inverse, edf_mixture_table, lag1_noise_id)
+from gyro_allan.core.edf import (_RHO, _TABLE2_D2, MIX_ALPHAS, _pair_kernels, _table2_cross, avar_correlation,
+                                 compute_rho_table, edf_allan, edf_cross_inverse, edf_mixture_table,
+                                 finite_record_factor, lag1_noise_id)
 
 
 class TestEdfAllan:
@@ -44,6 +45,37 @@ class TestEdfAllan:
         assert all(a > b > 0 for a, b in zip(e, e[1:]))
 
 
+
+class TestFiniteRecordCorrelation:
+    @pytest.mark.parametrize("alpha", [0, -1, -2])
+    def test_many_averages_limit_is_the_stored_table(self, alpha):
+        for d in range(1, 7):
+            assert _pair_kernels(alpha, d)[2] == pytest.approx(_RHO[alpha][4][d - 1], abs=1e-3)
+        # and a record with many averages of both taus leaves it alone
+        assert finite_record_factor(alpha, 64, 128, (10_000_001,)) == 1.0
+        assert finite_record_factor(alpha, 1024, 2048, (500_001,)) == pytest.approx(1.0, abs=0.01)
+
+    def test_monte_carlo_correlation_of_the_last_taus_of_a_random_walk_rate(self):
+        # 2000 recordings (seeds 0..1999) of random-walk rate, 27 400 samples: the last three
+        # octaves hold 4.7-11 averages of the smaller tau. Their correlations fall from the
+        # many-averages 0.887 / 0.675 to 0.78-0.87 / 0.53-0.62, which the finite-record
+        # factor predicts within 0.02 (seeds 1000.. and 5000..; the threshold 0.035)
+        from gyro_allan.core.allan import allan_deviation
+
+        n = 27_400
+        avar = []
+        for s in range(2000):
+            res = allan_deviation(np.cumsum(np.random.default_rng(s).standard_normal(n)), 1.0, "octave")
+            avar.append(res.avar)
+        corr = np.corrcoef(np.array(avar).T)
+        ms = res.m.tolist()
+        last = len(ms) - 1
+        for i, j in ((last - 3, last - 2), (last - 3, last - 1), (last - 2, last - 1), (last - 2, last),
+                     (last - 1, last)):
+            many = avar_correlation(-2, ms[i], ms[j])
+            predicted = many * finite_record_factor(-2, ms[i], ms[j], res.segment_phase_points)
+            assert corr[i, j] == pytest.approx(predicted, abs=0.035), (ms[i], ms[j])
+        assert corr[last - 1, last] < avar_correlation(-2, ms[last - 1], ms[last]) - 0.05
 
 class TestEdfMixture:
     def test_the_cross_sums_give_back_each_power_law_and_table_2(self):

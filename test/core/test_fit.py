@@ -313,9 +313,15 @@ def test_every_real_axis_is_described_or_says_where_not(adis_path):
 
 def test_an_omitted_term_beside_a_parametric_one_at_its_edge_gets_a_true_reason():
     """bench_end_to_end's fleet bag 3, accel y (1 h at 200 Hz, white + rate random walk):
-    no IEEE subset fits, N + Markov wins, and adding rate ramp puts the Markov T_c at its
-    grid's edge. The reason for leaving out rate ramp named rate ramp's own parameter,
-    which it has none of (a KeyError that stopped the whole fleet)."""
+    N + Markov won there, and adding rate ramp put the Markov T_c at its grid's edge. The
+    reason for leaving out rate ramp named rate ramp's own parameter, which it has none of
+    (a KeyError that stopped the whole fleet). Since the mixture EDF and the finite-record
+    correlations, N + K fits that recording and wins, so the same two subsets are built
+    here from it: N + Markov chosen, N + R + Markov with its T_c at the edge."""
+    from dataclasses import replace
+
+    from gyro_allan.core.fit import _omit_reason, _subset_fit
+
     n, dt = 3600 * 200, 1.0 / 200
     rng = np.random.default_rng(103)
     for _ in range(2):                     # the gyro's three axes are drawn first
@@ -323,7 +329,12 @@ def test_an_omitted_term_beside_a_parametric_one_at_its_edge_gets_a_true_reason(
         walk = np.cumsum(rng.standard_normal((n, 3)) * (2e-5 * np.sqrt(dt)), axis=0)
     y = (white + walk)[:, 1] * 10.0
     res = allan_deviation(y, 200.0, "log:10", with_octaves=True).octave()
-    fit = fit_noise_model(res)
-    reasons = fit.selection.omitted
-    assert "markov_1" in fit.model.names
-    assert "rate_ramp" in reasons and "edge" in reasons["rate_ramp"] and "markov 1 correlation_time_s" in reasons["rate_ramp"]
+    assert fit_noise_model(res).model.names == ("angle_random_walk", "rate_random_walk")
+    t_c = 2000.0
+    chosen = _subset_fit(res, ("angle_random_walk", "markov_1"), 0.0, {"markov_1": t_c})
+    with_it = replace(_subset_fit(res, ("angle_random_walk", "rate_ramp", "markov_1"), 0.0, {"markov_1": t_c}),
+                      param_at_edge=True)
+    i = with_it.names.index("rate_ramp")
+    assert with_it.gls.c2[i] > 0 and with_it.max_share[i] >= 0.3   # the reason gets as far as the edge
+    reason = _omit_reason("rate_ramp", chosen, [chosen, with_it])
+    assert "edge" in reason and "markov 1 correlation_time_s 2000" in reason
