@@ -122,7 +122,7 @@ def test_plan_prints_the_table_the_lengths_and_json(tmp_path, capsys):
                      "--target", "angle_random_walk:0.5%", "--rate", "100", "--out", str(tmp_path / "p")]) == 0
     text = capsys.readouterr().out
     assert "0.25 h" in text and "16 h" in text and "B = 24.47 deg/h" in text
-    assert "bias_instability to 3 %: record 10.3 min" in text and "every target: record 10.3 min" in text
+    assert "bias_instability to 3 %: record 10.4 min" in text and "every target: record 10.4 min" in text
     assert (tmp_path / "p" / "plan.png").stat().st_size > 10_000
     assert cli_main(["plan", "--term", "N=0.2209deg/sqrt(h)", "--term", "B=24.4691 deg/h", "--target", "B:3%",
                      "--rate", "100", "--json"]) == 0

@@ -395,16 +395,27 @@ _RHO_NODES = np.polynomial.legendre.leggauss(4)
 _SECOND_DIFFERENCE = (1.0, -2.0, 1.0)
 
 
+def _kernels_squared(alpha: int, d: int, u: np.ndarray) -> np.ndarray:
+    """c12^2, c11^2, c22^2 at lags u (units of m1, m2 = 2^d m1), shape (3, u.size).
+
+    c_ab(u) = sum_ij w_i w_j G(u + j m_b - i m_a) is the covariance of the second
+    differences z_a(n) and z_b(n + u m1), with G(t) = sw(t, alpha + 2) the angle's
+    generalised autocovariance (Greenhall & Riley 2003 eq. 8 at F = inf)."""
+    big = 2**d
+
+    def kernel(ma: int, mb: int) -> np.ndarray:
+        return sum(wi * wj * _sw(u + j * mb - i * ma, alpha + 2)
+                   for i, wi in enumerate(_SECOND_DIFFERENCE) for j, wj in enumerate(_SECOND_DIFFERENCE))
+
+    return np.stack([kernel(1, big) ** 2, kernel(1, 1) ** 2, kernel(big, big) ** 2])
+
+
 @lru_cache(maxsize=None)
 def _pair_kernels(alpha: int, d: int) -> tuple[np.ndarray, np.ndarray, float]:
-    """(edges, prefix, rho_inf) for taus m1 and m2 = 2^d m1, lags u in units of m1.
-
-    The kernels are c_ab(u) = sum_ij w_i w_j G(u + j m_b - i m_a), the covariance of the
-    second differences z_a(n) and z_b(n + u m1), with G(t) = sw(t, alpha + 2) the angle's
-    generalised autocovariance (Greenhall & Riley 2003 eq. 8 at F = inf). prefix[q, k, i]
-    is int_{edges[0]}^{edges[i]} u^q c^2 du for the kernels k = c12, c11, c22. rho_inf =
-    int c12^2 / sqrt(int c11^2 int c22^2) is the many-averages correlation (the limit in m1
-    of _RHO, reproduced to 4e-4, test_edf.py)."""
+    """(edges, prefix, rho_inf) for taus m1 and m2 = 2^d m1, lags u in units of m1:
+    prefix[q, k, i] = int_{edges[0]}^{edges[i]} u^q c_k^2 du for the kernels of
+    _kernels_squared, and rho_inf = int c12^2 / sqrt(int c11^2 int c22^2), the
+    many-averages correlation (the limit in m1 of _RHO, reproduced to 4e-4, test_edf.py)."""
     big = 2**d
     # flicker's kernels are not compactly supported; they fall as u^-2, so 4 m2 is plenty
     half = (4 if alpha == -1 else 2) * big + 2
@@ -412,29 +423,35 @@ def _pair_kernels(alpha: int, d: int) -> tuple[np.ndarray, np.ndarray, float]:
     x, wq = _RHO_NODES
     mid, rad = (edges[1:] + edges[:-1]) / 2.0, (edges[1] - edges[0]) / 2.0
     u = (mid[:, None] + rad * x[None, :]).ravel()
-
-    def kernel(ma: int, mb: int) -> np.ndarray:
-        return sum(wi * wj * _sw(u + j * mb - i * ma, alpha + 2)
-                   for i, wi in enumerate(_SECOND_DIFFERENCE) for j, wj in enumerate(_SECOND_DIFFERENCE))
-
-    sq = np.stack([kernel(1, big) ** 2, kernel(1, 1) ** 2, kernel(big, big) ** 2])  # (3, points)
-    weights = np.tile(wq * rad, mid.size)
-    pieces = np.stack([(sq * weights).reshape(3, mid.size, -1).sum(axis=2),
-                       (sq * weights * u).reshape(3, mid.size, -1).sum(axis=2)])   # (2, 3, pieces)
+    sq = _kernels_squared(alpha, d, u) * np.tile(wq * rad, mid.size)
+    pieces = np.stack([sq.reshape(3, mid.size, -1).sum(axis=2), (sq * u).reshape(3, mid.size, -1).sum(axis=2)])
     prefix = np.concatenate([np.zeros((2, 3, 1)), np.cumsum(pieces, axis=2)], axis=2)
     return edges, prefix, float(prefix[0, 0, -1] / math.sqrt(prefix[0, 1, -1] * prefix[0, 2, -1]))
 
 
-def _linear_times_kernel(edges: np.ndarray, prefix: np.ndarray, k: int, pieces) -> float:
-    """sum over (a, b, c0, c1) of int_a^b (c0 + c1 u) c_k(u)^2 du, from the prefix integrals
-    (linear between their edges: a relative error ~1e-3 of one sub-interval's share)."""
+def _linear_times_kernel(alpha: int, d: int, k: int, pieces) -> float:
+    """sum over (a, b, c0, c1) of int_a^b (c0 + c1 u) c_k(u)^2 du: the whole sub-intervals
+    from the prefix integrals, the partial ones at a and b by Gauss-Legendre (so a piece
+    shorter than a sub-interval, the last tau's few terms, is integrated directly)."""
+    edges, prefix, _ = _pair_kernels(alpha, d)
+    h = edges[1] - edges[0]
+    x, wq = _RHO_NODES
+
+    def direct(lo: float, hi: float, c0: float, c1: float) -> float:
+        if hi <= lo:
+            return 0.0
+        u = (lo + hi) / 2.0 + (hi - lo) / 2.0 * x
+        return float(_kernels_squared(alpha, d, u)[k] @ ((c0 + c1 * u) * wq)) * (hi - lo) / 2.0
+
     total = 0.0
     for lo, hi, c0, c1 in pieces:
-        if hi <= lo:
+        lo, hi = max(lo, edges[0]), min(hi, edges[-1])
+        i_lo, i_hi = int(math.ceil((lo - edges[0]) / h)), int(math.floor((hi - edges[0]) / h))
+        if i_hi <= i_lo:
+            total += direct(lo, hi, c0, c1)
             continue
-        f0 = np.interp((lo, hi), edges, prefix[0, k])
-        f1 = np.interp((lo, hi), edges, prefix[1, k])
-        total += c0 * (f0[1] - f0[0]) + c1 * (f1[1] - f1[0])
+        total += (c0 * (prefix[0, k, i_hi] - prefix[0, k, i_lo]) + c1 * (prefix[1, k, i_hi] - prefix[1, k, i_lo])
+                  + direct(lo, edges[i_lo], c0, c1) + direct(edges[i_hi], hi, c0, c1))
     return total
 
 
@@ -454,17 +471,17 @@ def finite_record_factor(alpha: int, m1: int, m2: int, segment_phase_points: tup
     rs = [(n - 2.0 * m1) / m1 for n in segment_phase_points if n > 2 * m1]
     if alpha not in (0, -1, -2) or not 1 <= d <= _RHO_OCTAVES or not rs or min(rs) > _RHO_FINITE_R:
         return 1.0
-    edges, prefix, rho_inf = _pair_kernels(alpha, d)
+    rho_inf = _pair_kernels(alpha, d)[2]
     i12 = i11 = i22 = 0.0
     for r1 in rs:
         # counts per unit m1: M1/m1 = r1 of z1, M2/m1 = r2 of z2 (2 (m2 - m1) fewer terms)
         r2 = r1 - 2.0 * (2**d - 1)
-        i11 += _linear_times_kernel(edges, prefix, 1, ((-r1, 0.0, r1, 1.0), (0.0, r1, r1, -1.0)))
+        i11 += _linear_times_kernel(alpha, d, 1, ((-r1, 0.0, r1, 1.0), (0.0, r1, r1, -1.0)))
         if r2 > 0:
-            i12 += _linear_times_kernel(edges, prefix, 0, ((-r1, r2 - r1, r1, 1.0), (r2 - r1, 0.0, r2, 0.0),
+            i12 += _linear_times_kernel(alpha, d, 0, ((-r1, r2 - r1, r1, 1.0), (r2 - r1, 0.0, r2, 0.0),
                                                           (0.0, r2, r2, -1.0)))
-            i22 += _linear_times_kernel(edges, prefix, 2, ((-r2, 0.0, r2, 1.0), (0.0, r2, r2, -1.0)))
-    if i12 <= 0.0:
+            i22 += _linear_times_kernel(alpha, d, 2, ((-r2, 0.0, r2, 1.0), (0.0, r2, r2, -1.0)))
+    if i12 <= 0.0 or i11 <= 0.0 or i22 <= 0.0:
         return 1.0
     return i12 / math.sqrt(i11 * i22) / rho_inf
 

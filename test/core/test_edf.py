@@ -55,6 +55,17 @@ class TestFiniteRecordCorrelation:
         assert finite_record_factor(alpha, 64, 128, (10_000_001,)) == 1.0
         assert finite_record_factor(alpha, 1024, 2048, (500_001,)) == pytest.approx(1.0, abs=0.01)
 
+    @pytest.mark.parametrize("alpha", [0, -1, -2])
+    def test_a_last_tau_with_a_few_terms_gives_a_finite_factor(self, alpha):
+        # M2 = 1, 2, 3, ... terms of the larger tau: the pieces are shorter than a grid
+        # sub-interval (a plan at 2^20 + 3 samples hit a math domain error there)
+        m1, m2 = 2**18, 2**19
+        factors = [finite_record_factor(alpha, m1, m2, (2 * m2 + extra,)) for extra in
+                   (1, 2, 3, 10, 1000, m1 // 8, m1 // 8 + 1, m1, 3 * m1)]
+        assert all(math.isfinite(f) and 0.3 < f <= 1.0 + 1e-9 for f in factors), factors
+        # smooth across a sub-interval edge (m1 / 8 terms)
+        assert factors[5] == pytest.approx(factors[6], rel=1e-4)
+
     def test_monte_carlo_correlation_of_the_last_taus_of_a_random_walk_rate(self):
         # 2000 recordings (seeds 0..1999) of random-walk rate, 27 400 samples: the last three
         # octaves hold 4.7-11 averages of the smaller tau. Their correlations fall from the
