@@ -2,7 +2,10 @@
 
 The EDF follows C. A. Greenhall and W. J. Riley, "Uncertainty of stability variances
 based on finite differences", 35th PTTI (2003), eqs. (7)-(13) and Tables 2-3, for the
-unmodified Allan variance (d = 2), overlapping (stride S = m) or not (S = 1).
+unmodified Allan variance (d = 2), overlapping (stride S = m) or not (S = 1); for a
+mixture of power laws the same sums with their cross terms (edf_mixture_table). The
+correlation between taus' estimates is the many-averages spectral one (avar_correlation)
+times the finite record's factor (finite_record_factor), both from Isserlis' theorem.
 Noise identification uses the lag-1 autocorrelation method of Riley & Greenhall (2004),
 as described in NIST SP 1065 sec. 5.6.
 
@@ -170,7 +173,6 @@ def edf_allan(alpha: int, m: int, n_phase: int, overlapping: bool = True) -> flo
     return 1.0 / inv
 
 
-
 #: the power laws a mixture's EDF is built from (edf_mixture_table): quantization (+2),
 #: white rate (0), flicker rate (-1) and random-walk rate (-2), every term's alpha or the
 #: two around it
@@ -285,7 +287,6 @@ def edf_segments(alpha: int, m: int, segment_phase_points: tuple[int, ...], over
     return total * total / weighted if weighted > 0 else 0.0
 
 
-
 def edf_mixture_table(ms: tuple[int, ...], segment_phase_points: tuple[int, ...],
                       overlapping: bool = True) -> np.ndarray:
     """edf_cross_inverse pooled over independent segments, shape (4, 4, len(ms)) over
@@ -305,6 +306,7 @@ def edf_mixture_table(ms: tuple[int, ...], segment_phase_points: tuple[int, ...]
                 x = sum(c * c * edf_cross_inverse(a, MIX_ALPHAS[j], m, n, overlapping) for c, n in counts)
                 out[i, j, t] = out[j, i, t] = x / (total * total)
     return out
+
 
 #: fewer tau-averages than this give no identification (r1 would scatter by > 0.1)
 MIN_ID_AVERAGES = 100
@@ -447,7 +449,7 @@ def _linear_times_kernel(alpha: int, d: int, k: int, pieces) -> float:
     for lo, hi, c0, c1 in pieces:
         lo, hi = max(lo, edges[0]), min(hi, edges[-1])
         i_lo, i_hi = int(math.ceil((lo - edges[0]) / h)), int(math.floor((hi - edges[0]) / h))
-        if i_hi <= i_lo:
+        if i_hi < i_lo:            # inside one sub-interval
             total += direct(lo, hi, c0, c1)
             continue
         total += (c0 * (prefix[0, k, i_hi] - prefix[0, k, i_lo]) + c1 * (prefix[1, k, i_hi] - prefix[1, k, i_lo])
@@ -462,8 +464,8 @@ def finite_record_factor(alpha: int, m1: int, m2: int, segment_phase_points: tup
     count(k) the pairs (n, n + k) inside the record; avar_correlation takes count as
     constant (many averages). For the last taus, where a record holds a few m2, the
     counts are trapezoids that cut into the kernels: at 4.7 averages of the smaller tau
-    the correlation of random-walk-rate estimates an octave apart is 0.795, where 600
-    recordings give 0.78 and many averages 0.887. Pooled over independent segments as
+    the correlation of random-walk-rate estimates an octave apart is 0.795, where 2000
+    recordings give 0.78-0.80 and many averages 0.887 (test_edf.py). Pooled over independent segments as
     their sums are (each segment's counts). Rate noises only (alpha 0, -1, -2); 1 beyond
     _RHO_OCTAVES or when every segment holds over _RHO_FINITE_R of m1.
     """
@@ -484,6 +486,7 @@ def finite_record_factor(alpha: int, m1: int, m2: int, segment_phase_points: tup
     if i12 <= 0.0 or i11 <= 0.0 or i22 <= 0.0:
         return 1.0
     return i12 / math.sqrt(i11 * i22) / rho_inf
+
 
 def avar_correlation(alpha: int, m1: int, m2: int) -> float:
     """Correlation of overlapping AVAR estimates at averaging factors m1, m2 (octave apart).
