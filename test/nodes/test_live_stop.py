@@ -39,6 +39,8 @@ def test_the_recorder_stops_when_bias_instability_reaches_3_percent(spawn, liste
     assert d["reason"] == "targets reached", d
     # the length the deciding refit saw; what arrived while it ran is kept too (at 40x each
     # second of fitting adds 40 s of data, more on a loaded machine)
+    print(f"reached at {d['targets_reached_at_s']:.0f} s ({d['targets_reached_at_s'] / planned:.2f}x the plan of "
+          f"{planned:.0f} s), {d['duration_s']:.0f} s kept")          # the README's numbers (pytest -s)
     assert 0.7 <= d["targets_reached_at_s"] / planned <= 1.4, (d["targets_reached_at_s"], planned)
     assert d["duration_s"] >= d["targets_reached_at_s"]
     listener.spin_for(3.0, until=lambda: any(p.get("final") for p in progress))
