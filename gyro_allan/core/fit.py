@@ -150,13 +150,18 @@ def _term_alphas(names: tuple[str, ...], tau_s: np.ndarray, params: Mapping[str,
     likelihood has no steps (a stepped alpha put the best T_c on a grid point with an
     interval of +-0.01 %)."""
     if not any(n.startswith("markov") for n in names):
-        return np.broadcast_to(np.array([TERM_ALPHA[n] for n in names], dtype=np.int64),
-                               (tau_s.size, len(names)))
+        return _ieee_alphas(names, tau_s.size)
     out = np.empty((tau_s.size, len(names)))
     for j, n in enumerate(names):
         out[:, j] = _markov_alpha(tuple(tau_s.tolist()), float(params[n])) if n.startswith("markov") \
             else TERM_ALPHA[n]
     return out
+
+
+@lru_cache(maxsize=256)
+def _ieee_alphas(names: tuple[str, ...], n_tau: int) -> np.ndarray:
+    """_term_alphas of IEEE terms (read-only; cached, as every GLS step asks again)."""
+    return np.broadcast_to(np.array([TERM_ALPHA[n] for n in names], dtype=np.int64), (n_tau, len(names)))
 
 
 @lru_cache(maxsize=4096)
@@ -189,19 +194,30 @@ def _model_stats(c2: np.ndarray, names: tuple[str, ...], res: AllanResult,
     total = parts.sum(axis=1)
     shares = parts / np.where(total > 0, total, 1.0)[:, None]
     table = _mix_table(tuple(res.m.tolist()), res.segment_phase_points, res.overlapping)
-    term_alphas = np.clip(_term_alphas(names, res.tau_s, params), -2, 2)
-    lo = np.floor(term_alphas).astype(np.int64)
-    w = term_alphas - lo
+    term_alphas = _term_alphas(names, res.tau_s, params)
     by_alpha = np.zeros((res.tau_s.size, len(MIX_ALPHAS)))
-    rows = np.arange(res.tau_s.size)
-    for t in range(len(names)):
-        by_alpha[rows, _MIX_COLUMN[lo[:, t] + 2]] += shares[:, t] * (1.0 - w[:, t])
-        if np.any(w[:, t]):
-            # only a Markov term has a fractional alpha, and it lies in -2..0
-            by_alpha[rows, _MIX_COLUMN[lo[:, t] + 3]] += shares[:, t] * w[:, t]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        inv = np.einsum("ta,abt,tb->t", by_alpha, table, by_alpha)
-        edf = np.where(np.isfinite(inv) & (inv > 0), 1.0 / inv, 0.0)
+    if term_alphas.dtype.kind == "i":
+        # the IEEE terms: each term's share goes to its alpha's column (the ~500 calls of one
+        # selection made the general path below 60 % of its time)
+        for t, col in enumerate(_MIX_COLUMN[term_alphas[0] + 2]):
+            by_alpha[:, col] += shares[:, t]
+    else:
+        term_alphas = np.clip(term_alphas, -2, 2)
+        lo = np.floor(term_alphas).astype(np.int64)
+        w = term_alphas - lo
+        rows = np.arange(res.tau_s.size)
+        for t in range(len(names)):
+            by_alpha[rows, _MIX_COLUMN[lo[:, t] + 2]] += shares[:, t] * (1.0 - w[:, t])
+            if np.any(w[:, t]):
+                # only a Markov term has a fractional alpha, and it lies in -2..0
+                by_alpha[rows, _MIX_COLUMN[lo[:, t] + 3]] += shares[:, t] * w[:, t]
+    inv = np.einsum("ta,abt,tb->t", by_alpha, table, by_alpha)
+    ok = np.isfinite(inv) & (inv > 0)
+    if ok.all():
+        edf = 1.0 / inv
+    else:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            edf = np.where(ok, 1.0 / inv, 0.0)
     return edf, shares
 
 
