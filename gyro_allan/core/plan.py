@@ -4,8 +4,9 @@ No data and no Monte Carlo: for a model and a length the planner builds what the
 would see on average (the octave grid of that length, tau = m/fs for m = 1, 2, 4, ...,
 N/2; the model's exact AVAR on it) and takes the covariance the fit would report there,
 fit.coefficient_covariance: the EDF per tau of the model's mixture of power laws
-(edf.edf_mixture_table, the Greenhall-Riley EDF with its cross terms), the spectral correlations between taus, and the GLS covariance
-(G^T C^-1 G)^-1 of the squared coefficients. The half-width is the one the fit reports
+(edf.edf_mixture_table, the Greenhall-Riley EDF with its cross terms), the correlations
+between taus (spectral, times edf.finite_record_factor at the last taus), and the GLS
+covariance (G^T C^-1 G)^-1 of the squared coefficients. The half-width is the one the fit reports
 for a term c with squared-coefficient standard error s (fit._fit_unit_scale):
 (sqrt(c^2 + s) - sqrt(max(c^2 - s, 0))) / 2, relative to c.
 
