@@ -197,8 +197,8 @@ def _model_stats(c2: np.ndarray, names: tuple[str, ...], res: AllanResult,
     term_alphas = _term_alphas(names, res.tau_s, params)
     by_alpha = np.zeros((res.tau_s.size, len(MIX_ALPHAS)))
     if term_alphas.dtype.kind == "i":
-        # the IEEE terms: each term's share goes to its alpha's column (the ~500 calls of one
-        # selection made the general path below 60 % of its time)
+        # the IEEE terms: each term's share goes to its alpha's column directly (a selection
+        # calls this ~500 times: 60 us a call here against 130 us on the general path below)
         for t, col in enumerate(_MIX_COLUMN[term_alphas[0] + 2]):
             by_alpha[:, col] += shares[:, t]
     else:
