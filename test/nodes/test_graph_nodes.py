@@ -125,8 +125,12 @@ def test_analysis_node_latches_parameters_pushes_them_and_simulates(spawn, liste
     raw_pub = listener.create_publisher(Imu, "imu/data_raw", 10)
     live: list = []
     listener.create_subscription(Imu, "imu/data", live.append, 10)
-    listener.spin_for(2.0)
-    for _ in range(20):
+    # wait for discovery of both ends, not a fixed 2 s: a fresh-clone CI run on a busy
+    # machine once got nothing in 2 + 20 x 0.1 s
+    listener.spin_for(20.0, until=lambda: raw_pub.get_subscription_count() > 0
+                      and listener.count_publishers("imu/data") > 0)
+    deadline = time.monotonic() + 20.0
+    while not live and time.monotonic() < deadline:
         m = Imu()
         m.angular_velocity.z = 0.01
         m.angular_velocity_covariance[0] = 1e6
