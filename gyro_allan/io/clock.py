@@ -25,6 +25,7 @@ class DeviceClock:
         self._minima: deque[tuple[float, float]] = deque(maxlen=blocks)
         self.reset()
         self._last_stamp = -float("inf")
+        self._last_ns = -1
 
     def reset(self) -> None:
         """Forget the anchor (after a reconnect or a device restart); stamps stay monotonic."""
@@ -81,6 +82,16 @@ class DeviceClock:
             s = np.nextafter(self._last_stamp, np.inf)
         self._last_stamp = float(s)
         return float(s)
+
+    def stamp_ns(self, timestamp_us: int, host_s: float) -> int:
+        """stamp() in integer nanoseconds, strictly increasing too: two stamps one float ulp
+        apart (2.4e-7 s at 1.7e9 s) can round to the same nanosecond product, which a 1 kHz
+        driver test once published as two messages with one stamp."""
+        t_ns = int(round(self.stamp(timestamp_us, host_s) * 1e9))
+        if t_ns <= self._last_ns:
+            t_ns = self._last_ns + 1
+        self._last_ns = t_ns
+        return t_ns
 
     def _refit(self) -> None:
         pts = np.array(self._minima)

@@ -191,7 +191,7 @@ class Crm100Driver(Node):
     def _publish(self, f: Frame, host_s: float) -> None:
         t_ns: int | None = None
         if self.p["timestamp_source"] == "device":
-            t = self.clock_anchor.stamp(f.timestamp_us, host_s)
+            t_ns = self.clock_anchor.stamp_ns(f.timestamp_us, host_s)
         elif self.p["timestamp_source"] == "device_unanchored":
             # the device clock from the first frame's host time on, kept across reconnects
             # (io.clock.DeviceTimeline); integer nanoseconds: float seconds since 1970 resolve ~0.2 us

@@ -92,3 +92,21 @@ def test_anchored_stamps_never_go_back_across_a_reset():
     clock.reset()
     after = [clock.stamp(k * 10_000, 102.5 + k * 0.01) for k in range(5)]   # host 0.49 s behind the last stamp
     assert after[0] > last and all(b > a for a, b in zip(after, after[1:]))
+
+
+def test_nanosecond_stamps_strictly_increase_where_the_float_stamps_are_clamped():
+    # stamp() clamps a stamp that would go back to one float ulp above the last (2.4e-7 s
+    # at an epoch of 1.7e9 s), and two such stamps can round to one nanosecond product:
+    # a 1 kHz driver test once published two messages with one stamp. stamp_ns never does.
+    t = 1.7e9
+    while round(t * 1e9) != round(np.nextafter(t, np.inf) * 1e9):
+        t = float(np.nextafter(t, np.inf))
+    floats = iter([t, float(np.nextafter(t, np.inf)), float(np.nextafter(np.nextafter(t, np.inf), np.inf))])
+
+    class Clamped(DeviceClock):
+        def stamp(self, timestamp_us, host_s):
+            return next(floats)
+
+    clock = Clamped()
+    ns = [clock.stamp_ns(k * 1000, 0.0) for k in range(3)]
+    assert ns[0] == round(t * 1e9) and ns[1] > ns[0] and ns[2] > ns[1]
