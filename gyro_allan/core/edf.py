@@ -386,8 +386,10 @@ _RHO = {
 }
 
 
-#: above this many averages of the smaller tau (M/m) the finite record changes an
-#: octave-apart correlation by under 0.5 % (finite_record_factor): not computed
+#: above this many averages of the smaller tau (M/m) finite_record_factor is taken as 1.
+#: Just below it the factor is 1 - 5e-4 one octave apart but 1 - 0.05 six octaves apart
+#: (measured; on correlations of at most 0.17 there), so the cut is a small step for far
+#: pairs; a threshold in averages of the larger tau would remove it (not changed)
 _RHO_FINITE_R = 1000.0
 #: sub-intervals per tau of the kernels' prefix integrals, and Gauss-Legendre nodes in each
 #: (exact for the polynomial pieces of the white and random-walk kernels, whose breakpoints
