@@ -32,7 +32,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "gyro-allan = gyro_allan.cli:main",
+            "gyro-allan = gyro_allan.cli:run",
             "crm100_driver = gyro_allan.nodes.crm100_driver:main",
             "crm100_emulator = gyro_allan.emulator:main",
             "imu_recorder = gyro_allan.nodes.recorder:main",

@@ -77,52 +77,77 @@ def sqlite_blocks(files: list[Path], topic: str, with_log: bool = True, batch: i
                   readers: int = 2) -> Iterator[Block]:
     """Blocks of (log_ns or None, payload) in insertion (id) order.
 
-    One query per range of ``batch`` ids concatenates the topic's payloads inside SQLite
-    (_sqlite_block): 2.16 M messages in 1.2 s, against 2.9 s for an ordered LIMIT subquery
-    and 1.6 s to merely step through a row object per message (measured by hand on the
-    bench_end_to_end 3 h bag); 20 000 ids keep a block in cache. ``readers`` threads, each with
-    its own read-only connection, run the queries (SQLite releases the GIL) a few ranges
-    ahead of the consumer, which receives them in order.
+    A file in rollback-journal mode is read from its pages (io.db3_pages) under a read
+    transaction that keeps writers out; SQL fetches what those pages do not lay out
+    regularly, and every file in WAL mode. SQL: one query per range of ``batch`` ids
+    concatenates the topic's payloads inside SQLite (_sqlite_block): 2.16 M messages in
+    1.2 s, against 2.9 s for an ordered LIMIT subquery and 1.6 s to merely step through a
+    row object per message (measured by hand on the bench_end_to_end 3 h bag); 20 000 ids
+    keep a block in cache. ``readers`` threads, each with its own read-only connection, run
+    the queries (SQLite releases the GIL) a few ranges ahead of the consumer, which
+    receives them in order.
     """
-    from collections import deque
-    from concurrent.futures import ThreadPoolExecutor
+    from gyro_allan.io import db3_pages
 
     for f in files:
         con = open_db3(f)
-        local = threading.local()
-        opened: list[sqlite3.Connection] = []
-
-        def block(tid: int, lo: int) -> Block | None:
-            c = getattr(local, "con", None)
-            if c is None:
-                c = local.con = open_db3(f, check_same_thread=False)
-                opened.append(c)
-            return _sqlite_block(c, tid, lo, lo + batch, with_log)
-
         try:
             row = con.execute("SELECT id FROM topics WHERE name = ?", (topic,)).fetchone()
             if row is None:
                 continue
             tid = row[0]
-            first, last = con.execute("SELECT min(id), max(id) FROM messages").fetchone()
+            # two queries: SQLite answers a lone min() or max() from the b-tree's ends, both in one by a scan
+            (first,), (last,) = (con.execute(f"SELECT {f}(id) FROM messages").fetchone() for f in ("min", "max"))
             if first is None:
                 continue
-            with ThreadPoolExecutor(max_workers=readers) as pool:
-                starts = iter(range(first - 1, last, batch))
-                ahead = deque(pool.submit(block, tid, lo) for lo in islice(starts, 2 * readers))
-                while ahead:
-                    got = ahead.popleft().result()
-                    nxt = next(starts, None)
-                    if nxt is not None:
-                        ahead.append(pool.submit(block, tid, nxt))
-                    if got is not None:
-                        yield got
+            if db3_pages.usable(f) and not f.with_name(f.name + "-journal").exists():
+                con.execute("BEGIN")                  # a SHARED lock until the end of the read
+                con.execute("SELECT 1 FROM messages LIMIT 1").fetchall()
+
+                def sql_range(lo: int, hi: int) -> Iterator[Block]:
+                    for a in range(max(lo, first - 1), min(hi, last), batch):
+                        got = _sqlite_block(con, tid, a, min(a + batch, hi), with_log)
+                        if got is not None:
+                            yield got
+                yield from db3_pages.blocks(con, f, tid, sql_range)
+            else:
+                yield from _sqlite_threaded(f, con, tid, first, last, with_log, batch, readers)
         except sqlite3.DatabaseError as exc:
             raise InputError(f"{f} is not a readable rosbag2 sqlite3 file ({exc}) — re-record or repair it") from None
         finally:
             con.close()
-            for c in opened:
-                c.close()
+
+
+def _sqlite_threaded(f: Path, con: sqlite3.Connection, tid: int, first: int, last: int, with_log: bool,
+                     batch: int, readers: int) -> Iterator[Block]:
+    """sqlite_blocks' SQL path: ``readers`` threads run the range queries ahead of the consumer."""
+    from collections import deque
+    from concurrent.futures import ThreadPoolExecutor
+
+    local = threading.local()
+    opened: list[sqlite3.Connection] = []
+
+    def block(lo: int) -> Block | None:
+        c = getattr(local, "con", None)
+        if c is None:
+            c = local.con = open_db3(f, check_same_thread=False)
+            opened.append(c)
+        return _sqlite_block(c, tid, lo, lo + batch, with_log)
+
+    try:
+        with ThreadPoolExecutor(max_workers=readers) as pool:
+            starts = iter(range(first - 1, last, batch))
+            ahead = deque(pool.submit(block, lo) for lo in islice(starts, 2 * readers))
+            while ahead:
+                got = ahead.popleft().result()
+                nxt = next(starts, None)
+                if nxt is not None:
+                    ahead.append(pool.submit(block, nxt))
+                if got is not None:
+                    yield got
+    finally:
+        for c in opened:
+            c.close()
 
 
 def _decompress(kind: str, data: bytes, size: int) -> bytes:
