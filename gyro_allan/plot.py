@@ -160,15 +160,29 @@ def _replay(ax, calls: list[tuple[str, tuple, dict]]) -> None:
     _log_ticks(ax)
 
 
+_SUPERSCRIPT = str.maketrans("-0123456789", "\u207b\u2070\u00b9\u00b2\u00b3\u2074\u2075\u2076\u2077\u2078\u2079")
+
+
+def _decade_label(v: float, _pos=None) -> str:
+    """A log tick's label as plain text, 10 with a Unicode superscript: matplotlib's own
+    (mathtext, $10^{k}$) was a quarter of each panel's drawing time, in its parser."""
+    if not v > 0:
+        return ""
+    k = math.log10(v)
+    return "10" + str(round(k)).translate(_SUPERSCRIPT) if abs(k - round(k)) < 1e-9 else f"{v:g}"
+
+
 def _log_ticks(ax) -> None:
     """Major ticks only, with the minor grid (2 and 5 of each decade) as one line collection:
     every tick is an artist with its own text, and matplotlib's eight minor ticks per decade
     on both log axes made ticks most of a six-panel figure's drawing time."""
     from matplotlib.collections import LineCollection
-    from matplotlib.ticker import NullLocator
+    from matplotlib.ticker import FuncFormatter, NullLocator
 
     ax.xaxis.set_minor_locator(NullLocator())
     ax.yaxis.set_minor_locator(NullLocator())
+    ax.xaxis.set_major_formatter(FuncFormatter(_decade_label))
+    ax.yaxis.set_major_formatter(FuncFormatter(_decade_label))
     ax.autoscale_view()
     (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
 
@@ -316,7 +330,7 @@ def _serve() -> None:
         import matplotlib
         matplotlib.use("Agg")
         # while the parent reads: the imports, then one small log-log panel with a legend and a
-        # title, which loads the fonts and mathtext's parser the real panels' labels need
+        # title, which loads the fonts the real panels need
         render_panel([("loglog", ([1e-2, 1e3], [1.0, 1e2]), {"label": "warm-up"}),
                       ("set_title", ("warm-up",), {}), ("legend", (), {"fontsize": 6.5})])
     except ImportError:
