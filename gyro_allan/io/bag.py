@@ -111,7 +111,16 @@ def read_imu(path: str | Path, topic: str, stamps: str = "header", progress=None
         corrupt_at = None
         try:
             for log, payload in _blocks(path, topic, reader, conns, stamps == "receive"):
-                h, g, a, fid, nf, ns, bad = _decode(payload, ros1, deserialize, msgtype)
+                m = len(payload)
+                if count + m > cap:
+                    cap = max(2 * cap, count + m)
+                    receive = np.resize(receive, cap if want_log else 0)
+                    header_ns = np.resize(header_ns, cap)
+                    gyro, accel = _grown(gyro, count, cap), _grown(accel, count, cap)
+                rows = slice(count, count + m)
+                # decoded straight into the recording's rows
+                h, g, a, fid, nf, ns, bad = _decode(payload, ros1, deserialize, msgtype,
+                                                    (header_ns[rows], gyro[rows], accel[rows]))
                 if bad.size:
                     if not corrupt:
                         corrupt_at = count + int(bad[0])      # message index in the topic
@@ -119,15 +128,11 @@ def read_imu(path: str | Path, topic: str, stamps: str = "header", progress=None
                     if want_log:
                         log = np.delete(log, bad)
                 k = len(h)
-                if count + k > cap:
-                    cap = max(2 * cap, count + k)
-                    receive = np.resize(receive, cap if want_log else 0)
-                    header_ns = np.resize(header_ns, cap)
-                    gyro, accel = _grown(gyro, count, cap), _grown(accel, count, cap)
                 if want_log:
                     receive[count:count + k] = log
-                header_ns[count:count + k] = h
-                gyro[count:count + k], accel[count:count + k] = g, a
+                if bad.size:                   # compacted copies: shift them into place
+                    header_ns[count:count + k] = h
+                    gyro[count:count + k], accel[count:count + k] = g, a
                 frame_id = frame_id or fid
                 n_fast += nf
                 n_slow += ns
@@ -257,8 +262,10 @@ def _blocks(path: Path, topic: str, reader, conns, with_log: bool):
         yield np.array(logs, np.int64), raws
 
 
-def _decode(payload, ros1: bool, deserialize, msgtype: str):
-    """Decode one block: an (n, size) uint8 array of equal-size messages, or a list of bytes."""
+def _decode(payload, ros1: bool, deserialize, msgtype: str, out=None):
+    """Decode one block: an (n, size) uint8 array of equal-size messages, or a list of bytes;
+    into ``out`` (stamps, gyro, accel of n rows) when given, and then the arrays returned are
+    those unless corrupt messages were left out."""
     if not isinstance(payload, np.ndarray) and payload:
         # the common case: every message the same size, one join and one view
         joined = b"".join(payload)
@@ -277,9 +284,7 @@ def _decode(payload, ros1: bool, deserialize, msgtype: str):
         sizes = np.fromiter((len(r) for r in payload), dtype=np.int64, count=n)
         rows = {int(sz): np.flatnonzero(sizes == sz) for sz in np.unique(sizes)}
         first = {sz: payload[idx[0]] for sz, idx in rows.items()}
-    header_ns = np.empty(n, np.int64)
-    gyro = np.empty((n, 3))
-    accel = np.empty((n, 3))
+    header_ns, gyro, accel = out if out is not None else (np.empty(n, np.int64), np.empty((n, 3)), np.empty((n, 3)))
     valid = np.ones(n, bool)
     frame_id = ""
     n_fast = n_slow = 0
@@ -296,11 +301,10 @@ def _decode(payload, ros1: bool, deserialize, msgtype: str):
             lens = np.ascontiguousarray(buf[:, 12:16]).view("<u4").ravel()
             ok = lens == (flen if ros1 else flen + 1)
             if ok.all():                       # the usual case: no copy of the block
-                s, g, a = imu_cdr.decode_block(buf, lay)
                 if idx.size == n and idx[0] == 0 and idx[-1] == n - 1:
-                    header_ns, gyro, accel = s, g, a
+                    imu_cdr.decode_block(buf, lay, (header_ns, gyro, accel))
                 else:
-                    header_ns[idx], gyro[idx], accel[idx] = s, g, a
+                    header_ns[idx], gyro[idx], accel[idx] = imu_cdr.decode_block(buf, lay)
             else:
                 s, g, a = imu_cdr.decode_block(buf[ok], lay)
                 header_ns[idx[ok]], gyro[idx[ok]], accel[idx[ok]] = s, g, a

@@ -169,12 +169,12 @@ def _decompress(kind: str, data: bytes, size: int) -> bytes:
     raise InputError(f"MCAP chunk compression {kind!r} is not supported — re-record with zstd, lz4 or none")
 
 
-def _string(buf: bytes, pos: int) -> tuple[str, int]:
+def _string(buf: bytes | memoryview, pos: int) -> tuple[str, int]:
     (n,) = struct.unpack_from("<I", buf, pos)
-    return buf[pos + 4:pos + 4 + n].decode(), pos + 4 + n
+    return bytes(buf[pos + 4:pos + 4 + n]).decode(), pos + 4 + n
 
 
-def _note_channel(buf: bytes, body: int, channels: dict[int, str], wanted: set[int], topic: str) -> None:
+def _note_channel(buf: bytes | memoryview, body: int, channels: dict[int, str], wanted: set[int], topic: str) -> None:
     (cid,) = struct.unpack_from("<H", buf, body)
     name, _ = _string(buf, body + 4)
     channels[cid] = name
@@ -195,8 +195,8 @@ def _records(buf: bytes, start: int, end: int) -> Iterator[tuple[int, int, int]]
         pos = body + ln
 
 
-def _chunk_messages(chunk: bytes, channels: dict[int, str], wanted: set[int], topic: str) -> Block | None:
-    """Messages of the wanted channels in one decompressed chunk."""
+def _chunk_messages(chunk: memoryview, channels: dict[int, str], wanted: set[int], topic: str) -> Block | None:
+    """Messages of the wanted channels in one decompressed chunk (views into it)."""
     n = len(chunk)
     pos = 0
     while pos + 9 <= n and chunk[pos] != _OP_MESSAGE:      # schema/channel records first
@@ -211,14 +211,15 @@ def _chunk_messages(chunk: bytes, channels: dict[int, str], wanted: set[int], to
     m = (n - pos) // stride
     if m * stride == n - pos:
         rows = np.frombuffer(chunk, np.uint8)[pos:].reshape(m, stride)
-        lens = np.ascontiguousarray(rows[:, 1:9]).view("<u8").ravel()
-        if np.all(rows[:, 0] == _OP_MESSAGE) and np.all(lens == ln):
-            cid = np.ascontiguousarray(rows[:, 9:11]).view("<u2").ravel()
-            keep = np.isin(cid, list(wanted))
+        head = np.ndarray((m,), "<u2", chunk, pos + 9, (stride,))      # channel ids, a strided view
+        # every record a message of this one length: its opcode and length fields all equal
+        same = (rows[:, :9] == rows[0, :9]).all()
+        if same:
+            keep = head == min(wanted) if len(wanted) == 1 else np.isin(head, list(wanted))
+            log = np.ndarray((m,), "<u8", chunk, pos + 15, (stride,))
             if keep.all():           # one channel per chunk (the usual case): views, no copy
-                return rows[:, 15:23].view("<u8").ravel().astype(np.int64), rows[:, _MSG_HEAD:]
-            log = np.ascontiguousarray(rows[keep, 15:23]).view("<u8").ravel().astype(np.int64)
-            return log, rows[keep, _MSG_HEAD:]
+                return log.astype(np.int64), rows[:, _MSG_HEAD:]
+            return log[keep].astype(np.int64), rows[keep, _MSG_HEAD:]
     logs, datas = [], []                                    # mixed records: walk them
     for op, body, ln in _records(chunk, pos, n):
         if op == _OP_CHANNEL:
@@ -227,48 +228,56 @@ def _chunk_messages(chunk: bytes, channels: dict[int, str], wanted: set[int], to
             cid, _, log, _ = struct.unpack_from("<HIQQ", chunk, body)
             if cid in wanted:
                 logs.append(log)
-                datas.append(chunk[body + 22:body + ln])
+                datas.append(bytes(chunk[body + 22:body + ln]))
     return np.array(logs, np.int64), datas
 
 
 def mcap_blocks(files: list[Path], topic: str) -> Iterator[Block]:
     """Blocks per chunk (or per loose message) of the wanted topic's messages.
 
-    Plain reads record by record, not mmap: mapped pages of a 13 GB bag would count as
-    the process' own memory; read pages stay in the page cache instead.
+    Each chunk record is read into one buffer reused for every chunk, and an uncompressed
+    chunk's messages are views into it: a block is valid until the next one is asked for
+    (read_imu copies its columns at once). Plain reads, not mmap: mapped pages of a 13 GB
+    bag would count as the process' own memory; read pages stay in the page cache instead.
     """
     for f in files:
-        with open(f, "rb") as fh:
+        with open(f, "rb", buffering=0) as fh:
             if fh.read(len(_MAGIC)) != _MAGIC:
                 raise InputError(f"{f} is not an MCAP file (bad magic) — the bag is corrupt")
             size = f.stat().st_size
             channels: dict[int, str] = {}
             wanted: set[int] = set()
+            buf = bytearray(1 << 20)
+            head = bytearray(9)
             pos = len(_MAGIC)
             while pos + 9 <= size - len(_MAGIC):
-                head = fh.read(9)
-                if len(head) < 9:
+                if fh.readinto(head) < 9:
                     raise InputError(f"{f} ends inside a record — the bag is truncated; re-record or recover it")
                 op = head[0]
                 (ln,) = struct.unpack_from("<Q", head, 1)
                 if pos + 9 + ln > size:
                     raise InputError(f"{f}: a record runs past the end of the file — the bag is truncated")
                 if op in (_OP_CHANNEL, _OP_CHUNK, _OP_MESSAGE):
-                    body = fh.read(ln)
+                    if ln > len(buf):
+                        buf = bytearray(ln)
+                    body = memoryview(buf)[:ln]
+                    if fh.readinto(body) < ln:
+                        raise InputError(f"{f} ends inside a record — the bag is truncated; re-record or recover it")
                     if op == _OP_CHANNEL:
                         _note_channel(body, 0, channels, wanted, topic)
                     elif op == _OP_CHUNK:
                         _, _, usize, _ = struct.unpack_from("<QQQI", body, 0)
                         kind, p = _string(body, 28)
                         (rec_len,) = struct.unpack_from("<Q", body, p)
-                        chunk = _decompress(kind, body[p + 8:p + 8 + rec_len], usize)
+                        records = body[p + 8:p + 8 + rec_len]
+                        chunk = records if kind == "" else memoryview(_decompress(kind, bytes(records), usize))
                         block = _chunk_messages(chunk, channels, wanted, topic)
                         if block is not None and len(block[0]):
                             yield block
                     else:
                         cid, _, log, _ = struct.unpack_from("<HIQQ", body, 0)
                         if cid in wanted:
-                            yield np.array([log], np.int64), [body[22:]]
+                            yield np.array([log], np.int64), [bytes(body[22:])]
                 else:
                     fh.seek(ln, 1)
                 pos += 9 + ln

@@ -56,25 +56,30 @@ def frame_id_len(raw: bytes | memoryview, ros1: bool) -> int:
     return n if ros1 else n - 1
 
 
-def decode_block(buf: np.ndarray, layout: Layout) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(stamp_ns int64, gyro (n,3), accel (n,3)) from an (n, size) uint8 array.
+def decode_block(buf: np.ndarray, layout: Layout,
+                 out: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(stamp_ns int64, gyro (n,3), accel (n,3)) from an (n, size) uint8 array, written into
+    ``out`` when given (e.g. the rows of a recording's column-major arrays).
 
     Column views of buf (its rows may be strided, as an MCAP chunk's records are), copied
     once into the results; the 37 floats are never copied whole.
     """
     n = buf.shape[0]
+    stamp, gyro, accel = out if out is not None else (np.empty(n, np.int64), np.empty((n, 3)), np.empty((n, 3)))
     if n == 0:
-        return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3))
+        return stamp, gyro, accel
 
     def view(offset: int, dtype: str, width: int) -> np.ndarray:
         return buf[:, offset:offset + width * np.dtype(dtype).itemsize].view(dtype)
 
     sec = view(layout.stamp, "<u4" if layout.ros1 else "<i4", 1)[:, 0].astype(np.int64)
-    nsec = view(layout.stamp + 4, "<u4", 1)[:, 0].astype(np.int64)
+    nsec = view(layout.stamp + 4, "<u4", 1)[:, 0]
+    np.multiply(sec, 1_000_000_000, out=stamp)
+    stamp += nsec
     f8 = layout.f8
-    gyro = np.array(view(f8 + 8 * ANGULAR_VELOCITY, "<f8", 3), dtype=np.float64)
-    accel = np.array(view(f8 + 8 * LINEAR_ACCELERATION, "<f8", 3), dtype=np.float64)
-    return sec * 1_000_000_000 + nsec, gyro, accel
+    gyro[...] = view(f8 + 8 * ANGULAR_VELOCITY, "<f8", 3)
+    accel[...] = view(f8 + 8 * LINEAR_ACCELERATION, "<f8", 3)
+    return stamp, gyro, accel
 
 
 def encode_cdr(stamp_ns: np.ndarray, gyro: np.ndarray, accel: np.ndarray, frame_id: str,
