@@ -190,36 +190,43 @@ def tau_grid(spec: str | Sequence[float], n_samples: int, sample_rate_hz: float,
     return ms[(ms >= 1) & (ms <= m_max)]
 
 
+#: terms per block of _overlapping_sums (256 KiB of x); pieces of the record per thread pool
+_BLOCK = 32768
+_PIECES = 16
+
+
 @numba.njit(cache=True, nogil=True, boundscheck=False,
            fastmath={"reassoc", "nsz", "arcp", "contract"})
-def _overlapping_sum(x: np.ndarray, m: int) -> float:  # pragma: no cover - compiled
-    # Written by hand (numba): one fused pass, no record-sized temporaries. Three views
-    # indexed by one non-negative k let LLVM drop the negative-index checks and vectorise
-    # the sum (reassociation allowed): 4.8x the four-accumulator scalar loop it replaces,
-    # at the speed of numpy's own x.sum(); the summation order changes by ~1e-14 relative.
-    n_terms = x.size - 2 * m
-    far = x[2 * m:]
-    mid = x[m:]
-    near = x[:n_terms]
+def _overlapping_sum(x: np.ndarray, m: int, a: int, b: int) -> float:  # pragma: no cover - compiled
+    # Written by hand (numba): one fused pass over terms k = a..b-1, no temporaries. Three
+    # views indexed by one non-negative k let LLVM drop the negative-index checks and
+    # vectorise the sum (reassociation allowed): 4.8x the four-accumulator scalar loop it
+    # replaces, at the speed of numpy's own x.sum(); the summation order changes by ~1e-14.
+    far = x[2 * m + a:]
+    mid = x[m + a:]
+    near = x[a:]
     acc = 0.0
-    for k in range(n_terms):
+    for k in range(b - a):
         d = (far[k] - mid[k]) - (mid[k] - near[k])
         acc += d * d
     return acc
 
 
 @numba.njit(cache=True, nogil=True)
-def _overlapping_sums(x: np.ndarray, ms: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
-    # several taus in one call: a thread then needs the GIL once per batch, not once per tau
-    # (with a GIL-bound fit on another thread each hand-over can wait a 5 ms switch interval)
-    out = np.empty(ms.size)
-    for i in range(ms.size):
-        out[i] = _overlapping_sum(x, ms[i])
+def _overlapping_sums(x: np.ndarray, ms: np.ndarray, lo: int, hi: int) -> np.ndarray:  # pragma: no cover - compiled
+    # Every tau's terms k in [lo, hi), a cache-sized block of k at a time for all taus: the
+    # block's x[k] stays in cache while each tau streams x[k + m] and x[k + 2m], so memory
+    # carries about 2 streams per tau instead of 3. Measured against one pass per tau (both on
+    # 2 threads): 36 M samples at 89 taus 2.24 -> 0.95 s, 2.16 M at 73 taus 0.048 -> 0.025 s;
+    # the sums agree to 3e-14 relative (summation order).
+    out = np.zeros(ms.size)
+    for b0 in range(lo, hi, _BLOCK):
+        b1 = min(b0 + _BLOCK, hi)
+        for i in range(ms.size):
+            stop = min(b1, x.size - 2 * ms[i])
+            if b0 < stop:
+                out[i] += _overlapping_sum(x, ms[i], b0, stop)
     return out
-
-
-#: taus per compiled call on a thread
-_BATCH = 8
 
 
 def second_difference_sums(x: np.ndarray, ms: np.ndarray, overlapping: bool = True,
@@ -227,34 +234,33 @@ def second_difference_sums(x: np.ndarray, ms: np.ndarray, overlapping: bool = Tr
                            workers: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Sum of squared second differences of x at lag m, and how many were summed.
 
-    The overlapping sums run in batches of taus on a thread pool (the compiled kernel
-    releases the GIL).
+    The overlapping sums run in pieces of the record, every tau in each, on a thread pool
+    (the compiled kernel releases the GIL); the pieces are added in record order, so the
+    result does not depend on which thread finished first.
     """
     n_phase = x.size
     ms_list = [int(m) for m in ms]
     if overlapping:
         counts = np.array([n_phase - 2 * m for m in ms_list], dtype=np.int64)
         m_arr = np.asarray(ms_list, dtype=np.int64)
+        n_terms = int(counts.max()) if counts.size else 0
         if n_phase < _CHUNK:
             # a short segment: a thread pool costs more than the sums
-            sums = _overlapping_sums(x, m_arr)
+            sums = _overlapping_sums(x, m_arr, 0, n_terms)
             if progress is not None:
                 progress(len(ms_list), len(ms_list))
             return sums, counts
-        workers = workers or min(len(ms_list), os.cpu_count() or 1)
-        sums = np.zeros(len(ms_list))
-        # batches of taus, the longest sums (small m) first, so the threads finish together
-        starts = range(0, len(ms_list), _BATCH)
+        workers = workers or os.cpu_count() or 1
+        # pieces of the terms (all taus in each), more than the threads so progress moves
+        cuts = np.linspace(0, n_terms, _PIECES + 1).astype(np.int64)
         done = 0
         with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
-            futures = {pool.submit(_overlapping_sums, x, m_arr[a:a + _BATCH]): a for a in starts}
-            for fut in as_completed(futures):
-                a = futures[fut]
-                got = fut.result()
-                sums[a:a + got.size] = got
-                done += got.size
+            futures = [pool.submit(_overlapping_sums, x, m_arr, int(a), int(b)) for a, b in zip(cuts[:-1], cuts[1:])]
+            for _ in as_completed(futures):
+                done += 1
                 if progress is not None:
-                    progress(done, len(ms_list))
+                    progress(done * len(ms_list) // _PIECES, len(ms_list))
+        sums = np.sum([f.result() for f in futures], axis=0)
         return sums, counts
     sums = np.zeros(len(ms_list))
     counts = np.zeros(len(ms_list), dtype=np.int64)

@@ -17,7 +17,7 @@ def warm() -> None:
     from gyro_allan.core.allan import _overlapping_sums
     from gyro_allan.core.simulate import _second_order_run
 
-    _overlapping_sums(np.zeros(8), np.ones(1, dtype=np.int64))
+    _overlapping_sums(np.zeros(8), np.ones(1, dtype=np.int64), 0, 6)
     _second_order_run(np.eye(3), np.eye(3), np.zeros(2), np.zeros((4, 3)), 1)
 
 
