@@ -11,6 +11,7 @@ passes run, and write per axis
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import json
 import threading
@@ -223,7 +224,10 @@ def analyze_bag(path: str | Path, topic: str, axes: str, stamps: str, out: Path,
 
     with PlotProcess() if plot else nullcontext() as plotter:
         loading = preload()
+        # the stamps' work is done once their segments are known: the Allan passes' angle
+        # record takes their memory instead of adding to it
         series = read_source(path, topic, stamps, progress=progress)
+        series = dataclasses.replace(series, stamp_ns=np.zeros(0, np.int64))
         loading.join()
         return analyze_series(series, parse_axes(axes), out, plot=plot, label=Path(path).name, taus=taus,
                               overlapping=overlapping, ci=ci, plotter=plotter)

@@ -66,9 +66,9 @@ def _page_size(head: bytes) -> tuple[int, int]:
 def _children(page: bytes) -> list[int]:
     """Child page numbers of a table interior page, in rowid order (right-most pointer last)."""
     (n,) = struct.unpack_from(">H", page, 3)
-    b = np.frombuffer(page, np.uint8)
+    b = np.frombuffer(page, np.uint8).astype(np.int64)
     ptrs = np.frombuffer(page, ">u2", n, 12).astype(np.int64)
-    child = (b[ptrs].astype(np.int64) << 24) | (b[ptrs + 1].astype(np.int64) << 16) | (b[ptrs + 2].astype(np.int64) << 8) | b[ptrs + 3]
+    child = (b[ptrs] << 24) | (b[ptrs + 1] << 16) | (b[ptrs + 2] << 8) | b[ptrs + 3]     # the 4-byte left child
     return child.tolist() + [struct.unpack_from(">I", page, 8)[0]]
 
 
@@ -117,7 +117,7 @@ def _layout(page: np.ndarray, usable_size: int) -> dict | None:
         return None
     c = (int(page[3]) << 8) | int(page[4])
     p0 = (int(page[8]) << 8) | int(page[9])
-    if c < 1 or p0 + 64 > page.size:
+    if c < 1 or p0 + 64 > page.size:         # the header parse below reads at most 56 bytes
         return None
     pay, a1 = _varint(page, p0)
     _, at = _varint(page, a1)

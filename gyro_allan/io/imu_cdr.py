@@ -56,8 +56,10 @@ def frame_id_len(raw: bytes | memoryview, ros1: bool) -> int:
     return n if ros1 else n - 1
 
 
-def decode_block(buf: np.ndarray, layout: Layout,
-                 out: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+Columns = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+def decode_block(buf: np.ndarray, layout: Layout, out: Columns | None = None) -> Columns:
     """(stamp_ns int64, gyro (n,3), accel (n,3)) from an (n, size) uint8 array, written into
     ``out`` when given (e.g. the rows of a recording's column-major arrays).
 

@@ -42,7 +42,14 @@ def segment_bounds(stamp_ns: np.ndarray, nominal_step_ns: float, step_ns: np.nda
         return []
     step = np.diff(stamp_ns) if step_ns is None else step_ns
     gaps = np.flatnonzero(gap_mask(step, nominal_step_ns)) if nominal_step_ns > 0 else np.zeros(0, int)
-    edges = np.concatenate(([0], gaps + 1, [stamp_ns.size]))
+    return _between(gaps, stamp_ns.size)
+
+
+def _between(gaps: np.ndarray, n: int) -> list[tuple[int, int]]:
+    """[start, stop) of the runs of n samples between the gaps after samples ``gaps``."""
+    if n == 0:
+        return []
+    edges = np.concatenate(([0], gaps + 1, [n]))
     return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
 
 
@@ -63,6 +70,56 @@ def _relative_std(d: np.ndarray, gaps: np.ndarray, nominal: float, chunk: int = 
     return float(np.sqrt(ss / n) / nominal)
 
 
+#: stamps per chunk of check_timing's passes over an ordered record
+_CHUNK = 1 << 20
+
+
+def _ordered_steps(stamp_ns: np.ndarray, chunk: int = _CHUNK) -> tuple[bool, float]:
+    """(every step positive, the nominal step) of stored stamps, in chunks.
+
+    The median needs every step at once: it partitions them as int32 (4 B a step; a step
+    beyond 2^31 - 1 ns is clipped there, which leaves a median below that unchanged), so
+    a 36 M-message record holds no int64 step array beside its samples."""
+    n = stamp_ns.size
+    steps = np.empty(max(0, n - 1), np.int32)
+    big = np.iinfo(np.int32).max
+    for a in range(0, n - 1, chunk):
+        d = np.diff(stamp_ns[a:a + chunk + 1])
+        if d.min() <= 0:
+            return False, 0.0
+        np.minimum(d, big, out=d)
+        steps[a:a + d.size] = d
+    if not steps.size:
+        return True, 0.0
+    nominal = float(np.median(steps, overwrite_input=True))
+    if nominal >= big:                    # a step of 2 s or more is the nominal one: exactly, in int64
+        return True, nominal_step(stamp_ns)
+    return True, nominal
+
+
+def _ordered_report(stamp_ns: np.ndarray, nominal: float, chunk: int = _CHUNK) -> tuple[np.ndarray, float, float]:
+    """(gap positions, gap seconds, relative jitter of the other steps) of ordered stamps, in chunks."""
+    gaps, gap_ns, total, count = [], 0.0, 0.0, 0
+    for a in range(0, stamp_ns.size - 1, chunk):
+        d = np.diff(stamp_ns[a:a + chunk + 1])
+        mask = gap_mask(d, nominal) if nominal > 0 else np.zeros(d.size, bool)
+        g = np.flatnonzero(mask)
+        gaps.append(g + a)
+        gap_ns += float(np.sum(d[g] - nominal))
+        total += float(np.sum(d[~mask], dtype=np.float64))
+        count += d.size - g.size
+    gap_at = np.concatenate(gaps) if gaps else np.zeros(0, np.int64)
+    if not count or nominal <= 0:
+        return gap_at, gap_ns * 1e-9, 0.0
+    mean, ss = total / count, 0.0
+    for a in range(0, stamp_ns.size - 1, chunk):
+        d = np.diff(stamp_ns[a:a + chunk + 1]).astype(np.float64)
+        d[gap_mask(d, nominal)] = mean
+        d -= mean
+        ss += float(d @ d)
+    return gap_at, gap_ns * 1e-9, float(np.sqrt(ss / count) / nominal)
+
+
 def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, source: str = "the stamps"):
     """Sort by stamp, drop exact duplicate stamps, find the gaps and the uniform segments.
 
@@ -71,16 +128,17 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
     gap-free [start, stop) index pairs of the returned arrays.
     """
     n = stamp_ns.size
-    step = np.diff(stamp_ns)
-    back = np.flatnonzero(step < 0)
-    # the nominal period from the order of storage (see the module docstring)
-    nominal = nominal_step(stamp_ns, step)
-    if back.size == 0 and not np.any(step == 0):
-        # already in order and unique (the usual case): no copies of big arrays
-        order = np.arange(0)
-        s, chans, dup = stamp_ns, list(channels), np.zeros(0, int)
-        d = step
+    ordered, nominal = _ordered_steps(stamp_ns)
+    if ordered:
+        # already in order and unique (the usual case): no copies of big arrays, steps in chunks
+        s, chans = stamp_ns, list(channels)
+        back = order = dup = np.zeros(0, np.int64)
+        gaps, gap_s, jitter = _ordered_report(s, nominal)
     else:
+        step = np.diff(stamp_ns)
+        back = np.flatnonzero(step < 0)
+        # the nominal period from the order of storage (see the module docstring)
+        nominal = nominal_step(stamp_ns, step)
         order = np.argsort(stamp_ns, kind="stable")
         s = stamp_ns[order]
         dup = np.flatnonzero(np.diff(s) == 0) + 1
@@ -98,19 +156,19 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
                 f"already covered ({interleaved} samples would interleave, halving the period): a clock "
                 f"restarted, and no sample rate can be inferred — re-stamp the recording (e.g. --stamps "
                 f"receive) or analyse the stretches before and after message {i + 1} separately")
-    gaps = np.flatnonzero(gap_mask(d, nominal)) if nominal > 0 else np.zeros(0, int)
-    # the jitter of the steps that are not gaps: a gap is reported as a gap, and the analysed
-    # segments lie between gaps, so their steps are what the Allan estimator sees
-    jitter = _relative_std(d, gaps, nominal)
-    segs = segment_bounds(s, nominal, d)
+        gaps = np.flatnonzero(gap_mask(d, nominal)) if nominal > 0 else np.zeros(0, int)
+        gap_s = float(np.sum(d[gaps] - nominal) * 1e-9) if gaps.size else 0.0
+        # the jitter of the steps that are not gaps: a gap is reported as a gap, and the analysed
+        # segments lie between gaps, so their steps are what the Allan estimator sees
+        jitter = _relative_std(d, gaps, nominal)
+    segs = _between(gaps, s.size)
     lengths = [b - a for a, b in segs]
     report = {
         "messages": int(n), "used": int(s.size), "median_step_ns": nominal,
         "out_of_order": int(back.size), "out_of_order_at": (back + 1)[:show].tolist(),
         "duplicates_dropped": int(dup.size), "duplicates_at": (order[dup][:show].tolist() if dup.size else []),
         "gaps": int(gaps.size), "gaps_at": gaps[:show].tolist(),
-        "gap_seconds": float(np.sum(d[gaps] - nominal) * 1e-9) if gaps.size else 0.0,
-        "step_jitter_relative": jitter, "non_uniform": bool(jitter > 0.05),
+        "gap_seconds": gap_s, "step_jitter_relative": jitter, "non_uniform": bool(jitter > 0.05),
         "segments": segs, "longest_segment_samples": max(lengths) if lengths else 0,
     }
     return (s, *chans, report)
