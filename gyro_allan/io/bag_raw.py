@@ -97,7 +97,7 @@ def sqlite_blocks(files: list[Path], topic: str, with_log: bool = True, batch: i
                 continue
             tid = row[0]
             # two queries: SQLite answers a lone min() or max() from the b-tree's ends, both in one by a scan
-            (first,), (last,) = (con.execute(f"SELECT {f}(id) FROM messages").fetchone() for f in ("min", "max"))
+            (first,), (last,) = (con.execute(f"SELECT {agg}(id) FROM messages").fetchone() for agg in ("min", "max"))
             if first is None:
                 continue
             if db3_pages.usable(f) and not f.with_name(f.name + "-journal").exists():

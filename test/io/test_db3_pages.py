@@ -61,7 +61,7 @@ def rows(blocks) -> tuple[np.ndarray, list[bytes]]:
 def by_sql(db: Path, topic: str) -> tuple[np.ndarray, list[bytes]]:
     con = bag_raw.open_db3(db)
     tid = con.execute("SELECT id FROM topics WHERE name = ?", (topic,)).fetchone()[0]
-    (first,), (last,) = (con.execute(f"SELECT {f}(id) FROM messages").fetchone() for f in ("min", "max"))
+    (first,), (last,) = (con.execute(f"SELECT {agg}(id) FROM messages").fetchone() for agg in ("min", "max"))
     try:
         return rows(bag_raw._sqlite_threaded(db, con, tid, first, last, True, 20_000, 2))
     finally:
