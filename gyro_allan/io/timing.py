@@ -92,7 +92,7 @@ def _ordered_steps(stamp_ns: np.ndarray, chunk: int = _CHUNK) -> tuple[bool, flo
     if not steps.size:
         return True, 0.0
     nominal = float(np.median(steps, overwrite_input=True))
-    if nominal >= big:                    # a step of 2 s or more is the nominal one: exactly, in int64
+    if 2 * nominal >= big:      # a middle step may be clipped (a period above ~1 s): exactly, in int64
         return True, nominal_step(stamp_ns)
     return True, nominal
 

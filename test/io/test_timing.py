@@ -45,3 +45,7 @@ def test_a_nominal_step_beyond_int32_nanoseconds_is_exact():
     stamp = np.arange(50, dtype=np.int64) * 3_000_000_007           # 0.33 Hz
     got = check_timing(stamp)[-1]
     assert got["median_step_ns"] == 3_000_000_007.0 and got["gaps"] == 0
+    # an even count of steps whose two middle ones straddle 2^31 ns: their mean, exactly
+    step = np.array([2_000_000_000] * 5 + [2_200_000_000] * 5)
+    got = check_timing(np.concatenate(([0], np.cumsum(step))))[-1]
+    assert got["median_step_ns"] == 2_100_000_000.0

@@ -37,12 +37,21 @@ def test_the_recorder_stops_when_bias_instability_reaches_3_percent(spawn, liste
     assert done, rec.text()[-3000:]
     d = done[-1]
     assert d["reason"] == "targets reached", d
-    # the length the deciding refit saw; what arrived while it ran is kept too (at 40x each
-    # second of fitting adds 40 s of data, more on a loaded machine)
-    print(f"reached at {d['targets_reached_at_s']:.0f} s ({d['targets_reached_at_s'] / planned:.2f}x the plan of "
-          f"{planned:.0f} s), {d['duration_s']:.0f} s kept")          # the README's numbers (pytest -s)
-    assert 0.7 <= d["targets_reached_at_s"] / planned <= 1.4, (d["targets_reached_at_s"], planned)
-    assert d["duration_s"] >= d["targets_reached_at_s"]
+    # the length the deciding refit saw; what arrived while it ran is kept too. The target was
+    # reached in the data between the last refit short of it and that one: at 40x each second
+    # a refit takes adds 40 s of data between refits (a loaded machine's refits were 150-400 s
+    # of data apart, where an idle one's are 20-60 s), so the band is asked of that interval
+    reached = d["targets_reached_at_s"]
+    short = [p for p in progress if not p.get("targets_reached") and p["recorded_s"] < reached]
+    assert short, progress
+    before = max(p["recorded_s"] for p in short)
+    half = next(p for p in short if p["recorded_s"] == before)["axes"]["gyro_z"]["terms"]["bias_instability"]
+    print(f"reached between {before:.0f} s (+-{100 * half['half_width_relative']:.2f} %) and {reached:.0f} s "
+          f"({before / planned:.2f}-{reached / planned:.2f}x the plan of {planned:.0f} s), "
+          f"{d['duration_s']:.0f} s kept")          # the README's numbers (pytest -s)
+    assert half["half_width_relative"] > 0.03
+    assert before <= 1.4 * planned and reached >= 0.7 * planned, (before, reached, planned)
+    assert d["duration_s"] >= reached
     listener.spin_for(3.0, until=lambda: any(p.get("final") for p in progress))
     final = next(p for p in progress if p.get("final"))
     b = final["axes"]["gyro_z"]["terms"]["bias_instability"]
