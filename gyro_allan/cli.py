@@ -551,7 +551,8 @@ def run() -> None:
     """The ``gyro-allan`` console script: main(), then the process ends without the
     interpreter's teardown. Every output is closed by then (outputs.Outputs, the plot child
     waited for, a Dask cluster closed); the teardown of numba's and scipy's module graphs
-    alone took 0.33 s of every run (measured on the 3 h bench bag, 0.38 s -> 0.05 s)."""
+    alone took 0.33 s of every run (start plus exit of a process that loads the analysis'
+    modules and kernels: 0.38 s -> 0.05 s, measured by hand)."""
     rc = main()
     sys.stdout.flush()
     sys.stderr.flush()

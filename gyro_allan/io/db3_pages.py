@@ -11,9 +11,10 @@ numpy view, and its payloads, rowids, topic ids and receive stamps are columns o
 Written by hand because any SQL query steps SQLite's rows one by one: on the 3 h bench bag
 (2.16 M messages, 809 MB) the concatenating query of bag_raw takes 1.3-1.5 s of one core
 and even ``SELECT count(*) ... WHERE length(data) > 0`` 0.6 s, against 0.56 s for the
-blocks read here (measured by hand on bench/bench_end_to_end.py's bag). Whatever this reader does not lay out as a regular run
-(rows of other sizes, freed space between cells, overflow pages, a rowid whose varint
-grows inside a page, an unexpected record) is fetched by SQL for exactly that rowid range,
+blocks read here (measured by hand on bench/bench_end_to_end.py's bag). Whatever this
+reader does not lay out as a regular run (rows of other sizes, freed space between cells,
+overflow pages, a rowid whose varint grows inside a page, an unexpected record) is
+fetched by SQL for exactly that rowid range,
 so every row comes out once, in id order, as SQLite itself would return it.
 
 Consistency: the caller's connection holds a read transaction (a SHARED lock) for the whole
