@@ -32,6 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
+from gyro_allan.io.bag_raw import Block
+
 _HEADER = b"SQLite format 3\x00"
 _LEAF, _INTERIOR = 13, 5
 #: value bytes of serial types 0..9 (NULL, 1/2/3/4/6/8-byte big-endian ints, float64, 0, 1)
@@ -39,7 +41,6 @@ _WIDTH = np.array([0, 1, 2, 3, 4, 6, 8, 8, 0, 0], np.int64)
 #: pages per block: 8 MB at 4 KiB pages, a buffer reused for every block
 _BATCH_PAGES = 2048
 
-Block = tuple[np.ndarray, "list[bytes] | np.ndarray"]
 SqlRange = Callable[[int, int], Iterator[Block]]
 
 

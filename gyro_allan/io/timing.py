@@ -35,39 +35,12 @@ def nominal_step(stamp_ns: np.ndarray, step_ns: np.ndarray | None = None) -> flo
     return float(np.median(forward, overwrite_input=True)) if forward.size else 0.0
 
 
-def segment_bounds(stamp_ns: np.ndarray, nominal_step_ns: float, step_ns: np.ndarray | None = None
-                   ) -> list[tuple[int, int]]:
-    """[start, stop) index pairs of the gap-free runs of sorted stamps (step_ns: their np.diff)."""
-    if stamp_ns.size == 0:
-        return []
-    step = np.diff(stamp_ns) if step_ns is None else step_ns
-    gaps = np.flatnonzero(gap_mask(step, nominal_step_ns)) if nominal_step_ns > 0 else np.zeros(0, int)
-    return _between(gaps, stamp_ns.size)
-
-
 def _between(gaps: np.ndarray, n: int) -> list[tuple[int, int]]:
     """[start, stop) of the runs of n samples between the gaps after samples ``gaps``."""
     if n == 0:
         return []
     edges = np.concatenate(([0], gaps + 1, [n]))
     return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
-
-
-def _relative_std(d: np.ndarray, gaps: np.ndarray, nominal: float, chunk: int = 1 << 20) -> float:
-    """std of the steps that are not gaps, over the nominal step; in chunks, so a 36 M-step
-    record needs no record-sized temporaries (np.std would make two)."""
-    keep = np.ones(d.size, bool)
-    keep[gaps] = False
-    n = int(keep.sum())
-    if n == 0 or nominal <= 0:
-        return 0.0
-    total = sum(float(np.sum(d[a:a + chunk][keep[a:a + chunk]], dtype=np.float64)) for a in range(0, d.size, chunk))
-    mean = total / n
-    ss = 0.0
-    for a in range(0, d.size, chunk):
-        v = d[a:a + chunk][keep[a:a + chunk]].astype(np.float64) - mean
-        ss += float(v @ v)
-    return float(np.sqrt(ss / n) / nominal)
 
 
 #: stamps per chunk of check_timing's passes over an ordered record
@@ -97,8 +70,11 @@ def _ordered_steps(stamp_ns: np.ndarray, chunk: int = _CHUNK) -> tuple[bool, flo
     return True, nominal
 
 
-def _ordered_report(stamp_ns: np.ndarray, nominal: float, chunk: int = _CHUNK) -> tuple[np.ndarray, float, float]:
-    """(gap positions, gap seconds, relative jitter of the other steps) of ordered stamps, in chunks."""
+def _gaps_and_jitter(stamp_ns: np.ndarray, nominal: float, chunk: int = _CHUNK) -> tuple[np.ndarray, float, float]:
+    """(gap positions, gap seconds, relative jitter of the steps that are not gaps) of sorted,
+    unique stamps, in chunks. The jitter is that of the steps between gaps: a gap is
+    reported as a gap, and the analysed segments lie between gaps, so their steps are what
+    the Allan estimator sees."""
     gaps, gap_ns, total, count = [], 0.0, 0.0, 0
     for a in range(0, stamp_ns.size - 1, chunk):
         d = np.diff(stamp_ns[a:a + chunk + 1])
@@ -133,7 +109,7 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
         # already in order and unique (the usual case): no copies of big arrays, steps in chunks
         s, chans = stamp_ns, list(channels)
         back = order = dup = np.zeros(0, np.int64)
-        gaps, gap_s, jitter = _ordered_report(s, nominal)
+        gaps, gap_s, jitter = _gaps_and_jitter(s, nominal)
     else:
         step = np.diff(stamp_ns)
         back = np.flatnonzero(step < 0)
@@ -156,11 +132,7 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
                 f"already covered ({interleaved} samples would interleave, halving the period): a clock "
                 f"restarted, and no sample rate can be inferred — re-stamp the recording (e.g. --stamps "
                 f"receive) or analyse the stretches before and after message {i + 1} separately")
-        gaps = np.flatnonzero(gap_mask(d, nominal)) if nominal > 0 else np.zeros(0, int)
-        gap_s = float(np.sum(d[gaps] - nominal) * 1e-9) if gaps.size else 0.0
-        # the jitter of the steps that are not gaps: a gap is reported as a gap, and the analysed
-        # segments lie between gaps, so their steps are what the Allan estimator sees
-        jitter = _relative_std(d, gaps, nominal)
+        gaps, gap_s, jitter = _gaps_and_jitter(s, nominal)
     segs = _between(gaps, s.size)
     lengths = [b - a for a, b in segs]
     report = {
