@@ -22,6 +22,7 @@ import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
+from functools import cached_property
 
 import numba
 import numpy as np
@@ -89,6 +90,18 @@ class AllanResult:
     def segment_phase_points(self) -> tuple[int, ...]:
         """Angle points of each segment (samples + 1), the EDF's N."""
         return tuple(n + 1 for n in self.segment_samples)
+
+    @cached_property
+    def grid_key(self) -> tuple[tuple[int, ...], tuple[int, ...], tuple[float, ...]]:
+        """(m, segment_phase_points, tau_s) as tuples: the key of the fit's caches per tau grid
+        (computed once per result; a selection asks ~10^4 times)."""
+        return tuple(self.m.tolist()), self.segment_phase_points, tuple(self.tau_s.tolist())
+
+    @cached_property
+    def overlapping_octaves(self) -> bool:
+        """Overlapping estimates on an octave grid (m powers of two): the grid whose AVAR
+        correlations between taus are tabulated (fit.avar_covariance)."""
+        return bool(self.overlapping and np.all(self.m & (self.m - 1) == 0))
 
 
 def validate_rate(rate: np.ndarray, sample_rate_hz: float) -> np.ndarray:

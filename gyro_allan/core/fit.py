@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
-from scipy.linalg.lapack import dtrtrs
+from scipy.linalg.lapack import dpotrf, dtrtrs
 from scipy.optimize import nnls
 from scipy.special import digamma, polygamma
 
@@ -193,24 +193,10 @@ def _model_stats(c2: np.ndarray, names: tuple[str, ...], res: AllanResult,
     parts = g * c2[None, :]
     total = parts.sum(axis=1)
     shares = parts / np.where(total > 0, total, 1.0)[:, None]
-    table = _mix_table(tuple(res.m.tolist()), res.segment_phase_points, res.overlapping)
-    term_alphas = _term_alphas(names, res.tau_s, params)
-    by_alpha = np.zeros((res.tau_s.size, len(MIX_ALPHAS)))
-    if term_alphas.dtype.kind == "i":
-        # the IEEE terms: each term's share goes to its alpha's column directly (a selection
-        # calls this ~500 times: 60 us a call here against 130 us on the general path below)
-        for t, col in enumerate(_MIX_COLUMN[term_alphas[0] + 2]):
-            by_alpha[:, col] += shares[:, t]
-    else:
-        term_alphas = np.clip(term_alphas, -2, 2)
-        lo = np.floor(term_alphas).astype(np.int64)
-        w = term_alphas - lo
-        rows = np.arange(res.tau_s.size)
-        for t in range(len(names)):
-            by_alpha[rows, _MIX_COLUMN[lo[:, t] + 2]] += shares[:, t] * (1.0 - w[:, t])
-            if np.any(w[:, t]):
-                # only a Markov term has a fractional alpha, and it lies in -2..0
-                by_alpha[rows, _MIX_COLUMN[lo[:, t] + 3]] += shares[:, t] * w[:, t]
+    ms, segs, taus = res.grid_key
+    table = _mix_table(ms, segs, res.overlapping)
+    lend = _alpha_columns(names, taus, _param_key(names, params))
+    by_alpha = np.einsum("tk,tka->ta", shares, lend)
     inv = np.einsum("ta,abt,tb->t", by_alpha, table, by_alpha)
     ok = np.isfinite(inv) & (inv > 0)
     if ok.all():
@@ -227,6 +213,31 @@ _ALPHA_ROW = (2, 1, 0, -1, -2)
 
 #: column of edf.MIX_ALPHAS for alpha + 2 = 0 .. 4 (alpha = 1 is no term's: -1)
 _MIX_COLUMN = np.array([MIX_ALPHAS.index(a) if a in MIX_ALPHAS else -1 for a in (-2, -1, 0, 1, 2)])
+
+
+def _param_key(names: tuple[str, ...], params: Mapping[str, float] | None) -> tuple[tuple[str, float], ...]:
+    """The parametric terms' parameters of names, hashable (a cache key)."""
+    return tuple((n, float(params[n])) for n in names if params and n in params)
+
+
+@lru_cache(maxsize=512)
+def _alpha_columns(names: tuple[str, ...], tau_s: tuple[float, ...], params: tuple[tuple[str, float], ...]
+                   ) -> np.ndarray:
+    """How each term lends its AVAR share to the columns of edf.MIX_ALPHAS, (n_tau, n_terms,
+    n_alphas): an IEEE term all to its alpha's; a Markov term, whose alpha moves with tau/T_c,
+    to the two integer alphas around it, linearly (cached per tau grid and T_c)."""
+    alphas = np.clip(_term_alphas(names, np.array(tau_s), dict(params)), -2, 2)
+    lo = np.floor(alphas).astype(np.int64)
+    w = alphas - lo
+    out = np.zeros((len(tau_s), len(names), len(MIX_ALPHAS)))
+    rows = np.arange(len(tau_s))
+    for t in range(len(names)):
+        out[rows, t, _MIX_COLUMN[lo[:, t] + 2]] += 1.0 - w[:, t]
+        if np.any(w[:, t]):
+            # only a Markov term has a fractional alpha, and it lies in -2..0
+            out[rows, t, _MIX_COLUMN[lo[:, t] + 3]] += w[:, t]
+    out.flags.writeable = False
+    return out
 
 
 @lru_cache(maxsize=64)
@@ -252,6 +263,34 @@ def _rho_stack(alphas: tuple[int, ...], ms: tuple[int, ...], segment_phase_point
     return np.stack([_rho_matrix(a, ms, segment_phase_points) for a in alphas])
 
 
+@lru_cache(maxsize=512)
+def _term_rho(names: tuple[str, ...], ms: tuple[int, ...], segment_phase_points: tuple[int, ...],
+              tau_s: tuple[float, ...], params: tuple[tuple[str, float], ...]) -> np.ndarray:
+    """Each term's correlation matrix of the AVAR estimates, stacked (n_terms, n_tau, n_tau):
+    _rho_matrix of its alpha; for a term whose alpha changes with tau (a Markov term), the
+    alpha halfway between each pair's, linear between the integer alphas' matrices around
+    it (smooth in T_c, as the EDF). Cached per grid and T_c: a profile's every step asks again."""
+    alphas = _term_alphas(names, np.array(tau_s), dict(params))
+    n = len(tau_s)
+    out = np.empty((len(names), n, n))
+    stack = None
+    for t in range(len(names)):
+        a = alphas[:, t]
+        if np.all(a == a[0]) and float(a[0]).is_integer():
+            out[t] = _rho_matrix(int(a[0]), ms, segment_phase_points)
+            continue
+        stack = _rho_stack(_ALPHA_ROW, ms, segment_phase_points) if stack is None else stack
+        pair = np.clip((a[:, None] + a[None, :]) / 2.0, -2.0, 2.0)
+        lo = np.floor(pair)
+        wt = pair - lo
+        i_lo = (_ALPHA_ROW[0] - lo).astype(np.int64)
+        i_hi = (i_lo - 1).clip(0)
+        ii, jj = np.indices((n, n))
+        out[t] = (1.0 - wt) * stack[i_lo, ii, jj] + wt * stack[i_hi, ii, jj]
+    out.flags.writeable = False
+    return out
+
+
 def _close(new: np.ndarray, old: np.ndarray, rtol: float) -> bool:
     """np.allclose(new, old, rtol, atol=0) for finite arrays, without its generality's cost."""
     return bool(np.all(np.abs(new - old) <= rtol * np.abs(old)))
@@ -271,40 +310,23 @@ def avar_covariance(model_avar: np.ndarray, edf: np.ndarray, shares: np.ndarray,
     linear between those of the integer alphas around it.
     """
     n = model_avar.size
-    if not res.overlapping or not np.all(res.m & (res.m - 1) == 0):
+    if not res.overlapping_octaves:
         rho = np.eye(n)  # correlations are tabulated for overlapping octave estimates only
     else:
-        ms = tuple(res.m.tolist())
-        segs = res.segment_phase_points
-        alphas = _term_alphas(names, res.tau_s, params)
+        stack = _term_rho(names, *res.grid_key, _param_key(names, params))
         w = np.sqrt(shares)
-        if alphas.dtype.kind == "i":
-            # every term keeps one alpha over the taus (the IEEE terms): one product
-            rho = np.einsum("it,tij,jt->ij", w, _rho_stack(tuple(alphas[0].tolist()), ms, segs), w)
-        else:
-            rho = np.zeros((n, n))
-            stack = None
-            for t in range(len(names)):
-                a = alphas[:, t]
-                if np.all(a == a[0]) and float(a[0]).is_integer():
-                    r_t = _rho_matrix(int(a[0]), ms, segs)
-                else:
-                    # the alpha halfway between the pair's, linear between the integer alphas'
-                    # correlation matrices (smooth in T_c, as the EDF)
-                    stack = _rho_stack(_ALPHA_ROW, ms, segs) if stack is None else stack
-                    pair = np.clip((a[:, None] + a[None, :]) / 2.0, -2.0, 2.0)
-                    lo = np.floor(pair)
-                    wt = pair - lo
-                    i_lo = (_ALPHA_ROW[0] - lo).astype(np.int64)
-                    i_hi = (i_lo - 1).clip(0)
-                    ii, jj = np.indices((n, n))
-                    r_t = (1.0 - wt) * stack[i_lo, ii, jj] + wt * stack[i_hi, ii, jj]
-                rho += np.outer(w[:, t], w[:, t]) * r_t
+        rho = np.einsum("it,tij,jt->ij", w, stack, w)
         np.fill_diagonal(rho, 1.0)
     sd = model_avar * np.sqrt(2.0 / edf)
     cov = rho * np.outer(sd, sd)
     cov[np.diag_indices(n)] += (floor * model_avar) ** 2
     return cov
+
+
+def avar_sd(model_avar: np.ndarray, edf: np.ndarray, floor: float = 0.0) -> np.ndarray:
+    """sqrt of avar_covariance's diagonal, 2 model^2 / edf + (floor model)^2, without the
+    correlations (the independent weights' whitener is this diagonal)."""
+    return np.sqrt(2.0 * model_avar**2 / edf + (floor * model_avar) ** 2)
 
 
 def _lower_solve(chol: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -316,14 +338,19 @@ def _lower_solve(chol: np.ndarray, b: np.ndarray) -> np.ndarray:
     return x
 
 
+def _whiten(whitener: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """L^-1 b for a lower-triangular whitener L, or b / sd for a diagonal one given as its vector."""
+    return _lower_solve(whitener, b) if whitener.ndim == 2 else b / whitener.reshape((-1,) + (1,) * (b.ndim - 1))
+
+
 def _whitener(cov: np.ndarray) -> np.ndarray:
     """Lower-triangular L with cov = L L^T, after lifting eigenvalues below 1e-9 of the largest
     (the mixed correlation matrix is only approximately positive definite)."""
     d = np.sqrt(np.diag(cov))
     corr = cov / np.outer(d, d)
-    try:
-        chol = np.linalg.cholesky(corr)
-    except np.linalg.LinAlgError:
+    # LAPACK dpotrf, the routine np.linalg.cholesky calls, without its wrapper (4 against 12 us)
+    chol, info = dpotrf(corr, lower=1)
+    if info != 0:
         w, v = np.linalg.eigh(corr)
         w = np.maximum(w, 1e-9 * w.max())
         chol = np.linalg.cholesky((v * w) @ v.T)
@@ -333,8 +360,9 @@ def _whitener(cov: np.ndarray) -> np.ndarray:
 def coefficient_covariance(res: AllanResult, names: tuple[str, ...], c2: np.ndarray, sigma_avar: np.ndarray,
                            floor: float = 0.0, params: Mapping[str, float] | None = None,
                            correlated: bool = True, design: np.ndarray | None = None
-                           ) -> tuple[np.ndarray, np.ndarray]:
-    """Covariance of the GLS squared coefficients, (G^T C^-1 G)^-1, and the whitener L (L L^T = C).
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Covariance of the GLS squared coefficients, (G^T C^-1 G)^-1, the whitener L (L L^T = C)
+    and the EDF per tau of the model's mixture.
 
     C is the AVAR covariance (avar_covariance) of the model c2 on res's taus, with sigma_avar
     its AVAR; the same covariance a fit reports and the planner (core.plan) predicts from.
@@ -350,7 +378,7 @@ def coefficient_covariance(res: AllanResult, names: tuple[str, ...], c2: np.ndar
     col = np.linalg.norm(a, axis=0)
     col[col == 0] = 1.0
     an = a / col
-    return np.linalg.pinv(an.T @ an) / np.outer(col, col), chol
+    return np.linalg.pinv(an.T @ an) / np.outer(col, col), chol, edf
 
 
 @dataclass(frozen=True)
@@ -367,6 +395,8 @@ class GlsFit:
     logdet: float
     #: lower-triangular L, L L^T = AVAR covariance at the solution
     whitener: np.ndarray
+    #: EDF per tau of the fitted model's mixture (_model_stats), when known
+    edf: np.ndarray | None = None
 
     @property
     def chi2_per_dof(self) -> float:
@@ -375,7 +405,7 @@ class GlsFit:
 
 
 def gls_fit(res: AllanResult, names: tuple[str, ...], floor: float = 0.0, correlated: bool = True,
-            params: Mapping[str, float] | None = None) -> GlsFit:
+            params: Mapping[str, float] | None = None, start: np.ndarray | None = None) -> GlsFit:
     """Iterated generalised least squares of AVAR: squared coefficients, covariance, chi2/dof.
 
     Each step solves min ||L^-1 (G c2 - avar)|| with c2 >= 0 (scipy.optimize.nnls, columns
@@ -384,6 +414,10 @@ def gls_fit(res: AllanResult, names: tuple[str, ...], floor: float = 0.0, correl
     the plain WLS). Re-weighting from the model can run away (a model too high somewhere
     weights those points down), so each step is damped: taken only as far as it lowers
     the Gaussian negative log-likelihood r^T C^-1 r / 2 + sum ln sd at the current correlation.
+
+    start: squared coefficients to begin the correlated iterations from (a profile's fit at a
+    neighbouring parameter value, whose model is already near the data) instead of the
+    independent-weights start; it must give a positive model at every tau.
     """
     avar = res.avar
     g = avar_basis(res.tau_s, names, params)
@@ -394,14 +428,17 @@ def gls_fit(res: AllanResult, names: tuple[str, ...], floor: float = 0.0, correl
             edf, shares = res.edf, np.ones((avar.size, len(names))) / len(names)
         else:
             edf, shares = _model_stats(c2_for_stats, names, res, params, g)
-        cov = avar_covariance(np.maximum(sigma_avar, np.finfo(float).tiny), edf, shares, names, res, floor,
-                              params)
-        if not corr:
-            cov = np.diag(np.diag(cov))
-        chol = _whitener(cov)
-        a = _lower_solve(chol, g)
-        b = _lower_solve(chol, avar)
-        col = np.linalg.norm(a, axis=0)
+        sigma = np.maximum(sigma_avar, np.finfo(float).tiny)
+        if corr:
+            chol = _whitener(avar_covariance(sigma, edf, shares, names, res, floor, params))
+            a = _lower_solve(chol, g)
+            b = _lower_solve(chol, avar)
+        else:
+            # independent weights: the whitener is the diagonal of sds (no correlations to
+            # build), kept as the vector (_whiten)
+            chol = avar_sd(sigma, edf, floor)
+            a, b = g / chol[:, None], avar / chol
+        col = np.sqrt(np.einsum("ij,ij->j", a, a))
         col[col == 0] = 1.0
         x, _ = nnls(a / col, b)
         return x / col, chol, a
@@ -411,8 +448,9 @@ def gls_fit(res: AllanResult, names: tuple[str, ...], floor: float = 0.0, correl
     # Correlated weights built from a model far from the data can put the GLS estimate
     # below every data point (Peelle's pertinent puzzle; a falling last tau then zeroes a
     # rate random walk that every other tau shows), so they come in only from there.
-    c2, chol, _ = solve(avar, None, False)
-    for _ in range(_START_ITERATIONS):
+    warm = start is not None and correlated and bool(np.all(g @ start > 0))
+    c2 = np.array(start, dtype=float) if warm else solve(avar, None, False)[0]
+    for _ in range(0 if warm else _START_ITERATIONS):
         model = g @ c2
         if np.any(model <= 0):
             break
@@ -434,7 +472,7 @@ def gls_fit(res: AllanResult, names: tuple[str, ...], floor: float = 0.0, correl
         m = cand @ g.T
         valid = np.all(m > 0, axis=1)
         m_safe = np.where(valid[:, None], m, 1.0)
-        r = _lower_solve(chol, ((avar - m_safe) * model / m_safe).T)
+        r = _whiten(chol, ((avar - m_safe) * model / m_safe).T)
         obj = np.where(valid, 0.5 * np.sum(r * r, axis=0) + np.sum(np.log(m_safe), axis=1), np.inf)
         base = obj[-1]
         better = np.flatnonzero(obj[:-1] <= base)
@@ -447,11 +485,11 @@ def gls_fit(res: AllanResult, names: tuple[str, ...], floor: float = 0.0, correl
             break
     model = g @ c2
     sigma = np.where(model > 0, model, avar)
-    cov, chol = coefficient_covariance(res, names, c2, sigma, floor, params, correlated, g)
+    cov, chol, edf = coefficient_covariance(res, names, c2, sigma, floor, params, correlated, g)
     resid = _lower_solve(chol, avar - g @ c2)
     dof = max(1, avar.size - len(names))
     logdet = 2.0 * float(np.sum(np.log(np.abs(np.diag(chol)))))
-    return GlsFit(c2, cov, float(resid @ resid), dof, logdet, chol)
+    return GlsFit(c2, cov, float(resid @ resid), dof, logdet, chol, edf)
 
 
 @dataclass(frozen=True)
@@ -537,7 +575,7 @@ def log_likelihood_stats(res: AllanResult, names: tuple[str, ...], fit: GlsFit, 
     model = avar_basis(res.tau_s, names, params) @ fit.c2
     if np.any(model <= 0):
         return math.inf, 0.0
-    edf, _ = _model_stats(fit.c2, names, res, params)
+    edf = fit.edf if fit.edf is not None else _model_stats(fit.c2, names, res, params)[0]
     half = edf / 2.0
     r = np.log(res.avar) - np.log(model) - (digamma(half) - np.log(half))
     sd_log = np.sqrt(polygamma(1, half) + floor**2)
@@ -552,8 +590,8 @@ def _n_params(names: tuple[str, ...]) -> int:
 
 
 def _subset_fit(res: AllanResult, names: tuple[str, ...], floor: float,
-                params: Mapping[str, float] | None = None) -> SubsetFit:
-    fit = gls_fit(res, names, floor, params=params)
+                params: Mapping[str, float] | None = None, start: np.ndarray | None = None) -> SubsetFit:
+    fit = gls_fit(res, names, floor, params=params, start=start)
     parts = avar_basis(res.tau_s, names, params) * fit.c2[None, :]
     total = parts.sum(axis=1)
     share = parts / np.where(total > 0, total, 1.0)[:, None]
@@ -655,7 +693,7 @@ def _profile(res: AllanResult, names: tuple[str, ...], name: str, fixed: dict[st
         edge = edge or carry.param_at_edge
         if carry.param_spread is not None:
             spread = spread + carry.param_spread
-    gls = GlsFit(fit.gls.c2, fit.gls.cov + spread, fit.gls.chi2, fit.gls.dof, fit.gls.logdet, fit.gls.whitener)
+    gls = dataclasses.replace(fit.gls, cov=fit.gls.cov + spread)
     return SubsetFit(**{**fit.__dict__, "gls": gls, "param_spread": spread,
                         "param_ci68": {**fit.param_ci68, **kept, name: ci},
                         "param_at_edge": fit.param_at_edge or edge})

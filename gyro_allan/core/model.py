@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -60,15 +61,14 @@ def markov_g(u: np.ndarray) -> np.ndarray:
     """g(u) = u - 2(1 - e^-u) + (1 - e^-2u)/2: series sum_{n>=3} (-u)^n (2 - 2^{n-1}) / n!
     below 0.5 (the direct form cancels there), expm1 above."""
     u = np.asarray(u, dtype=float)
-    small = np.minimum(u, 0.5)
-    series = np.zeros_like(small)
-    term = np.ones_like(small)
-    for n in range(1, 25):
-        term = term * (-small) / n
-        if n >= 3:
-            series += term * (2.0 - 2.0 ** (n - 1))
+    # Horner on the series' coefficients (one polyval call, not 24 array passes)
+    series = np.polyval(_MARKOV_SERIES, np.minimum(u, 0.5)) * np.minimum(u, 0.5) ** 3
     direct = u + 2.0 * np.expm1(-u) - 0.5 * np.expm1(-2.0 * u)
     return np.where(u < 0.5, series, direct)
+
+
+#: markov_g's series coefficients (-1)^n (2 - 2^{n-1}) / n!, n = 24 .. 3 (np.polyval order)
+_MARKOV_SERIES = np.array([(-1.0) ** n * (2.0 - 2.0 ** (n - 1)) / math.factorial(n) for n in range(24, 2, -1)])
 
 
 def sinusoid_basis(tau_s: np.ndarray, frequency_hz: float) -> np.ndarray:
@@ -110,7 +110,18 @@ def term_basis(name: str, tau_s: np.ndarray, params: Mapping[str, float] | None 
         return term.basis(t)
     if not params or name not in params:
         raise FitError(f"term {name} needs its {term.param} — give it in the model")
+    if t.ndim == 1 and t.size <= 64:
+        return _parametric_basis(name, tuple(t.tolist()), float(params[name]))
     return term.basis(t, params[name])
+
+
+@lru_cache(maxsize=4096)
+def _parametric_basis(name: str, tau_s: tuple[float, ...], param: float) -> np.ndarray:
+    """term_basis of a parametric term on an octave grid, cached: a selection's profile asks
+    for the same (tau grid, T_c or f0) in every step of a fit (read-only array)."""
+    out = TERM_BY_NAME[name].basis(np.array(tau_s), param)
+    out.flags.writeable = False
+    return out
 
 
 def avar_basis(tau_s: np.ndarray, names: tuple[str, ...] = TERM_NAMES,

@@ -57,7 +57,7 @@ def halfwidths(model: NoiseModel, duration_s: float, sample_rate_hz: float) -> d
     res = expected_result(model, duration_s, sample_rate_hz)
     c2 = np.array([model.coefficients[n] ** 2 for n in names])
     g = avar_basis(res.tau_s, names, model.parameters)
-    cov, _ = coefficient_covariance(res, names, c2, g @ c2, params=model.parameters, design=g)
+    cov, _, _ = coefficient_covariance(res, names, c2, g @ c2, params=model.parameters, design=g)
     out = {}
     for i, name in enumerate(names):
         s = math.sqrt(max(cov[i, i], 0.0))

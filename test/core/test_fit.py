@@ -338,3 +338,48 @@ def test_an_omitted_term_beside_a_parametric_one_at_its_edge_gets_a_true_reason(
     assert with_it.gls.c2[i] > 0 and with_it.max_share[i] >= 0.3   # the reason gets as far as the edge
     reason = _omit_reason("rate_ramp", chosen, [chosen, with_it])
     assert "edge" in reason and "markov 1 correlation_time_s 2000" in reason
+
+
+class TestFastPaths:
+    """The selection's shortcuts compute the same numbers as the general definitions."""
+
+    def test_markov_g_series_matches_exact_rational_arithmetic(self):
+        from fractions import Fraction
+
+        from gyro_allan.core.model import markov_g
+        u = np.geomspace(1e-9, 0.49, 40)
+
+        def exact(x: float) -> float:
+            # g(u) = sum_{n>=3} (-u)^n (2 - 2^(n-1)) / n!, summed far past double precision
+            q, total, term = Fraction(x), Fraction(0), Fraction(1)
+            for n in range(1, 60):
+                term = term * -q / n
+                if n >= 3:
+                    total += term * (2 - 2 ** (n - 1))
+            return float(total)
+
+        ref = np.array([exact(float(x)) for x in u])
+        assert np.max(np.abs(markov_g(u) / ref - 1.0)) < 4e-16
+        # and it joins the direct form at the switch without a step
+        assert markov_g(np.array([0.5 - 1e-12]))[0] == pytest.approx(markov_g(np.array([0.5]))[0], rel=1e-11)
+
+    def test_cached_parametric_basis_is_read_only_and_equal_to_the_formula(self):
+        from gyro_allan.core.model import markov_basis, sinusoid_basis, term_basis
+        tau = 0.01 * 2.0 ** np.arange(18)
+        got = term_basis("markov_1", tau, {"markov_1": 7.5})
+        assert not got.flags.writeable
+        np.testing.assert_array_equal(got, markov_basis(tau, 7.5))
+        np.testing.assert_array_equal(term_basis("sinusoid", tau, {"sinusoid": 0.3}), sinusoid_basis(tau, 0.3))
+
+    def test_independent_weights_are_the_covariance_diagonal(self):
+        from gyro_allan.core.fit import _model_stats, avar_covariance, avar_sd
+        truth = NoiseModel({"angle_random_walk": 1e-3, "bias_instability": 2e-4, "markov_1": 3e-4},
+                           parameters={"markov_1": 12.0})
+        res = allan_deviation(simulate(truth, 1800.0, 100.0, np.random.default_rng(3)), 100.0, "octave")
+        names = truth.names
+        c2 = np.array([truth.coefficients[n] ** 2 for n in names])
+        edf, shares = _model_stats(c2, names, res, truth.parameters)
+        model = truth.avar(res.tau_s)
+        for floor in (0.0, 0.07):
+            cov = avar_covariance(model, edf, shares, names, res, floor, truth.parameters)
+            np.testing.assert_allclose(avar_sd(model, edf, floor), np.sqrt(np.diag(cov)), rtol=1e-14)
