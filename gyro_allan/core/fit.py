@@ -45,7 +45,7 @@ from gyro_allan.errors import FitError
 TERM_ALPHA = {"quantization": 2, "angle_random_walk": 0, "bias_instability": -1,
               "rate_random_walk": -2, "rate_ramp": -2,
               # a Markov term's alpha depends on tau/T_c (_term_alphas); a sinusoid's own AVAR
-              # has no chi-square scatter, what scatters under it is treated as white
+              # has no chi-square scatter (_sinusoid_cross), its alpha only labels it
               "sinusoid": 0}
 #: a subset whose chi2 has a smaller p-value does not describe the curve
 P_FIT = 1e-3
@@ -184,11 +184,12 @@ def _model_stats(c2: np.ndarray, names: tuple[str, ...], res: AllanResult,
     (_term_alphas), lends its share to the two integer alphas around its alpha, linearly,
     so the EDF moves smoothly with T_c. The EDF of the dominant term alone, used before,
     is 473 where K carries 65 % and recordings scatter as 670-710 (the mixture: 667;
-    test_edf.py's Monte Carlo). A sinusoid counts as white: taking its
-    deterministic share out of the scatter (edf / (1 - p_s^2)) halved the f0 error but its
-    amplitude's 68 % intervals then covered 55 % of 100 recordings (85 % as it is;
-    bench/results/sinusoid_edf_reverted), likely because one realisation's AVAR of a
-    sinusoid also moves with its phase."""
+    test_edf.py's Monte Carlo). A sinusoid's own AVAR does not scatter: what does is the
+    other terms' chi-square part and its cross term with them (_sinusoid_cross), whose
+    variance this EDF carries, 1/edf = (1 - p_s)^2 / edf_rest + p_s^2 c / (2 span). Counted
+    as white noise, as before, its amplitude's 68 % intervals covered 86 % and its f0's
+    100 %; with only edf / (1 - p_s^2) (a cross term independent between taus) 55 %
+    (bench/results/sinusoid_edf_reverted): the cross term is one random factor at every tau."""
     g = avar_basis(res.tau_s, names, params) if design is None else design
     parts = g * c2[None, :]
     total = parts.sum(axis=1)
@@ -198,6 +199,12 @@ def _model_stats(c2: np.ndarray, names: tuple[str, ...], res: AllanResult,
     lend = _alpha_columns(names, taus, _param_key(names, params))
     by_alpha = np.einsum("tk,tka->ta", shares, lend)
     inv = np.einsum("ta,abt,tb->t", by_alpha, table, by_alpha)
+    cross = _sinusoid_cross(c2, names, res, params)
+    if cross is not None:
+        # var = 2 total^2 / edf: the other terms' chi-square part (the sinusoid lends them no
+        # share) plus its cross term's S^2 c / span, S = p_s total; at most 1e16 (a sinusoid alone)
+        c, span = cross
+        inv = np.maximum(inv + 0.5 * shares[:, names.index("sinusoid")] ** 2 * c / span, 1e-16)
     ok = np.isfinite(inv) & (inv > 0)
     if ok.all():
         edf = 1.0 / inv
@@ -232,12 +239,40 @@ def _alpha_columns(names: tuple[str, ...], tau_s: tuple[float, ...], params: tup
     out = np.zeros((len(tau_s), len(names), len(MIX_ALPHAS)))
     rows = np.arange(len(tau_s))
     for t in range(len(names)):
+        if names[t] == "sinusoid":
+            continue   # deterministic: no chi-square share (_sinusoid_cross)
         out[rows, t, _MIX_COLUMN[lo[:, t] + 2]] += 1.0 - w[:, t]
         if np.any(w[:, t]):
             # only a Markov term has a fractional alpha, and it lies in -2..0
             out[rows, t, _MIX_COLUMN[lo[:, t] + 3]] += w[:, t]
     out.flags.writeable = False
     return out
+
+
+def _sinusoid_cross(c2: np.ndarray | None, names: tuple[str, ...], res: AllanResult,
+                    params: Mapping[str, float] | None) -> tuple[float, np.ndarray] | None:
+    """(c, span): the sinusoid's AVAR S_i scatters as S_i eps_i with cov(eps_i, eps_j) =
+    c / max(span_i, span_j); None without a sinusoid (or without c2).
+
+    An AVAR estimate of A sin(2 pi f0 t + phi) + n(t) is S + (noise AVAR) + X: the sinusoid's
+    own part is deterministic, X = (1/M) sum_k d_k e_k is the cross term of its Allan
+    differences d_k with the noise's e_k. For M large X/S is the noise's Fourier component
+    at f0 over the span T of the differences, the same at every tau (|H_tau(f0)|^2 cancels),
+    with var(X/S) = 8 S_n(f0) / (A^2 T), S_n the other terms' PSD in model.Term.psd's
+    convention (derived here from the Wiener-Khinchin theorem; test_fit.py checks it by
+    Monte Carlo). Spans nest, so two taus' eps correlate as sqrt(T_short / T_long).
+    """
+    if c2 is None or "sinusoid" not in names:
+        return None
+    s = names.index("sinusoid")
+    if c2[s] <= 0:
+        return None
+    f0 = float(params["sinusoid"])
+    dt = 1.0 / res.sample_rate_hz
+    s_n = sum(float(c2[t]) * TERM_BY_NAME[n].psd(f0, dt, params.get(n) if params else None)
+              for t, n in enumerate(names) if t != s)
+    span = dt * np.maximum(np.sum([np.maximum(n - 2 * res.m + 1, 1) for n in res.segment_samples], axis=0), 1)
+    return 8.0 * s_n / float(c2[s]), span.astype(float)
 
 
 @lru_cache(maxsize=64)
@@ -298,7 +333,7 @@ def _close(new: np.ndarray, old: np.ndarray, rtol: float) -> bool:
 
 def avar_covariance(model_avar: np.ndarray, edf: np.ndarray, shares: np.ndarray,
                     names: tuple[str, ...], res: AllanResult, floor: float = 0.0,
-                    params: Mapping[str, float] | None = None) -> np.ndarray:
+                    params: Mapping[str, float] | None = None, c2: np.ndarray | None = None) -> np.ndarray:
     """Covariance of the AVAR estimates on an octave grid, (rad/s)^4.
 
     Variances 2 model^2 / edf (NIST SP 1065 sec. 5.3); correlations between taus from
@@ -307,9 +342,19 @@ def avar_covariance(model_avar: np.ndarray, edf: np.ndarray, shares: np.ndarray,
     rho_ij = sum_t sqrt(p_it p_jt) rho_t(m_i, m_j); plus an independent relative model
     error (floor * model)^2 on the diagonal. A term whose alpha changes with tau (a Markov
     term) takes, for each pair of taus, the alpha halfway between theirs, its correlation
-    linear between those of the integer alphas around it.
+    linear between those of the integer alphas around it. A sinusoid (with c2, the squared
+    coefficients of names) adds no chi-square share: its cross term with the other noise
+    (_sinusoid_cross) is S_i S_j c / max(span_i, span_j), and the other terms' mixture, by
+    their shares among themselves, has the rest of the variance.
     """
     n = model_avar.size
+    cross = _sinusoid_cross(c2, names, res, params)
+    if cross is not None:
+        s = names.index("sinusoid")
+        p_s = shares[:, s]
+        shares = shares.copy()
+        shares[:, s] = 0.0
+        shares /= np.where(p_s < 1.0, 1.0 - p_s, 1.0)[:, None]
     if not res.overlapping_octaves:
         rho = np.eye(n)  # correlations are tabulated for overlapping octave estimates only
     else:
@@ -318,7 +363,14 @@ def avar_covariance(model_avar: np.ndarray, edf: np.ndarray, shares: np.ndarray,
         rho = np.einsum("it,tij,jt->ij", w, stack, w)
         np.fill_diagonal(rho, 1.0)
     sd = model_avar * np.sqrt(2.0 / edf)
-    cov = rho * np.outer(sd, sd)
+    if cross is None:
+        cov = rho * np.outer(sd, sd)
+    else:
+        c, span = cross
+        sin_avar = p_s * model_avar
+        x = np.outer(sin_avar, sin_avar) * (c / np.maximum.outer(span, span))
+        sd_rest = np.sqrt(np.maximum(sd**2 - np.diag(x), 0.0))
+        cov = rho * np.outer(sd_rest, sd_rest) + x
     cov[np.diag_indices(n)] += (floor * model_avar) ** 2
     return cov
 
@@ -370,7 +422,8 @@ def coefficient_covariance(res: AllanResult, names: tuple[str, ...], c2: np.ndar
     """
     g = avar_basis(res.tau_s, names, params) if design is None else design
     edf, shares = _model_stats(c2, names, res, params, g)
-    cov = avar_covariance(np.maximum(sigma_avar, np.finfo(float).tiny), edf, shares, names, res, floor, params)
+    cov = avar_covariance(np.maximum(sigma_avar, np.finfo(float).tiny), edf, shares, names, res, floor, params,
+                          c2)
     if not correlated:
         cov = np.diag(np.diag(cov))
     chol = _whitener(cov)
@@ -430,7 +483,7 @@ def gls_fit(res: AllanResult, names: tuple[str, ...], floor: float = 0.0, correl
             edf, shares = _model_stats(c2_for_stats, names, res, params, g)
         sigma = np.maximum(sigma_avar, np.finfo(float).tiny)
         if corr:
-            chol = _whitener(avar_covariance(sigma, edf, shares, names, res, floor, params))
+            chol = _whitener(avar_covariance(sigma, edf, shares, names, res, floor, params, c2_for_stats))
             a = _lower_solve(chol, g)
             b = _lower_solve(chol, avar)
         else:
@@ -612,6 +665,10 @@ _PROFILE_PER_OCTAVE = 2
 _PARAMETRIC_BASES = 3
 #: grid points of a profile fitted fully after the screen
 _PROFILE_FULL = 3
+#: a profile is refined until -2 ln L rises by at most this over one step (about 2 sd)
+_PROFILE_RISE = 4.0
+#: ... or its step in ln p is this small
+_PROFILE_MIN_STEP = 1e-4
 
 
 def _param_grid(name: str, res: AllanResult) -> np.ndarray:
@@ -659,6 +716,17 @@ def _profile(res: AllanResult, names: tuple[str, ...], name: str, fixed: dict[st
     step = math.log(grid[1] / grid[0]) if grid.size > 1 else 0.0
     edge = best in (float(grid[0]), float(grid[-1]))
     for _ in range(2):
+        step /= 2.0
+        best = min((best * math.exp(-step), best, best * math.exp(step)), key=lambda p: at(float(p)).neg2_log_l)
+    # go on halving while the profile rises by more than _PROFILE_RISE over one step, so the
+    # curvature below is the minimum's own: a sinusoid's f0 is known to ~0.2 %, 40x finer
+    # than the grid's step after two halvings, and a parabola through points that far out
+    # made its 68 % intervals cover 37 % of 100 recordings
+    while step > _PROFILE_MIN_STEP:
+        rise = min(at(best * math.exp(-step)).neg2_log_l, at(best * math.exp(step)).neg2_log_l) \
+            - at(best).neg2_log_l
+        if rise <= _PROFILE_RISE:
+            break
         step /= 2.0
         best = min((best * math.exp(-step), best, best * math.exp(step)), key=lambda p: at(float(p)).neg2_log_l)
     fit = at(float(best))

@@ -48,6 +48,10 @@ class Term:
     slope: float  # log-log slope of its ADEV (nan for parametric terms)
     param: str | None = None
     param_unit: str | None = None
+    #: rate PSD of a unit coefficient at f (Hz), given the sample interval dt (s) and the
+    #: parameter p, in IEEE Std 952 annex C's convention sigma^2(tau) = 4 int_0^inf S(f)
+    #: sin^4(pi f tau) / (pi f tau)^2 df; None for a line spectrum (the sinusoid)
+    psd: Callable[[float, float, float | None], float] | None = None
 
 
 def markov_basis(tau_s: np.ndarray, correlation_time_s: float | np.ndarray) -> np.ndarray:
@@ -78,21 +82,26 @@ def sinusoid_basis(tau_s: np.ndarray, frequency_hz: float) -> np.ndarray:
 
 
 TERMS: tuple[Term, ...] = (
+    # the PSDs of IEEE Std 952 annex C.1 (quantization's up to 1 / (2 dt); the rate ramp's
+    # R^2 / (2 pi f)^3 is the one the standard gives, though a deterministic ramp has none)
     Term("quantization", "Q", "rad", "urad", units.quant_rad_to_urad,
-         lambda t: 3.0 / t**2, -1.0),
+         lambda t: 3.0 / t**2, -1.0, psd=lambda f, dt, p: (2.0 * math.pi * f) ** 2 * dt),
     Term("angle_random_walk", "N", "rad/s/sqrt(Hz)", "deg/sqrt(h)",
-         units.arw_rad_sqrt_s_to_deg_sqrt_h, lambda t: 1.0 / t, -0.5),
+         units.arw_rad_sqrt_s_to_deg_sqrt_h, lambda t: 1.0 / t, -0.5, psd=lambda f, dt, p: 1.0),
     Term("bias_instability", "B", "rad/s", "deg/h", units.rad_s_to_deg_h,
-         lambda t: np.full_like(t, FLICKER_AVAR_FACTOR), 0.0),
+         lambda t: np.full_like(t, FLICKER_AVAR_FACTOR), 0.0, psd=lambda f, dt, p: 1.0 / (2.0 * math.pi * f)),
     Term("rate_random_walk", "K", "rad/s^2/sqrt(Hz)", "deg/h/sqrt(h)",
-         units.rrw_si_to_deg_h_sqrt_h, lambda t: t / 3.0, 0.5),
+         units.rrw_si_to_deg_h_sqrt_h, lambda t: t / 3.0, 0.5, psd=lambda f, dt, p: (2.0 * math.pi * f) ** -2),
     Term("rate_ramp", "R", "rad/s^2", "deg/h^2", units.ramp_rad_s2_to_deg_h2,
-         lambda t: t**2 / 2.0, 1.0),
+         lambda t: t**2 / 2.0, 1.0, psd=lambda f, dt, p: (2.0 * math.pi * f) ** -3),
 )
 #: the parametric annex-C terms: up to two Markov terms and one sinusoid
 PARAMETRIC_TERMS: tuple[Term, ...] = tuple(
+    # a unit-variance Gauss-Markov rate: 2 T_c / (1 + (2 pi f T_c)^2) (IEEE Std 952 C.1.6 with
+    # q_c^2 T_c = 2 sigma^2)
     Term(f"markov_{i}", f"M{i}", "rad/s", "deg/h", units.rad_s_to_deg_h, markov_basis, math.nan,
-         "correlation_time_s", "s") for i in (1, 2)) + (
+         "correlation_time_s", "s", lambda f, dt, p: 2.0 * p / (1.0 + (2.0 * math.pi * f * p) ** 2))
+    for i in (1, 2)) + (
     Term("sinusoid", "S", "rad/s", "deg/h", units.rad_s_to_deg_h, sinusoid_basis, math.nan,
          "frequency_hz", "Hz"),)
 #: the five IEEE 952 power-law terms (the names every subset is drawn from)

@@ -383,3 +383,31 @@ class TestFastPaths:
         for floor in (0.0, 0.07):
             cov = avar_covariance(model, edf, shares, names, res, floor, truth.parameters)
             np.testing.assert_allclose(avar_sd(model, edf, floor), np.sqrt(np.diag(cov)), rtol=1e-14)
+
+
+def test_sinusoid_avar_scatter_is_its_cross_term_with_the_noise():
+    """Monte Carlo (seeds [r, 4243], r < 120): an AVAR estimate of a sinusoid in white noise
+    scatters as the noise's chi-square part plus one cross-term factor common to every tau
+    (fit._sinusoid_cross), not as white noise of the sinusoid's share. Where the sinusoid
+    carries > 80 % of the AVAR, the predicted sd is within 20 % of the Monte Carlo's
+    (counted as white noise it was 2-3x too large) and neighbouring taus correlate > 0.85."""
+    from gyro_allan.core.fit import _model_stats, avar_covariance
+    truth = NoiseModel({"angle_random_walk": 1e-4, "sinusoid": 4e-4}, parameters={"sinusoid": 0.1})
+    rate, reps = 100.0, 120
+    avar = np.array([allan_deviation(simulate(truth, 1200.0, rate, np.random.default_rng([r, 4243])), rate,
+                                     "octave").avar for r in range(reps)])
+    res = allan_deviation(simulate(truth, 1200.0, rate, np.random.default_rng(0)), rate, "octave")
+    names, model = truth.names, truth.avar(res.tau_s)
+    c2 = np.array([truth.coefficients[n] ** 2 for n in names])
+    edf, shares = _model_stats(c2, names, res, truth.parameters)
+    cov = avar_covariance(model, edf, shares, names, res, 0.0, truth.parameters, c2)
+    dominated = np.flatnonzero(shares[:, names.index("sinusoid")] > 0.8)
+    assert dominated.size >= 2
+    emp_sd = avar[:, dominated].std(axis=0, ddof=1)
+    np.testing.assert_allclose(np.sqrt(np.diag(cov))[dominated], emp_sd, rtol=0.2)
+    # the sinusoid counted as white noise: the EDF of white noise alone at every tau
+    edf_white = _model_stats(np.ones(1), ("angle_random_walk",), res)[0]
+    assert np.all((model * np.sqrt(2.0 / edf_white))[dominated] > 1.5 * emp_sd)
+    i, j = dominated[0], dominated[1]
+    assert np.corrcoef(avar[:, i], avar[:, j])[0, 1] > 0.85
+    assert cov[i, j] / math.sqrt(cov[i, i] * cov[j, j]) > 0.85
