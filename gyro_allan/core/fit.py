@@ -362,7 +362,7 @@ def avar_covariance(model_avar: np.ndarray, edf: np.ndarray, shares: np.ndarray,
         w = np.sqrt(shares)
         rho = np.einsum("it,tij,jt->ij", w, stack, w)
         np.fill_diagonal(rho, 1.0)
-    sd = model_avar * np.sqrt(2.0 / edf)
+    sd = _chi2_sd(model_avar, edf)
     if cross is None:
         cov = rho * np.outer(sd, sd)
     else:
@@ -375,10 +375,15 @@ def avar_covariance(model_avar: np.ndarray, edf: np.ndarray, shares: np.ndarray,
     return cov
 
 
+def _chi2_sd(model_avar: np.ndarray, edf: np.ndarray) -> np.ndarray:
+    """sd of a chi-square AVAR estimate, model sqrt(2 / edf) (NIST SP 1065 sec. 5.3)."""
+    return model_avar * np.sqrt(2.0 / edf)
+
+
 def avar_sd(model_avar: np.ndarray, edf: np.ndarray, floor: float = 0.0) -> np.ndarray:
-    """sqrt of avar_covariance's diagonal, 2 model^2 / edf + (floor model)^2, without the
-    correlations (the independent weights' whitener is this diagonal)."""
-    return np.sqrt(2.0 * model_avar**2 / edf + (floor * model_avar) ** 2)
+    """sqrt of avar_covariance's diagonal, without the correlations (the independent
+    weights' whitener is this diagonal)."""
+    return np.hypot(_chi2_sd(model_avar, edf), floor * model_avar)
 
 
 def _lower_solve(chol: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -719,9 +724,11 @@ def _profile(res: AllanResult, names: tuple[str, ...], name: str, fixed: dict[st
         step /= 2.0
         best = min((best * math.exp(-step), best, best * math.exp(step)), key=lambda p: at(float(p)).neg2_log_l)
     # go on halving while the profile rises by more than _PROFILE_RISE over one step, so the
-    # curvature below is the minimum's own: a sinusoid's f0 is known to ~0.2 %, 40x finer
+    # curvature below is the minimum's own: a sinusoid's f0 is known to ~0.1 %, 40x finer
     # than the grid's step after two halvings, and a parabola through points that far out
-    # made its 68 % intervals cover 37 % of 100 recordings
+    # made its 68 % intervals cover 37 % of 100 recordings. (Shrinking the step at once to
+    # where a parabola through the rise reaches _PROFILE_RISE lost the minimum: each step's
+    # three-point search moves the best by one step only.)
     while step > _PROFILE_MIN_STEP:
         rise = min(at(best * math.exp(-step)).neg2_log_l, at(best * math.exp(step)).neg2_log_l) \
             - at(best).neg2_log_l
