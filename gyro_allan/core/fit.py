@@ -463,7 +463,7 @@ class GlsFit:
 
 
 def gls_fit(res: AllanResult, names: tuple[str, ...], floor: float = 0.0, correlated: bool = True,
-            params: Mapping[str, float] | None = None, start: np.ndarray | None = None) -> GlsFit:
+            params: Mapping[str, float] | None = None) -> GlsFit:
     """Iterated generalised least squares of AVAR: squared coefficients, covariance, chi2/dof.
 
     Each step solves min ||L^-1 (G c2 - avar)|| with c2 >= 0 (scipy.optimize.nnls, columns
@@ -472,10 +472,6 @@ def gls_fit(res: AllanResult, names: tuple[str, ...], floor: float = 0.0, correl
     the plain WLS). Re-weighting from the model can run away (a model too high somewhere
     weights those points down), so each step is damped: taken only as far as it lowers
     the Gaussian negative log-likelihood r^T C^-1 r / 2 + sum ln sd at the current correlation.
-
-    start: squared coefficients to begin the correlated iterations from (a profile's fit at a
-    neighbouring parameter value, whose model is already near the data) instead of the
-    independent-weights start; it must give a positive model at every tau.
     """
     avar = res.avar
     g = avar_basis(res.tau_s, names, params)
@@ -503,12 +499,15 @@ def gls_fit(res: AllanResult, names: tuple[str, ...], floor: float = 0.0, correl
 
     # start: independent weights, first from the data points themselves, then a few
     # reweightings from the model (the fixed point of the independent chi-square likelihood).
+    # Always from here, never from a neighbouring fit's solution: the damped loop below stops
+    # where no step along the GLS proposal lowers its objective, and from a profile
+    # neighbour's solution that was another point (a Markov T_c 2.5 % away, -2 ln L 0.007
+    # higher), so a warm start would make the answer depend on the order of the search.
     # Correlated weights built from a model far from the data can put the GLS estimate
     # below every data point (Peelle's pertinent puzzle; a falling last tau then zeroes a
     # rate random walk that every other tau shows), so they come in only from there.
-    warm = start is not None and correlated and bool(np.all(g @ start > 0))
-    c2 = np.array(start, dtype=float) if warm else solve(avar, None, False)[0]
-    for _ in range(0 if warm else _START_ITERATIONS):
+    c2 = solve(avar, None, False)[0]
+    for _ in range(_START_ITERATIONS):
         model = g @ c2
         if np.any(model <= 0):
             break
@@ -648,8 +647,8 @@ def _n_params(names: tuple[str, ...]) -> int:
 
 
 def _subset_fit(res: AllanResult, names: tuple[str, ...], floor: float,
-                params: Mapping[str, float] | None = None, start: np.ndarray | None = None) -> SubsetFit:
-    fit = gls_fit(res, names, floor, params=params, start=start)
+                params: Mapping[str, float] | None = None) -> SubsetFit:
+    fit = gls_fit(res, names, floor, params=params)
     parts = avar_basis(res.tau_s, names, params) * fit.c2[None, :]
     total = parts.sum(axis=1)
     share = parts / np.where(total > 0, total, 1.0)[:, None]
