@@ -271,8 +271,17 @@ def _sinusoid_cross(c2: np.ndarray | None, names: tuple[str, ...], res: AllanRes
     dt = 1.0 / res.sample_rate_hz
     s_n = sum(float(c2[t]) * TERM_BY_NAME[n].psd(f0, dt, params.get(n) if params else None)
               for t, n in enumerate(names) if t != s)
-    span = dt * np.maximum(np.sum([np.maximum(n - 2 * res.m + 1, 1) for n in res.segment_samples], axis=0), 1)
-    return 8.0 * s_n / float(c2[s]), span.astype(float)
+    return 8.0 * s_n / float(c2[s]), _difference_span(res.grid_key[0], res.segment_samples, dt)
+
+
+@lru_cache(maxsize=64)
+def _difference_span(ms: tuple[int, ...], segment_samples: tuple[int, ...], dt: float) -> np.ndarray:
+    """Time spanned by each tau's overlapping Allan differences, summed over the segments, s
+    (once per grid: _sinusoid_cross asks in every solve)."""
+    m = np.array(ms)
+    out = dt * np.maximum(np.sum([np.maximum(n - 2 * m + 1, 1) for n in segment_samples], axis=0), 1)
+    out.flags.writeable = False
+    return out
 
 
 @lru_cache(maxsize=64)
@@ -405,7 +414,7 @@ def _whitener(cov: np.ndarray) -> np.ndarray:
     (the mixed correlation matrix is only approximately positive definite)."""
     d = np.sqrt(np.diag(cov))
     corr = cov / np.outer(d, d)
-    # LAPACK dpotrf, the routine np.linalg.cholesky calls, without its wrapper (4 against 12 us)
+    # LAPACK dpotrf, the routine np.linalg.cholesky calls, without its wrapper (4 against 12 us a call for 20x20, timed by hand)
     chol, info = dpotrf(corr, lower=1)
     if info != 0:
         w, v = np.linalg.eigh(corr)
@@ -501,8 +510,8 @@ def gls_fit(res: AllanResult, names: tuple[str, ...], floor: float = 0.0, correl
     # reweightings from the model (the fixed point of the independent chi-square likelihood).
     # Always from here, never from a neighbouring fit's solution: the damped loop below stops
     # where no step along the GLS proposal lowers its objective, and from a profile
-    # neighbour's solution that was another point (a Markov T_c 2.5 % away, -2 ln L 0.007
-    # higher), so a warm start would make the answer depend on the order of the search.
+    # neighbour's solution that was another point (on one N+M curve, by hand: a Markov T_c
+    # 2.5 % away, -2 ln L 0.007 higher), so a warm start would make the answer depend on the order of the search.
     # Correlated weights built from a model far from the data can put the GLS estimate
     # below every data point (Peelle's pertinent puzzle; a falling last tau then zeroes a
     # rate random walk that every other tau shows), so they come in only from there.
@@ -725,7 +734,7 @@ def _profile(res: AllanResult, names: tuple[str, ...], name: str, fixed: dict[st
     # go on halving while the profile rises by more than _PROFILE_RISE over one step, so the
     # curvature below is the minimum's own: a sinusoid's f0 is known to ~0.1 %, 40x finer
     # than the grid's step after two halvings, and a parabola through points that far out
-    # made its 68 % intervals cover 37 % of 100 recordings. (Shrinking the step at once to
+    # made its 68 % intervals cover 37 % of 100 recordings (tuning seeds 60000.., by hand). (Shrinking the step at once to
     # where a parabola through the rise reaches _PROFILE_RISE lost the minimum: each step's
     # three-point search moves the best by one step only.)
     while step > _PROFILE_MIN_STEP:
