@@ -19,7 +19,10 @@ Memory: the decoded samples are n * (8 B stamp + 6 * 8 B); a process that only i
 what the analysis imports gives the import floor, reported beside the peak.
 
 --long adds 10 h at 1 kHz, 6 axes (36 M messages, ~13 GB mcap), ours only (the baseline is
-measured on the first --baseline-messages messages and scaled, printed as an estimate).
+measured on the first --baseline-messages messages and scaled, printed as an estimate):
+up to 3 runs with the bag in the page cache (the other bench bags evicted from it with
+posix_fadvise, the bag read through once, timed), then one run with the bag evicted too,
+from disk.
 --fleet-bags N times N one-hour 200 Hz bags analysed in this process and on a Dask
 LocalCluster of 1 and 2 workers: bags per minute against workers.
 Results: bench/results/end_to_end.md and .json.
@@ -161,7 +164,26 @@ def part_3h(work: Path, repeat: int) -> tuple[list[str], dict]:
     return lines, doc
 
 
-def part_long(work: Path, baseline_messages: int) -> tuple[list[str], dict]:
+def _evict(path: Path) -> None:
+    """Drop a file's pages from the page cache (posix_fadvise DONTNEED; no root needed)."""
+    with open(path, "rb") as fh:
+        os.posix_fadvise(fh.fileno(), 0, 0, os.POSIX_FADV_DONTNEED)
+
+
+def _read_all(path: Path) -> float:
+    """Seconds to read every byte of the files under path (what ``cat`` does)."""
+    t0 = time.perf_counter()
+    buf = bytearray(8 << 20)
+    for f in sorted(path.iterdir()):
+        with open(f, "rb", buffering=0) as fh:
+            while fh.readinto(buf):
+                pass
+    return time.perf_counter() - t0
+
+
+def part_long(work: Path, baseline_messages: int, repeat: int) -> tuple[list[str], dict]:
+    """10 h at 1 kHz: with the bag in the page cache (the other bench bags evicted, the bag
+    read once, then repeat runs), and once from disk (the bag evicted first)."""
     rate = 1000.0
     bag = work / "e2e_10h_mcap"
     if not bag.exists():
@@ -169,7 +191,18 @@ def part_long(work: Path, baseline_messages: int) -> tuple[list[str], dict]:
         print(f"generated {bag} in {t:.0f} s", flush=True)
     n = 36_000_000
     size_gb = sum(f.stat().st_size for f in bag.iterdir()) / 1e9
-    ours = measure(gyro_allan_cmd(bag, work / "out_10h"), 1)
+    # the 3 h and fleet bags (2-3 GB) would otherwise share the page cache with this 13 GB bag
+    for f in work.rglob("*"):
+        if f.is_file() and bag not in f.parents:
+            _evict(f)
+    t_first = _read_all(bag)
+    t_cached = _read_all(bag)
+    ours = measure(gyro_allan_cmd(bag, work / "out_10h"), repeat)
+    summary = json.loads((work / "out_10h" / "summary.json").read_text())
+    for f in bag.iterdir():
+        _evict(f)
+    cold = measure(gyro_allan_cmd(bag, work / "out_10h"), 1)
+    cold_summary = json.loads((work / "out_10h" / "summary.json").read_text())
     decoded_mb = n * (8 + 6 * 8) / 2**20
     # baseline on the first messages, scaled by message count (reading) and n * n_taus (oadev)
     import allantools
@@ -196,12 +229,19 @@ def part_long(work: Path, baseline_messages: int) -> tuple[list[str], dict]:
     scale = n / arr.shape[0]
     est = t_read * scale + t_adev * scale * tau_grid("log:10", n, rate).size / taus.size
     doc = {"messages": n, "bag_gb": size_gb, "gyro_allan": ours, "decoded_samples_mb": decoded_mb,
+           "stages_s": {"read": summary["read_s"], "axes": summary["axes_s"]},
+           "bag_read_s": {"first": t_first, "cached": t_cached},
+           "from_disk": {**cold, "stages_s": {"read": cold_summary["read_s"], "axes": cold_summary["axes_s"]}},
            "baseline_estimate_s": est, "baseline_messages": arr.shape[0]}
-    lines = [f"10 h at 1 kHz, 6 axes: {n} messages, {size_gb:.1f} GB mcap. gyro_allan: "
-             f"{ours['wall_median_s']:.1f} s wall, peak RSS {ours['peak_mb'] / 1024:.2f} GB "
+    lines = [f"10 h at 1 kHz, 6 axes: {n} messages, {size_gb:.1f} GB mcap. With the bag in the page cache "
+             f"(the other bench bags evicted first; reading every byte of it took {t_first:.1f} s the first "
+             f"time, {t_cached:.1f} s the second), {repeat} runs: gyro_allan {ours['wall_median_s']:.1f} s "
+             f"wall, median ({ours['wall_min_s']:.1f}), last run read {summary['read_s']:.1f} s and six axes "
+             f"{summary['axes_s']:.1f} s; peak RSS {ours['peak_mb'] / 1024:.2f} GB "
              f"({ours['peak_mb'] / decoded_mb:.2f}x the {decoded_mb / 1024:.2f} GB of decoded samples). "
-             f"Baseline measured on the first {arr.shape[0]} messages and scaled: about {est:.0f} s "
-             f"({est / ours['wall_median_s']:.0f}x), an estimate."]
+             f"From disk (the bag evicted from the page cache first): {cold['wall_median_s']:.1f} s, read "
+             f"{cold_summary['read_s']:.1f} s. Baseline measured on the first {arr.shape[0]} messages and "
+             f"scaled: about {est:.0f} s ({est / ours['wall_median_s']:.0f}x the cached run), an estimate."]
     return lines, doc
 
 
@@ -247,7 +287,7 @@ def main() -> None:
         more, report["fleet"] = part_fleet(args.workdir, args.fleet_bags)
         lines += [""] + more
     if args.long:
-        more, report["ten_hours"] = part_long(args.workdir, args.baseline_messages)
+        more, report["ten_hours"] = part_long(args.workdir, args.baseline_messages, max(1, min(args.repeat, 3)))
         lines += [""] + more
     text = f"# End to end (`{report['command']}`, {os.cpu_count()} cores)\n\n" + "\n".join(lines) + "\n"
     RESULTS.mkdir(exist_ok=True)

@@ -131,9 +131,19 @@ def validate_rate(rate: np.ndarray, sample_rate_hz: float) -> np.ndarray:
 
 
 def accurate_mean(y: np.ndarray) -> float:
-    """Mean with one refinement pass (removes the rounding of the first pass's sum)."""
+    """Mean with one refinement pass (removes the rounding of the first pass's sum).
+
+    The refinement's differences y - mu go through one cache-sized buffer, chunk by chunk:
+    a whole-record temporary would be 288 MB of freshly faulted memory per axis at 10 h,
+    1 kHz."""
     mu = float(np.mean(y))
-    return mu + float(np.mean(y - mu))
+    buf = np.empty(min(_CHUNK, y.size))
+    total = 0.0
+    for a in range(0, y.size, _CHUNK):
+        seg = buf[:min(_CHUNK, y.size - a)]
+        np.subtract(y[a:a + seg.size], mu, out=seg)
+        total += float(seg.sum())
+    return mu + total / y.size
 
 
 def angle_from_rate(y: np.ndarray) -> np.ndarray:

@@ -16,6 +16,7 @@ with counts and positions, never dropped silently.
 
 from __future__ import annotations
 
+import mmap
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -100,11 +101,11 @@ def read_imu(path: str | Path, topic: str, stamps: str = "header", progress=None
         # preallocated from the bag's message count, so a 36 M-message bag is not held twice
         cap = expected if expected > 0 else 1 << 16
         want_log = stamps == "receive"
-        receive = np.empty(cap if want_log else 0, np.int64)
-        header_ns = np.empty(cap, np.int64)
+        receive = _sample_array((cap if want_log else 0,), np.int64)
+        header_ns = _sample_array((cap,), np.int64)
         # column-major: each axis is one contiguous column, analysed without a copy
-        gyro = np.empty((cap, 3), order="F")
-        accel = np.empty((cap, 3), order="F")
+        gyro = _sample_array((cap, 3), np.float64, "F")
+        accel = _sample_array((cap, 3), np.float64, "F")
         frame_id = ""
         n_fast = n_slow = 0
         count = corrupt = 0
@@ -166,9 +167,30 @@ def read_imu(path: str | Path, topic: str, stamps: str = "header", progress=None
                      time.perf_counter() - t0, n_fast, n_slow)
 
 
+#: arrays from this size on are mapped by _sample_array (numpy madvises from 4 MiB on)
+_MAPPED_BYTES = 4 << 20
+
+
+def _sample_array(shape: tuple[int, ...], dtype, order: str = "C") -> np.ndarray:
+    """An uninitialised array for decoded samples, in ordinary 4 KiB pages.
+
+    numpy asks the kernel for transparent huge pages (madvise MADV_HUGEPAGE) on every large
+    array; right after a bag is read the page cache holds most of memory, and each 2 MiB
+    page fault then waits for the kernel to compact memory. The samples are written once,
+    in order, so huge pages buy nothing here: a private anonymous map (no madvise) is
+    used instead. Measured by hand on the 10 h bench bag in the page cache (read_imu,
+    four alternating runs): 8.2-9.0 s with numpy's arrays, 4.8-4.9 s with these.
+    """
+    dtype = np.dtype(dtype)
+    nbytes = int(np.prod(shape)) * dtype.itemsize
+    if nbytes == 0 or nbytes < _MAPPED_BYTES:
+        return np.empty(shape, dtype, order=order)
+    return np.ndarray(shape, dtype, buffer=mmap.mmap(-1, nbytes, flags=mmap.MAP_PRIVATE), order=order)
+
+
 def _grown(a: np.ndarray, count: int, cap: int) -> np.ndarray:
     """a's first count rows in a column-major (cap, 3) array."""
-    out = np.empty((cap, 3), order="F")
+    out = _sample_array((cap, 3), np.float64, "F")
     out[:count] = a[:count]
     return out
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import mmap
 import subprocess
 import sys
 from pathlib import Path
@@ -11,7 +12,7 @@ import numpy as np
 import pytest
 
 from gyro_allan.errors import InputError
-from gyro_allan.io import imu_cdr
+from gyro_allan.io import bag, imu_cdr
 from gyro_allan.io.bag import read_imu, write_imu_bag
 
 N = 4000
@@ -35,8 +36,12 @@ def rosbags_reference(path: Path, topic: str):
     return st, g, a
 
 
+@pytest.mark.parametrize("mapped", [False, True])
 @pytest.mark.parametrize("kind", ["sqlite3", "mcap", "ros1"])
-def test_fast_path_equals_rosbags_deserialisation(tmp_path, kind):
+def test_fast_path_equals_rosbags_deserialisation(tmp_path, kind, mapped, monkeypatch):
+    # mapped: every sample array in an anonymous map, as a large bag's are (_sample_array)
+    if mapped:
+        monkeypatch.setattr(bag, "_MAPPED_BYTES", 1)
     st, g, a = data()
     path = tmp_path / ("imu.bag" if kind == "ros1" else f"imu_{kind}")
     write_imu_bag(path, "/imu/data_raw", st, g, a, frame_id="base_imu", storage="mcap" if kind == "mcap" else "sqlite3")
@@ -47,6 +52,16 @@ def test_fast_path_equals_rosbags_deserialisation(tmp_path, kind):
     np.testing.assert_array_equal(s.gyro_rad_s, ref_g)
     np.testing.assert_array_equal(s.accel_m_s2, ref_a)
     assert s.frame_id == "base_imu" and s.sample_rate_hz == pytest.approx(100.0)
+
+
+def test_large_sample_arrays_are_anonymous_maps_in_the_order_asked():
+    a = bag._sample_array((1 << 20, 3), np.float64, "F")
+    assert isinstance(a.base, mmap.mmap) and a.flags.f_contiguous and a.flags.writeable
+    a[:, 1] = 2.5
+    assert a[123, 1] == 2.5 and a.shape == (1 << 20, 3)
+    small = bag._sample_array((10,), np.int64)
+    assert not isinstance(small.base, mmap.mmap) and small.shape == (10,)
+    assert bag._sample_array((0,), np.int64).size == 0
 
 
 def test_single_mcap_file_and_frame_id_that_changes_within_the_topic(tmp_path):
