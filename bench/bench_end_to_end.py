@@ -20,9 +20,9 @@ what the analysis imports gives the import floor, reported beside the peak.
 
 --long adds 10 h at 1 kHz, 6 axes (36 M messages, ~13 GB mcap), ours only (the baseline is
 measured on the first --baseline-messages messages and scaled, printed as an estimate):
-up to 3 runs with the bag in the page cache (the other bench bags evicted from it with
-posix_fadvise, the bag read through once, timed), then one run with the bag evicted too,
-from disk.
+the other bench bags evicted from the page cache (posix_fadvise), then up to 3 runs, each
+just after reading the bag through, with the share of it the page cache then holds
+(mincore), and one run with the bag evicted too, from disk.
 --fleet-bags N times N one-hour 200 Hz bags analysed in this process and on a Dask
 LocalCluster of 1 and 2 workers: bags per minute against workers.
 Results: bench/results/end_to_end.md and .json.
@@ -102,6 +102,8 @@ def measure(cmd: list[str], repeat: int) -> dict:
     for _ in range(repeat):
         r = subprocess.run([sys.executable, "-c", _WRAP, *cmd], capture_output=True, text=True,
                            env=dict(os.environ, MPLBACKEND="Agg"))
+        if not r.stdout.strip():
+            raise SystemExit(f"{' '.join(cmd)} could not be run: {r.stderr.strip()[-400:]}")
         got = json.loads(r.stdout.strip().splitlines()[-1])
         if got["rc"] != 0:
             raise SystemExit(f"{' '.join(cmd)} failed: {got['stderr']}")
@@ -117,8 +119,14 @@ def _floor(code: str) -> float:
     return json.loads(r.stdout.strip().splitlines()[-1])["peak_mb"]
 
 
+def _exe() -> str:
+    """The gyro-allan beside this interpreter (the venv's), else the one on PATH."""
+    here = Path(sys.executable).with_name("gyro-allan")
+    return str(here) if here.exists() else (shutil.which("gyro-allan") or "gyro-allan")
+
+
 def gyro_allan_cmd(bag: Path, out: Path) -> list[str]:
-    exe = shutil.which("gyro-allan") or "gyro-allan"
+    exe = _exe()
     return [exe, "analyze", str(bag), "--axes", "all", "--out", str(out)]
 
 
@@ -181,9 +189,42 @@ def _read_all(path: Path) -> float:
     return time.perf_counter() - t0
 
 
+def _cached_fraction(path: Path) -> float:
+    """Share of the files under path that the page cache holds: mincore(2) on a read-only
+    map of each file, through ctypes (Python's os and mmap have no mincore)."""
+    import ctypes
+    import mmap
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.mmap.restype = ctypes.c_void_p
+    libc.mmap.argtypes = (ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_long)
+    libc.munmap.argtypes = (ctypes.c_void_p, ctypes.c_size_t)
+    libc.mincore.argtypes = (ctypes.c_void_p, ctypes.c_size_t, ctypes.c_char_p)
+    held = pages = 0
+    for f in sorted(path.iterdir()):
+        size = f.stat().st_size
+        if size == 0:
+            continue
+        with open(f, "rb") as fh:
+            addr = libc.mmap(None, size, mmap.PROT_READ, mmap.MAP_SHARED, fh.fileno(), 0)
+            if addr in (None, ctypes.c_void_p(-1).value):
+                raise OSError(ctypes.get_errno(), f"mmap of {f} failed")
+            try:
+                vec = ctypes.create_string_buffer(-(-size // mmap.PAGESIZE))
+                if libc.mincore(addr, size, vec) != 0:
+                    raise OSError(ctypes.get_errno(), f"mincore of {f} failed")
+            finally:
+                libc.munmap(addr, size)
+        resident = np.frombuffer(vec.raw, np.uint8) & 1
+        held += int(resident.sum())
+        pages += resident.size
+    return held / pages if pages else 0.0
+
+
 def part_long(work: Path, baseline_messages: int, repeat: int) -> tuple[list[str], dict]:
-    """10 h at 1 kHz: with the bag in the page cache (the other bench bags evicted, the bag
-    read once, then repeat runs), and once from disk (the bag evicted first)."""
+    """10 h at 1 kHz: repeat runs, each just after reading the bag through (the other bench
+    bags evicted from the page cache first), with the share of the bag the page cache holds
+    then; and one run from disk (the bag evicted first)."""
     rate = 1000.0
     bag = work / "e2e_10h_mcap"
     if not bag.exists():
@@ -195,12 +236,22 @@ def part_long(work: Path, baseline_messages: int, repeat: int) -> tuple[list[str
     for f in work.rglob("*"):
         if f.is_file() and bag not in f.parents:
             _evict(f)
-    t_first = _read_all(bag)
-    t_cached = _read_all(bag)
-    ours = measure(gyro_allan_cmd(bag, work / "out_10h"), repeat)
-    summary = json.loads((work / "out_10h" / "summary.json").read_text())
+    warm_runs = []
+    for _ in range(repeat):
+        # read through just before each run; how much of it the page cache then holds is measured
+        t_read = _read_all(bag)
+        held = _cached_fraction(bag)
+        got = measure(gyro_allan_cmd(bag, work / "out_10h"), 1)
+        summary = json.loads((work / "out_10h" / "summary.json").read_text())
+        warm_runs.append({"read_through_s": t_read, "cached_fraction": held, "wall_s": got["wall_median_s"],
+                          "peak_mb": got["peak_mb"], "read_s": summary["read_s"], "axes_s": summary["axes_s"]})
+        print(f"10 h, read through in {t_read:.1f} s, {held:.0%} cached: {got['wall_median_s']:.1f} s", flush=True)
+    walls = [r["wall_s"] for r in warm_runs]
+    ours = {"wall_median_s": statistics.median(walls), "wall_min_s": min(walls), "walls_s": walls,
+            "peak_mb": max(r["peak_mb"] for r in warm_runs)}
     for f in bag.iterdir():
         _evict(f)
+    cold_held = _cached_fraction(bag)
     cold = measure(gyro_allan_cmd(bag, work / "out_10h"), 1)
     cold_summary = json.loads((work / "out_10h" / "summary.json").read_text())
     decoded_mb = n * (8 + 6 * 8) / 2**20
@@ -229,19 +280,22 @@ def part_long(work: Path, baseline_messages: int, repeat: int) -> tuple[list[str
     scale = n / arr.shape[0]
     est = t_read * scale + t_adev * scale * tau_grid("log:10", n, rate).size / taus.size
     doc = {"messages": n, "bag_gb": size_gb, "gyro_allan": ours, "decoded_samples_mb": decoded_mb,
-           "stages_s": {"read": summary["read_s"], "axes": summary["axes_s"]},
-           "bag_read_s": {"first": t_first, "cached": t_cached},
-           "from_disk": {**cold, "stages_s": {"read": cold_summary["read_s"], "axes": cold_summary["axes_s"]}},
+           "runs_after_read_through": warm_runs,
+           "from_disk": {**cold, "cached_fraction": cold_held,
+                         "stages_s": {"read": cold_summary["read_s"], "axes": cold_summary["axes_s"]}},
            "baseline_estimate_s": est, "baseline_messages": arr.shape[0]}
-    lines = [f"10 h at 1 kHz, 6 axes: {n} messages, {size_gb:.1f} GB mcap. With the bag in the page cache "
-             f"(the other bench bags evicted first; reading every byte of it took {t_first:.1f} s the first "
-             f"time, {t_cached:.1f} s the second), {repeat} runs: gyro_allan {ours['wall_median_s']:.1f} s "
-             f"wall, median ({ours['wall_min_s']:.1f}), last run read {summary['read_s']:.1f} s and six axes "
-             f"{summary['axes_s']:.1f} s; peak RSS {ours['peak_mb'] / 1024:.2f} GB "
+    best = min(warm_runs, key=lambda r: r["wall_s"])
+    held = [r["cached_fraction"] for r in warm_runs]
+    lines = [f"10 h at 1 kHz, 6 axes: {n} messages, {size_gb:.1f} GB mcap, the other bench bags evicted from the "
+             f"page cache. {repeat} runs, each just after reading the bag through "
+             f"({min(r['read_through_s'] for r in warm_runs):.1f}-{max(r['read_through_s'] for r in warm_runs):.1f} s), "
+             f"which left {min(held):.0%}-{max(held):.0%} of it in the page cache (mincore): gyro_allan "
+             f"{ours['wall_median_s']:.1f} s wall, median ({ours['wall_min_s']:.1f}; that run read {best['read_s']:.1f} s "
+             f"and analysed the six axes in {best['axes_s']:.1f} s); peak RSS {ours['peak_mb'] / 1024:.2f} GB "
              f"({ours['peak_mb'] / decoded_mb:.2f}x the {decoded_mb / 1024:.2f} GB of decoded samples). "
-             f"From disk (the bag evicted from the page cache first): {cold['wall_median_s']:.1f} s, read "
+             f"From disk (the bag evicted first, {cold_held:.0%} cached): {cold['wall_median_s']:.1f} s, read "
              f"{cold_summary['read_s']:.1f} s. Baseline measured on the first {arr.shape[0]} messages and "
-             f"scaled: about {est:.0f} s ({est / ours['wall_median_s']:.0f}x the cached run), an estimate."]
+             f"scaled: about {est:.0f} s ({est / ours['wall_median_s']:.0f}x the median run), an estimate."]
     return lines, doc
 
 
@@ -255,7 +309,7 @@ def part_fleet(work: Path, n_bags: int) -> tuple[list[str], dict]:
     doc: dict = {"bags": n_bags, "hours_each": 1.0, "runs": {}}
     lines = [f"Fleet: {n_bags} one-hour 200 Hz 6-axis mcap bags, `gyro-allan analyze BAG... --axes all` "
              f"(cluster start-up included):", "", "| engine | wall (s) | bags per minute |", "|---|---|---|"]
-    exe = shutil.which("gyro-allan") or "gyro-allan"
+    exe = _exe()
     for label, extra in (("this process, one bag after another", []), ("Dask LocalCluster, 1 worker", ["--workers", "1"]),
                          ("Dask LocalCluster, 2 workers", ["--workers", "2"])):
         out = work / "fleet_out"
