@@ -25,7 +25,9 @@ just after reading the bag through, with the share of it the page cache then hol
 (mincore), and one run with the bag evicted too, from disk.
 --fleet-bags N times N one-hour 200 Hz bags analysed in this process and on a Dask
 LocalCluster of 1 and 2 workers: bags per minute against workers.
-Results: bench/results/end_to_end.md and .json.
+Every run also reports steal: the share of this machine's CPU time the hypervisor took
+meanwhile (/proc/stat), since on a shared virtual machine that slows the two-core runs
+more than the single-threaded baseline. Results: bench/results/end_to_end.md and .json.
 """
 
 from __future__ import annotations
@@ -97,9 +99,23 @@ def baseline(bag: str) -> None:
         allantools.oadev(arr[:, k], rate=rate, data_type="freq", taus=taus)
 
 
+def _cpu_times() -> list[int]:
+    """This machine's CPU time counters (/proc/stat's first line: user .. steal), in ticks."""
+    with open("/proc/stat") as fh:
+        return [int(v) for v in fh.readline().split()[1:9]]
+
+
+def _steal(before: list[int], after: list[int]) -> float:
+    """Share of the CPU time between two _cpu_times readings that the hypervisor took (steal):
+    on a shared virtual machine the wall times of a run with much steal are not comparable."""
+    d = [b - a for a, b in zip(before, after)]
+    return d[7] / sum(d) if sum(d) > 0 else 0.0
+
+
 def measure(cmd: list[str], repeat: int) -> dict:
     runs = []
     for _ in range(repeat):
+        before = _cpu_times()
         r = subprocess.run([sys.executable, "-c", _WRAP, *cmd], capture_output=True, text=True,
                            env=dict(os.environ, MPLBACKEND="Agg"))
         if not r.stdout.strip():
@@ -107,10 +123,12 @@ def measure(cmd: list[str], repeat: int) -> dict:
         got = json.loads(r.stdout.strip().splitlines()[-1])
         if got["rc"] != 0:
             raise SystemExit(f"{' '.join(cmd)} failed: {got['stderr']}")
+        got["steal"] = _steal(before, _cpu_times())
         runs.append(got)
     walls = [g["wall_s"] for g in runs]
     return {"wall_median_s": statistics.median(walls), "wall_min_s": min(walls), "walls_s": walls,
-            "peak_mb": max(g["peak_mb"] for g in runs)}
+            "peak_mb": max(g["peak_mb"] for g in runs), "steal_median": statistics.median(g["steal"] for g in runs),
+            "steals": [g["steal"] for g in runs]}
 
 
 def _floor(code: str) -> float:
@@ -140,8 +158,8 @@ def part_3h(work: Path, repeat: int) -> tuple[list[str], dict]:
              f"{decoded_mb:.0f} MB; the analysis' imports alone peak at {floor:.0f} MB RSS. "
              f"Each command in its own process, {repeat} runs, median (fastest).", "",
              "| storage | bag size | gyro_allan wall (s) | peak RSS (MB) | above imports / decoded | "
-             "rosbags + allantools wall (s) | peak RSS (MB) | speed-up (medians) |",
-             "|---|---|---|---|---|---|---|---|"]
+             "rosbags + allantools wall (s) | peak RSS (MB) | speed-up (medians) | steal, ours / baseline |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for storage in ("sqlite3", "mcap"):
         bag = work / f"e2e_3h_{storage}"
         if not bag.exists():
@@ -157,7 +175,7 @@ def part_3h(work: Path, repeat: int) -> tuple[list[str], dict]:
                                    "rss_above_imports_per_decoded": growth}
         lines.append(f"| {storage} | {size_mb:.0f} MB | {ours['wall_median_s']:.2f} ({ours['wall_min_s']:.2f}) | "
                      f"{ours['peak_mb']:.0f} | {growth:.2f} | {base['wall_median_s']:.1f} ({base['wall_min_s']:.1f}) | "
-                     f"{base['peak_mb']:.0f} | {ratio:.1f}x |")
+                     f"{base['peak_mb']:.0f} | {ratio:.1f}x | {ours['steal_median']:.0%} / {base['steal_median']:.0%} |")
         summary = json.loads((out / "summary.json").read_text())
         doc["storage"][storage]["stages_s"] = {
             "read": summary["read_s"], "axes": summary["axes_s"],
@@ -244,7 +262,8 @@ def part_long(work: Path, baseline_messages: int, repeat: int) -> tuple[list[str
         got = measure(gyro_allan_cmd(bag, work / "out_10h"), 1)
         summary = json.loads((work / "out_10h" / "summary.json").read_text())
         warm_runs.append({"read_through_s": t_read, "cached_fraction": held, "wall_s": got["wall_median_s"],
-                          "peak_mb": got["peak_mb"], "read_s": summary["read_s"], "axes_s": summary["axes_s"]})
+                          "peak_mb": got["peak_mb"], "read_s": summary["read_s"], "axes_s": summary["axes_s"],
+                          "steal": got["steal_median"]})
         print(f"10 h, read through in {t_read:.1f} s, {held:.0%} cached: {got['wall_median_s']:.1f} s", flush=True)
     walls = [r["wall_s"] for r in warm_runs]
     ours = {"wall_median_s": statistics.median(walls), "wall_min_s": min(walls), "walls_s": walls,
@@ -291,10 +310,11 @@ def part_long(work: Path, baseline_messages: int, repeat: int) -> tuple[list[str
              f"({min(r['read_through_s'] for r in warm_runs):.1f}-{max(r['read_through_s'] for r in warm_runs):.1f} s), "
              f"which left {min(held):.0%}-{max(held):.0%} of it in the page cache (mincore): gyro_allan "
              f"{ours['wall_median_s']:.1f} s wall, median ({ours['wall_min_s']:.1f}; that run read {best['read_s']:.1f} s "
-             f"and analysed the six axes in {best['axes_s']:.1f} s); peak RSS {ours['peak_mb'] / 1024:.2f} GB "
+             f"and analysed the six axes in {best['axes_s']:.1f} s; steal {min(r['steal'] for r in warm_runs):.0%}-"
+             f"{max(r['steal'] for r in warm_runs):.0%}); peak RSS {ours['peak_mb'] / 1024:.2f} GB "
              f"({ours['peak_mb'] / decoded_mb:.2f}x the {decoded_mb / 1024:.2f} GB of decoded samples). "
              f"From disk (the bag evicted first, {cold_held:.0%} cached): {cold['wall_median_s']:.1f} s, read "
-             f"{cold_summary['read_s']:.1f} s. Baseline measured on the first {arr.shape[0]} messages and "
+             f"{cold_summary['read_s']:.1f} s, steal {cold['steal_median']:.0%}. Baseline measured on the first {arr.shape[0]} messages and "
              f"scaled: about {est:.0f} s ({est / ours['wall_median_s']:.0f}x the median run), an estimate."]
     return lines, doc
 
@@ -308,15 +328,17 @@ def part_fleet(work: Path, n_bags: int) -> tuple[list[str], dict]:
         bags.append(bag)
     doc: dict = {"bags": n_bags, "hours_each": 1.0, "runs": {}}
     lines = [f"Fleet: {n_bags} one-hour 200 Hz 6-axis mcap bags, `gyro-allan analyze BAG... --axes all` "
-             f"(cluster start-up included):", "", "| engine | wall (s) | bags per minute |", "|---|---|---|"]
+             f"(cluster start-up included):", "", "| engine | wall (s) | bags per minute | steal |", "|---|---|---|---|"]
     exe = _exe()
     for label, extra in (("this process, one bag after another", []), ("Dask LocalCluster, 1 worker", ["--workers", "1"]),
                          ("Dask LocalCluster, 2 workers", ["--workers", "2"])):
         out = work / "fleet_out"
         shutil.rmtree(out, ignore_errors=True)
         got = measure([exe, "analyze", *map(str, bags), "--axes", "all", "--out", str(out), *extra], 1)
-        doc["runs"][label] = {"wall_s": got["wall_median_s"], "bags_per_min": 60 * n_bags / got["wall_median_s"]}
-        lines.append(f"| {label} | {got['wall_median_s']:.1f} | {60 * n_bags / got['wall_median_s']:.1f} |")
+        doc["runs"][label] = {"wall_s": got["wall_median_s"], "bags_per_min": 60 * n_bags / got["wall_median_s"],
+                              "steal": got["steal_median"]}
+        lines.append(f"| {label} | {got['wall_median_s']:.1f} | {60 * n_bags / got['wall_median_s']:.1f} | "
+                     f"{got['steal_median']:.0%} |")
         print(lines[-1], flush=True)
     return lines, doc
 
