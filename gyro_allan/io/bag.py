@@ -174,16 +174,17 @@ _MAPPED_BYTES = 4 << 20
 def _sample_array(shape: tuple[int, ...], dtype, order: str = "C") -> np.ndarray:
     """An uninitialised array for decoded samples, in ordinary 4 KiB pages.
 
-    numpy asks the kernel for transparent huge pages (madvise MADV_HUGEPAGE) on every large
-    array; right after a bag is read the page cache holds most of memory, and each 2 MiB
-    page fault then waits for the kernel to compact memory. The samples are written once,
-    in order, so huge pages buy nothing here: a private anonymous map (no madvise) is
-    used instead. Measured by hand on the 10 h bench bag in the page cache (read_imu,
-    four alternating runs): 8.2-9.0 s with numpy's arrays, 4.8-4.9 s with these.
+    numpy asks the kernel for transparent huge pages (madvise MADV_HUGEPAGE) on every array
+    from 4 MiB on; while a bag is read the page cache fills most of memory, and with this
+    kernel's THP defrag setting (madvise) such a 2 MiB fault may compact memory first. The
+    samples are written once, in order, so huge pages buy nothing here: a private anonymous
+    map, never madvised, is used instead (where mmap has MAP_PRIVATE, i.e. POSIX). Timed by
+    hand on the 10 h bench bag in the page cache, read_imu alone, three alternating runs:
+    8.5-9.5 s (5.6-6.4 s system time) with numpy's arrays, 5.1-5.6 s (2.7-3.1 s) with these.
     """
     dtype = np.dtype(dtype)
     nbytes = int(np.prod(shape)) * dtype.itemsize
-    if nbytes == 0 or nbytes < _MAPPED_BYTES:
+    if nbytes == 0 or nbytes < _MAPPED_BYTES or not hasattr(mmap, "MAP_PRIVATE"):
         return np.empty(shape, dtype, order=order)
     return np.ndarray(shape, dtype, buffer=mmap.mmap(-1, nbytes, flags=mmap.MAP_PRIVATE), order=order)
 
