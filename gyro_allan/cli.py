@@ -32,19 +32,26 @@ EXIT_USAGE = 2
 class Progress:
     """Prints ``label: i/n`` to stderr, but only once a run has taken more than ``after_s``."""
 
+    #: seconds between two updates of the line (a 10 h bag calls once per chunk, 12 000 times)
+    EVERY_S = 0.1
+
     def __init__(self, label: str, after_s: float = 2.0, unit: str = "taus") -> None:
         self.label = label
         self.unit = unit
         self.after_s = after_s
         self.t0 = time.monotonic()
         self.shown = False
+        self.last = -math.inf
 
     def __call__(self, done: int, total: int) -> None:
         elapsed = time.monotonic() - self.t0
         if elapsed < self.after_s and done < total:
             return
+        if done < total and elapsed - self.last < self.EVERY_S:
+            return
         if elapsed >= self.after_s or self.shown:
             self.shown = True
+            self.last = elapsed
             end = "\n" if done >= total else ""
             print(f"\r{self.label}: {done}/{total} {self.unit}, {elapsed:.1f} s", end=end, file=sys.stderr, flush=True)
 

@@ -167,3 +167,16 @@ def test_plan_says_when_a_target_leaves_the_term_at_the_edge_of_the_selection(ca
     assert cli_main(argv + ["--target", "K:10%", "--json"]) == 0
     out, err = capsys.readouterr()
     assert json.loads(out)["may_be_left_out"] == [] and not err
+
+
+def test_progress_line_is_updated_at_most_every_tenth_of_a_second_and_ends_with_the_total(capsys):
+    # a 10 h bag calls the reading progress once per MCAP chunk, some 12 000 times
+    from gyro_allan.cli import Progress
+
+    p = Progress("reading x", after_s=0.0, unit="messages")
+    for i in range(1, 5001):
+        p(i, 5000)
+    err = capsys.readouterr().err
+    updates = err.split("\r")[1:]
+    assert 1 <= len(updates) <= 3, updates
+    assert updates[-1].startswith("reading x: 5000/5000 messages") and err.endswith("\n")

@@ -17,6 +17,7 @@ with counts and positions, never dropped silently.
 from __future__ import annotations
 
 import mmap
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -88,6 +89,7 @@ def read_imu(path: str | Path, topic: str, stamps: str = "header", progress=None
     path = Path(path)
     t0 = time.perf_counter()
     topics, reader = _bag_info(path)
+    prefault = None
     try:
         if topic not in topics:
             have = ", ".join(f"{t} [{m}]" for t, (m, _) in topics.items()) or "none"
@@ -106,6 +108,7 @@ def read_imu(path: str | Path, topic: str, stamps: str = "header", progress=None
         # column-major: each axis is one contiguous column, analysed without a copy
         gyro = _sample_array((cap, 3), np.float64, "F")
         accel = _sample_array((cap, 3), np.float64, "F")
+        prefault = _Prefault((receive, header_ns, gyro, accel), cap)
         frame_id = ""
         n_fast = n_slow = 0
         count = corrupt = 0
@@ -152,6 +155,8 @@ def read_imu(path: str | Path, topic: str, stamps: str = "header", progress=None
                 f"topic {topic} in {path} has no " + (f"readable messages ({corrupt} corrupt)"
                                                                    if corrupt else "messages"))
     finally:
+        if prefault is not None:
+            prefault.stop()
         if reader is not None:
             reader.close()
     receive, header_ns, gyro, accel = receive[:count], header_ns[:count], gyro[:count], accel[:count]
@@ -187,6 +192,58 @@ def _sample_array(shape: tuple[int, ...], dtype, order: str = "C") -> np.ndarray
     if nbytes == 0 or nbytes < _MAPPED_BYTES or not hasattr(mmap, "MAP_PRIVATE"):
         return np.empty(shape, dtype, order=order)
     return np.ndarray(shape, dtype, buffer=mmap.mmap(-1, nbytes, flags=mmap.MAP_PRIVATE), order=order)
+
+
+#: rows whose pages _Prefault populates in one madvise call per column
+_PREFAULT_ROWS = 1 << 18
+#: madvise(2) MADV_POPULATE_WRITE (Linux >= 5.14; Python's mmap module has no name for it)
+_MADV_POPULATE_WRITE = 23
+
+
+class _Prefault:
+    """Populate the pages of the mapped sample arrays (_sample_array) on a thread, in row
+    order, while the decoder fills them: MADV_POPULATE_WRITE faults a range in without
+    touching its contents, so rows already decoded are left as they are, and the call runs
+    through ctypes, which releases the GIL. The first-touch faults of 2 GB of samples (10 h
+    at 1 kHz) are then taken on the other core: read_imu of the 10 h bench bag in the page
+    cache 5.1-6.2 s -> 3.4-4.0 s, of the 3 h .db3 1.07-1.32 s -> 0.85-0.88 s (timed by hand,
+    alternating runs, four and two pairs). Without that madvise (older kernels, other
+    systems) it stops at its first refusal and the decoder takes the faults itself."""
+
+    def __init__(self, arrays: tuple[np.ndarray, ...], rows: int) -> None:
+        import threading
+
+        self._columns = [(a.ctypes.data + j * a.strides[-1] if a.ndim == 2 else a.ctypes.data, a.itemsize, a.base)
+                         for a in arrays if isinstance(a.base, mmap.mmap)
+                         for j in range(a.shape[1] if a.ndim == 2 else 1)]
+        self._rows = rows
+        self._halt = threading.Event()
+        self._thread = None
+        if self._columns and sys.platform.startswith("linux"):
+            self._thread = threading.Thread(target=self._run, name="prefault", daemon=True)
+            self._thread.start()
+
+    def _run(self) -> None:
+        import ctypes
+
+        madvise = ctypes.CDLL(None, use_errno=True).madvise
+        madvise.argtypes = (ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int)
+        page = mmap.PAGESIZE
+        for r0 in range(0, self._rows, _PREFAULT_ROWS):
+            r1 = min(r0 + _PREFAULT_ROWS, self._rows)
+            for addr, width, _ in self._columns:
+                if self._halt.is_set():
+                    return
+                lo = (addr + r0 * width) // page * page
+                hi = addr + r1 * width
+                if madvise(lo, hi - lo, _MADV_POPULATE_WRITE) != 0:
+                    return
+
+    def stop(self) -> None:
+        """End the thread (the arrays' pages stay as they are)."""
+        self._halt.set()
+        if self._thread is not None:
+            self._thread.join()
 
 
 def _grown(a: np.ndarray, count: int, cap: int) -> np.ndarray:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import mmap
+import platform
 import subprocess
 import sys
 from pathlib import Path
@@ -62,6 +63,34 @@ def test_large_sample_arrays_are_anonymous_maps_in_the_order_asked():
     small = bag._sample_array((10,), np.int64)
     assert not isinstance(small.base, mmap.mmap) and small.shape == (10,)
     assert bag._sample_array((0,), np.int64).size == 0
+
+
+def _resident_share(a: np.ndarray) -> float:
+    """Share of a mapped array's pages in memory (mincore(2) through ctypes)."""
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.mincore.argtypes = (ctypes.c_void_p, ctypes.c_size_t, ctypes.c_char_p)
+    vec = ctypes.create_string_buffer(-(-a.nbytes // mmap.PAGESIZE))
+    assert libc.mincore(a.ctypes.data, a.nbytes, vec) == 0, ctypes.get_errno()
+    return float(np.mean(np.frombuffer(vec.raw, np.uint8) & 1))
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux") or tuple(map(int, platform.release().split(".")[:2])) < (5, 14),
+                    reason="MADV_POPULATE_WRITE needs Linux >= 5.14")
+def test_prefault_populates_the_sample_pages_and_leaves_decoded_rows_as_they_are():
+    rows = 1 << 20
+    a = bag._sample_array((rows, 3), np.float64, "F")
+    b = bag._sample_array((rows,), np.int64)
+    a[:1000] = 7.5                      # rows the decoder has already written
+    b[:1000] = 3
+    assert _resident_share(a) < 0.05 and _resident_share(b) < 0.05
+    p = bag._Prefault((a, b), rows)
+    p._thread.join()                    # let it finish rather than stop it
+    p.stop()
+    assert _resident_share(a) == 1.0 and _resident_share(b) == 1.0
+    assert np.all(a[:1000] == 7.5) and np.all(b[:1000] == 3)
+    assert np.all(a[1000:] == 0.0) and np.all(b[1000:] == 0)   # fresh anonymous pages are zero
 
 
 def test_single_mcap_file_and_frame_id_that_changes_within_the_topic(tmp_path):
