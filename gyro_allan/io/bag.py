@@ -213,6 +213,8 @@ class _Prefault:
     def __init__(self, arrays: tuple[np.ndarray, ...], rows: int) -> None:
         import threading
 
+        # (address of row 0, bytes a row, the map kept alive) of each column: the arrays are
+        # (rows,) or column-major (rows, k), as read_imu makes them
         self._columns = [(a.ctypes.data + j * a.strides[-1] if a.ndim == 2 else a.ctypes.data, a.itemsize, a.base)
                          for a in arrays if isinstance(a.base, mmap.mmap)
                          for j in range(a.shape[1] if a.ndim == 2 else 1)]
