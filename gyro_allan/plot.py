@@ -204,14 +204,14 @@ _MARGINS = {"left": 0.1, "right": 0.98, "bottom": 0.1, "top": 0.93}
 _TITLE_IN = 0.45
 
 
-#: the one panel canvas render_panel draws on, kept between panels: (figure, canvas, axes),
+#: the one panel canvas render_panel draws on, kept between panels: (canvas, axes),
 #: and the lock that gives it to one panel at a time (a node may plot from several threads)
 _CANVAS: list = []
 _CANVAS_LOCK = threading.Lock()
 
 
 def _canvas():
-    """render_panel's figure, canvas and axes: made once, emptied of the last panel's artists
+    """render_panel's canvas and axes: made once, emptied of the last panel's artists
     before each panel. A fresh figure and axes per panel built every tick again (each tick is
     a Tick with two lines and two texts) and the axes themselves: six panels of the 3 h bench
     bag took 0.71-0.78 s that way against 0.53-0.57 s on one canvas (timed by hand, three
@@ -225,9 +225,9 @@ def _canvas():
         canvas = FigureCanvasAgg(fig)
         ax = fig.add_subplot()
         fig.subplots_adjust(**_MARGINS)     # fixed margins: tight_layout would draw every label twice
-        _CANVAS.extend((fig, canvas, ax))
-        return fig, canvas, ax
-    fig, canvas, ax = _CANVAS
+        _CANVAS.extend((canvas, ax))
+        return canvas, ax
+    canvas, ax = _CANVAS
     for artist in [*ax.lines, *ax.collections, *ax.patches, *ax.texts]:
         artist.remove()
     if ax.legend_ is not None:
@@ -235,7 +235,7 @@ def _canvas():
     ax.relim()                              # no artists: empty data limits, as a fresh axes has
     ax.set_prop_cycle(None)                 # colours from the first of the cycle again
     ax.set_autoscale_on(True)               # _log_ticks fixed the last panel's limits
-    return fig, canvas, ax
+    return canvas, ax
 
 
 def render_panel(calls: list[tuple[str, tuple, dict]]) -> np.ndarray:
@@ -244,7 +244,7 @@ def render_panel(calls: list[tuple[str, tuple, dict]]) -> np.ndarray:
     Panels are drawn one by one and pasted into the figure (compose), so a panel is drawn
     as soon as its fit exists (PlotProcess) instead of all of them at the end."""
     with _CANVAS_LOCK:
-        _, canvas, ax = _canvas()
+        canvas, ax = _canvas()
         _replay(ax, calls)
         canvas.draw()
         return np.asarray(canvas.buffer_rgba()).copy()
