@@ -28,7 +28,7 @@ imu_recorder:
     target_duration_s: 3600.0           # s of sensor time to record; then recording/done is published
     topic: imu/data_raw                 # sensor_msgs/Imu to record
     axes: z                             # axes recorded for analysis, the CLI syntax (gyro, accel, all, x,z, accel:z); its gyro axes get the motion check
-    flush_period_s: 1.0                 # s between commits: the most a SIGKILL can lose
+    flush_period_s: 1.0                 # s of wall time between commits: the most a SIGKILL can lose (of a real-time sensor's data)
     auto_start: true                    # start at launch; else call ~/start (std_srvs/Trigger)
     motion_threshold_sigma: 10.0        # rate beyond this many per-sample sigma of the static reference = motion
     subscriber_depth: 5000              # messages queued for the recorder (50 s at 100 Hz)

@@ -1,9 +1,12 @@
 """ROS 2 recorder of hours of static IMU data: rosbag2 segments, crash-safe, with a static check.
 
 Subscribes to imu/data_raw as serialised messages (no deserialisation per message),
-writes them every ``flush_period_s`` into a rosbag2 segment under ``output_dir`` and
-commits (recording.SegmentWriter), so memory stays bounded and a SIGKILL loses at most
-one flush period; a restart opens a new segment. Gaps, disorder, duplicates and motion
+writes them every ``flush_period_s`` of wall time into a rosbag2 segment under ``output_dir``
+and commits (recording.SegmentWriter), so memory stays bounded and a SIGKILL loses at most
+one flush period: a second of a real-time sensor's data, S seconds of a source replayed S
+times faster (an emulator at 40x: 40 s). The commits are fsynced, so flushing by data
+instead (one commit per second of data) costs a core at 40x and lost messages; a restart
+opens a new segment. Gaps, disorder, duplicates and motion
 (recording.StaticCheck) are counted, written to quality.json and reported, never
 silently dropped: the analysis excludes the motion intervals listed there.
 
@@ -78,6 +81,8 @@ class ImuRecorder(Node):
         # accelerometer axes are analysed)
         gyro_axes = [AXES[a] for q, a in parse_axes(self.p["axes"]) if q == "gyro"] or [0, 1, 2]
         self.checks = {k: StaticCheck(k_sigma=float(self.p["motion_threshold_sigma"])) for k in gyro_axes}
+        if not float(self.p["flush_period_s"]) > 0:
+            raise GyroAllanError(f"flush_period_s {self.p['flush_period_s']} must be > 0 — e.g. 1.0")
         if not float(self.p["live_fit_period_s"]) > 0:
             raise GyroAllanError(f"live_fit_period_s {self.p['live_fit_period_s']} must be > 0 — e.g. 60.0")
         self.targets = parse_stop_when(list(self.p["stop_when"]))

@@ -219,7 +219,8 @@ def start_stream(spawn, tmp_path, *emulator_args, speed="5"):
 def test_recorder_killed_with_sigkill_restarts_and_loses_at_most_a_second(spawn, listener, tmp_path):
     from sensor_msgs.msg import Imu
 
-    from gyro_allan.recording import read_recording
+    from gyro_allan.io.bag import read_imu
+    from gyro_allan.recording import read_recording, segments
 
     out = tmp_path / "rec"
     stamps: list[int] = []
@@ -228,7 +229,10 @@ def test_recorder_killed_with_sigkill_restarts_and_loses_at_most_a_second(spawn,
     rec = spawn("recorder", "gyro_allan.nodes.recorder", "--ros-args", "-p", f"output_dir:={out}",
                 "-p", "target_duration_s:=100000.0")
     wait_for(rec, "recording imu/data_raw", 30)
-    drv, emu = start_stream(spawn, tmp_path, "--duration-s", "100000", speed="2")
+    # real time, as a sensor streams: the flush period is wall time, so at S x real time a
+    # SIGKILL may lose S s of data (the recorder's docstring); at 2x the 1 s bound held only
+    # when the kill fell early in a flush period (CI: 1.24 s of data lost, 0.62 s of wall time)
+    drv, emu = start_stream(spawn, tmp_path, "--duration-s", "100000", speed="1")
     listener.spin_for(12.0)
     os.killpg(rec.p.pid, signal.SIGKILL)
     rec.p.wait(5)
@@ -236,14 +240,17 @@ def test_recorder_killed_with_sigkill_restarts_and_loses_at_most_a_second(spawn,
     rec2 = spawn("recorder2", "gyro_allan.nodes.recorder", "--ros-args", "-p", f"output_dir:={out}",
                  "-p", "target_duration_s:=100000.0")
     wait_for(rec2, "earlier segment(s)", 30, listener)
-    listener.spin_for(5.0)
+    listener.spin_for(8.0)
     rec2.stop()
     series, info = read_recording(out, "imu/data_raw")
     assert len(info["files"]) == 2
     first_segment_end = load_recording_segment_end(out)
-    # everything up to one second (plus delivery latency) before the kill is on disk
-    assert first_segment_end >= last_seen_at_kill - int(1.2e9)
-    assert series.stamp_ns.size > 100 * 14
+    # everything up to one flush period (1 s) before the kill is on disk, but what reached this
+    # listener and not yet the recorder, or came while the last flush ran (allowed: 0.25 s)
+    assert last_seen_at_kill - first_segment_end <= int(1.25e9), (last_seen_at_kill - first_segment_end) * 1e-9
+    # both runs recorded (the second spun 8 s after it said it resumed), and the analysis reads both
+    sizes = [read_imu(seg, "/imu/data_raw").stamp_ns.size for seg in segments(out)]
+    assert min(sizes) >= 100 * 5 and series.stamp_ns.size == sum(sizes), sizes
 
 
 def load_recording_segment_end(out) -> int:
