@@ -304,6 +304,16 @@ def test_a_bad_parameter_map_is_refused_at_start_in_one_line(spawn):
     assert "Traceback" not in ana.text()
 
 
+@pytest.mark.parametrize("param, value", [("flush_period_s", "0.0"), ("live_fit_period_s", "-1.0")])
+def test_a_recorder_period_that_is_not_positive_is_one_line_and_exit_2(spawn, tmp_path, param, value):
+    rec = spawn("recorder", "gyro_allan.nodes.recorder", "--ros-args", "-p", f"output_dir:={tmp_path / 'rec'}",
+                "-p", f"{param}:={value}")
+    assert rec.p.wait(30) == 2
+    errors = [ln for ln in rec.text().splitlines() if ln.startswith("error:")]
+    assert len(errors) == 1 and f"{param} {float(value)} must be > 0" in errors[0], rec.text()
+    assert "Traceback" not in rec.text() and not (tmp_path / "rec").exists()
+
+
 def test_the_parameter_map_takes_axis_prefixed_terms_and_refuses_axes_not_analysed():
     import pytest
 
