@@ -72,17 +72,21 @@ def _out_dir(path: str) -> Path:
 
 def analyze_samples(rate_rad_s: np.ndarray, sample_rate_hz: float, out: Path, *, taus: str | list[float],
                     overlapping: bool, ci: float, axis: str, rostopic: str, label: str,
-                    plot: bool = True, truth=None, quiet: bool = False, also=None) -> dict:
+                    plot: bool = True, truth=None, quiet: bool = False, also=None,
+                    timing: dict | None = None) -> dict:
     """Allan curve, fit and every output file for one channel; returns the model.json dict.
 
-    ``also(outputs)`` writes further files into the same all-or-nothing set (the demo's recording)."""
+    ``also(outputs)`` writes further files into the same all-or-nothing set (the demo's recording).
+    ``timing``: io.timing.check_timing's report of the file's time column; its gap-free
+    segments are analysed (none is stitched across a gap) and it goes into model.json."""
     from gyro_allan import report
     from gyro_allan.core.allan import allan_deviation
     from gyro_allan.core.fit import fit_noise_model
 
     t0 = time.perf_counter()
     res = allan_deviation(rate_rad_s, sample_rate_hz, taus, overlapping=overlapping, ci=ci,
-                          progress=Progress("allan"), with_octaves=True)
+                          progress=Progress("allan"), with_octaves=True,
+                          segments=timing["segments"] if timing is not None else None)
     t_allan = time.perf_counter() - t0
     display = res
     if not isinstance(taus, str) or taus != "octave":
@@ -93,7 +97,10 @@ def analyze_samples(rate_rad_s: np.ndarray, sample_rate_hz: float, out: Path, *,
     t1 = time.perf_counter()
     fit = fit_noise_model(res.octave())
     t_fit = time.perf_counter() - t1
-    doc = report.model_dict(fit, axis, {"timing_s": {"allan": t_allan, "fit": t_fit}})
+    extra = {"timing_s": {"allan": t_allan, "fit": t_fit}}
+    if timing is not None:
+        extra["time_column"] = {k: v for k, v in timing.items() if k != "segments"} | {"segments": len(timing["segments"])}
+    doc = report.model_dict(fit, axis, extra)
     with Outputs(out) as o:
         report.write_allan_csv(o.path("allan.csv"), display)
         report.write_model_json(o.path("model.json"), doc)
@@ -108,8 +115,11 @@ def analyze_samples(rate_rad_s: np.ndarray, sample_rate_hz: float, out: Path, *,
                           title=f"{label}: {res.duration_s / 3600:.2f} h at {sample_rate_hz:g} Hz"):
                 written.append("allan.png")
     if not quiet:
-        print(f"{label}: {res.n_samples} samples, {res.duration_s:.1f} s at {sample_rate_hz:g} Hz; "
-              f"Allan {t_allan:.2f} s, fit {t_fit:.2f} s")
+        print(f"{label}: {res.n_samples} samples, {res.duration_s:.1f} s at {sample_rate_hz:.6g} Hz"
+              + (f" (from its time column {timing['column']})" if timing is not None else "")
+              + f"; Allan {t_allan:.2f} s, fit {t_fit:.2f} s")
+        if timing is not None:
+            print(timing_line(timing) + f"; {len(timing['segments'])} gap-free segment(s) analysed")
         print(report.allan_table(display))
         print()
         print(report.fit_table(fit, truth))
@@ -122,8 +132,28 @@ def analyze_samples(rate_rad_s: np.ndarray, sample_rate_hz: float, out: Path, *,
 UNITS = ["rad/s", "deg/s", "deg/h", "counts"]
 
 
-def _load_rate(args: argparse.Namespace) -> tuple[np.ndarray, float, str]:
-    """Rate samples in rad/s, their rate in Hz and a label, from INPUT --units [--scale] --rate."""
+#: a --rate and the rate a file states (fs_hz, its time column) must agree this closely
+RATE_TOLERANCE = 0.01
+
+
+def timing_line(tm: dict) -> str:
+    """io.timing.check_timing's report in one line (bags and sample files' time columns)."""
+    return (f"timing: {tm['out_of_order']} out of order (first at {tm['out_of_order_at']}), "
+            f"{tm['duplicates_dropped']} duplicates dropped (at {tm['duplicates_at']}), {tm['gaps']} gaps "
+            f"({tm['gap_seconds']:.3f} s, first at {tm['gaps_at']}), "
+            + (f"{tm['corrupt_messages']} corrupt messages skipped as gaps (first at {tm['corrupt_at']}), "
+               if tm.get("corrupt_messages") else "")
+            + f"step jitter between gaps {tm['step_jitter_relative']:.2%}"
+            + ("; NON-UNIFORM sampling" if tm["non_uniform"] else ""))
+
+
+def _load_rate(args: argparse.Namespace) -> tuple[np.ndarray, float, str, dict | None]:
+    """Rate samples in rad/s, their rate in Hz, a label and the time column's timing report
+    (None without one), from INPUT --units [--scale] --rate.
+
+    The rate a file states wins over none and must agree with a given --rate: an .npz's
+    fs_hz, or a text file's time column (its median step, io.timing, which also sorts the
+    samples, drops duplicate stamps and finds the gaps)."""
     from gyro_allan.io.series import load_series
     from gyro_allan.units import rate_unit_factor
 
@@ -137,15 +167,39 @@ def _load_rate(args: argparse.Namespace) -> tuple[np.ndarray, float, str]:
             raise InputError(f"--scale applies to --units counts only — drop it (the samples are in {args.units})")
         factor = rate_unit_factor(args.units)
     series = load_series(args.input, column=args.column, key=args.key)
-    rate = args.rate if args.rate is not None else series.sample_rate_hz
+    if args.rate is not None:
+        from gyro_allan.core.allan import check_sample_rate
+        check_sample_rate(args.rate)        # itself, before it is compared with the file's
+    values = np.asarray(series.values)      # real numbers: load_series refuses the rest
+    timing = None
+    if series.stamp_ns is not None:
+        from gyro_allan.io.timing import check_timing
+
+        where = f"{series.source}: the time column {series.time_column}"
+        _, values, timing = check_timing(series.stamp_ns, values, source=where)
+        step = timing["median_step_ns"]
+        if not step > 0:
+            raise InputError(f"{where} does not advance — fix the column, or rename it and pass --rate HZ")
+        stated, what = 1e9 / step, f"{where} steps {step * 1e-6:.6g} ms"
+        timing["column"] = series.time_column
+    else:
+        stated, what = series.sample_rate_hz, f"{series.source} states fs_hz"
+    if args.rate is not None and stated is not None and abs(args.rate / stated - 1) > RATE_TOLERANCE:
+        raise InputError(f"--rate {args.rate:g} Hz disagrees with the file: {what}, {stated:.6g} Hz — drop --rate "
+                         f"(the file gives the rate), or fix the file"
+                         + (" (a time column's unit goes in its header: time_ms, stamp_ns)" if timing else ""))
+    rate = stated if stated is not None else args.rate
     if rate is None:
         raise InputError(f"{args.input} does not state its sample rate — pass --rate HZ")
-    values = np.asarray(series.values)      # real numbers: load_series refuses the rest
+    if timing is not None and not 1.0 <= rate <= 1e6:
+        print(f"warning: {where} gives {rate:.4g} Hz — if its unit is not "
+              f"{series.time_column.rsplit('(', 1)[-1].rstrip(')')}, name it in the header (time_ms, stamp_ns)",
+              file=sys.stderr)
     if args.units != "counts" and values.size and _looks_like_counts(values):
         print(f"warning: every sample of {series.source} is an integer (up to {np.max(np.abs(values)):.0f}) — "
               f"if these are raw sensor counts, give --units counts --scale LSB_PER_UNIT; analysing them as "
               f"{args.units}", file=sys.stderr)
-    return values.astype(np.float64) * factor, float(rate), Path(series.source).name
+    return values.astype(np.float64) * factor, float(rate), Path(series.source).name, timing
 
 
 def _looks_like_counts(values: np.ndarray) -> bool:
@@ -172,10 +226,10 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     if args.units is None:
         raise InputError(f"{args.input} is a sample file — say its unit with --units rad/s|deg/s|deg/h|counts")
     out = _out_dir(args.out)
-    y, rate, label = _load_rate(args)
+    y, rate, label, timing = _load_rate(args)
     analyze_samples(y, rate, out, taus=_parse_taus(args.taus), overlapping=args.overlap,
                     ci=args.ci, axis=args.axis, rostopic=args.rostopic, label=label,
-                    plot=not args.no_plot)
+                    plot=not args.no_plot, timing=timing)
     return 0
 
 
@@ -254,13 +308,7 @@ def _print_bag(path: str, summary: dict, total_s: float, args: argparse.Namespac
     print(f"{path}: {summary['topic']} [{summary['frame_id']}], {tm['messages']} messages, "
           f"{summary['sample_rate_hz']:.6g} Hz ({args.stamps} stamps); read {summary['read_s']:.2f} s, "
           f"axes {summary['axes_s']:.2f} s, total {total_s:.2f} s")
-    print(f"timing: {tm['out_of_order']} out of order (first at {tm['out_of_order_at']}), "
-          f"{tm['duplicates_dropped']} duplicates dropped (at {tm['duplicates_at']}), {tm['gaps']} gaps "
-          f"({tm['gap_seconds']:.3f} s, first at {tm['gaps_at']}), "
-          + (f"{tm['corrupt_messages']} corrupt messages skipped as gaps (first at {tm['corrupt_at']}), "
-             if tm.get("corrupt_messages") else "")
-          + f"step jitter between gaps {tm['step_jitter_relative']:.2%}"
-          + ("; NON-UNIFORM sampling" if tm["non_uniform"] else ""))
+    print(timing_line(tm))
     print(used_line(summary["used"]))
     print(summary_table(summary))
     print(f"wrote {where}/summary.json, imu.yaml" + ("" if args.no_plot else ", allan.png")
@@ -271,7 +319,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     """gyro-allan compare INPUT --units U [--rate HZ] --out DIR: Allan model against ARMA."""
     from gyro_allan.compare import compare_models, comparison_markdown, write_comparison
 
-    y, rate, label = _load_rate(args)
+    y, rate, label, timing = _load_rate(args)
+    if timing is not None and len(timing["segments"]) > 1:
+        raise InputError(f"{args.input}: its time column shows {timing['gaps']} gap(s), and the ARMA fit needs "
+                         f"gap-free samples — compare a gap-free stretch, or use analyze (it pools the segments)")
     out = _out_dir(args.out)
     found, arma = compare_models(y, rate, np.random.default_rng(args.seed),
                                  bias_instability=args.bias_instability,
@@ -442,7 +493,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 def _input_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("input", help="CSV/TXT, .npy or .npz file of rate samples")
-    p.add_argument("--rate", type=float, help="sample rate, Hz (an .npz fs_hz array is used if absent)")
+    p.add_argument("--rate", type=float, help="sample rate, Hz (a text file's time column or an .npz fs_hz array gives it; a --rate must agree with them within 1 %%)")
     p.add_argument("--units", required=True, choices=UNITS, help="unit of the samples (counts: raw, with --scale)")
     _scale_args(p)
     p.add_argument("--column", help="column index (0-based) or header name")
@@ -474,7 +525,7 @@ def build_parser() -> argparse.ArgumentParser:
     a = sub.add_parser("analyze", help="Allan curve, noise terms and Kalibr yaml from a recording or bags")
     a.add_argument("input", nargs="+", help="CSV/TXT, .npy or .npz file of rate samples; or one or more bags "
                    "(ROS 1 .bag, rosbag2 directory, .mcap, .db3)")
-    a.add_argument("--rate", type=float, help="sample rate, Hz (an .npz fs_hz array is used if absent)")
+    a.add_argument("--rate", type=float, help="sample rate, Hz (a text file's time column or an .npz fs_hz array gives it; a --rate must agree with them within 1 %%)")
     a.add_argument("--units", choices=UNITS, help="unit of the samples (sample files; counts: raw, with --scale)")
     _scale_args(a)
     a.add_argument("--column", help="column index (0-based) or header name")

@@ -59,6 +59,74 @@ def test_a_decimal_comma_csv_gives_the_same_answer_as_the_dot_file(white, tmp_pa
     assert n_of(tmp_path / "o") == pytest.approx(n_ref, rel=1e-12)
 
 
+def test_a_time_column_gives_the_rate_and_a_rate_that_disagrees_is_refused(white, tmp_path):
+    d, y, n_ref = white
+    p = tmp_path / "t.csv"
+    p.write_text("time_s,rate\n" + "".join(f"{i / 100:.2f},{v:.17g}\n" for i, v in enumerate(y)))
+    r = run("analyze", p, "--units", "rad/s", "--out", tmp_path / "o", "--no-plot")     # no --rate, no --column
+    assert r.returncode == 0, r.stderr
+    assert "at 100 Hz (from its time column time_s (s))" in r.stdout and "0 gaps" in r.stdout
+    assert n_of(tmp_path / "o") == pytest.approx(n_ref, rel=1e-12)
+    # --rate 200 on 100 Hz stamps used to be taken as given: every tau halved, N off by sqrt(2)
+    line = one_error_line(run("analyze", p, "--units", "rad/s", "--rate", 200, "--out", tmp_path / "o2", "--no-plot"))
+    assert "--rate 200 Hz disagrees" in line and "steps 10 ms, 100 Hz" in line
+    assert not (tmp_path / "o2").exists()
+    line = one_error_line(run("analyze", p, "--units", "rad/s", "--column", "time_s", "--out", tmp_path / "o3"))
+    assert "is the time column" in line
+
+
+def test_a_ros_csv_gap_is_a_gap_and_its_header_stamps_give_the_rate(white, tmp_path):
+    """rostopic echo -p's CSV: %time (receive) and field.header.stamp (header), both in ns."""
+    from gyro_allan.core.allan import allan_deviation
+    from gyro_allan.core.fit import fit_noise_model
+
+    d, y, _ = white
+    st = 1_700_000_000_000_000_000 + np.arange(y.size, dtype=np.int64) * 10_000_000
+    keep = np.ones(y.size, bool)
+    keep[8000:8500] = False                                      # 5 s without samples
+    rows = "".join(f"{t + 777_777},{i},{t},imu,{v:.17g}\n" for i, (t, v) in enumerate(zip(st[keep], y[keep])))
+    p = tmp_path / "ros.csv"
+    p.write_text("%time,field.header.seq,field.header.stamp,field.header.frame_id,field.angular_velocity.z\n" + rows)
+    r = run("analyze", p, "--units", "rad/s", "--column", "field.angular_velocity.z", "--out", tmp_path / "o",
+            "--no-plot")
+    assert r.returncode == 0, r.stderr
+    assert "(from its time column field.header.stamp (ns))" in r.stdout
+    assert "1 gaps (5.000 s" in r.stdout and "2 gap-free segment(s) analysed" in r.stdout
+    doc = json.loads((tmp_path / "o" / "model.json").read_text())
+    assert doc["time_column"]["gaps"] == 1 and doc["time_column"]["segments"] == 2
+    # the two stretches pooled, not stitched across the gap
+    ref = fit_noise_model(allan_deviation(y[keep], 100.0, "log:10", with_octaves=True,
+                                          segments=[(0, 8000), (8000, int(keep.sum()))]).octave())
+    assert n_of(tmp_path / "o") == pytest.approx(ref.estimates["angle_random_walk"].value, rel=1e-12)
+    line = one_error_line(run("compare", p, "--units", "rad/s", "--column", "field.angular_velocity.z",
+                              "--out", tmp_path / "c", "--no-plot"))
+    assert "1 gap(s)" in line and "gap-free" in line
+
+
+def test_ns_stamps_under_a_header_without_a_unit_are_one_line(white, tmp_path):
+    d, y, _ = white
+    p = tmp_path / "ns.csv"
+    p.write_text("timestamp,rate\n" + "".join(f"{1_700_000_000_000_000_000 + i * 10_000_000},{v:.17g}\n"
+                                              for i, v in enumerate(y[:1000])))
+    line = one_error_line(run("analyze", p, "--units", "rad/s", "--out", tmp_path / "o", "--no-plot"))
+    assert "read in s" in line and "stamp_ns" in line
+    # ms under a bare name: 0.1 Hz read as seconds, analysed, but never without a word
+    p.write_text("time,rate\n" + "".join(f"{i * 10},{v:.17g}\n" for i, v in enumerate(y[:1000])))
+    r = run("analyze", p, "--units", "rad/s", "--out", tmp_path / "o2", "--no-plot")
+    assert r.returncode == 0, r.stderr
+    assert "warning:" in r.stderr and "gives 0.1 Hz" in r.stderr and "(time_ms" in r.stderr
+
+
+def test_an_npz_rate_and_a_rate_that_disagrees_are_refused(white, tmp_path):
+    d, y, n_ref = white
+    np.savez(tmp_path / "y.npz", y=y, fs_hz=100.0)
+    line = one_error_line(run("analyze", tmp_path / "y.npz", "--units", "rad/s", "--rate", 50, "--out", tmp_path / "o"))
+    assert "--rate 50 Hz disagrees" in line and "fs_hz, 100 Hz" in line
+    r = run("analyze", tmp_path / "y.npz", "--units", "rad/s", "--rate", 100, "--out", tmp_path / "o2", "--no-plot")
+    assert r.returncode == 0, r.stderr
+    assert n_of(tmp_path / "o2") == pytest.approx(n_ref, rel=1e-12)
+
+
 def test_an_empty_column_is_refused_not_replaced_by_the_next(tmp_path):
     p = tmp_path / "gap.csv"
     p.write_text("t,x,y\n" + "".join(f"{i},,{i * 0.1}\n" for i in range(200)))

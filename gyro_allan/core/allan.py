@@ -104,8 +104,9 @@ class AllanResult:
         return bool(self.overlapping and np.all(self.m & (self.m - 1) == 0))
 
 
-def validate_rate(rate: np.ndarray, sample_rate_hz: float) -> np.ndarray:
-    """Promote samples to float64 and reject what no Allan variance can be computed from."""
+def check_sample_rate(sample_rate_hz: float) -> None:
+    """Reject a sample rate no Allan variance can be computed at (not positive, not finite, or
+    outside MIN_RATE_HZ..MAX_RATE_HZ, where a unit mistake lies)."""
     if not (isinstance(sample_rate_hz, (int, float)) and math.isfinite(sample_rate_hz)
             and sample_rate_hz > 0):
         raise InputError(f"sample rate {sample_rate_hz!r} Hz must be a positive number — "
@@ -113,6 +114,11 @@ def validate_rate(rate: np.ndarray, sample_rate_hz: float) -> np.ndarray:
     if not MIN_RATE_HZ <= sample_rate_hz <= MAX_RATE_HZ:
         raise InputError(f"sample rate {sample_rate_hz:g} Hz is outside {MIN_RATE_HZ:g}..{MAX_RATE_HZ:g} Hz, where "
                          f"the noise terms' tau^-2..tau^2 stay finite — give the rate in Hz (not the period)")
+
+
+def validate_rate(rate: np.ndarray, sample_rate_hz: float) -> np.ndarray:
+    """Promote samples to float64 and reject what no Allan variance can be computed from."""
+    check_sample_rate(sample_rate_hz)
     y = np.asarray(rate)
     if y.ndim != 1:
         raise InputError(f"rate samples must be one-dimensional, got shape {y.shape} — "

@@ -1,6 +1,10 @@
 """Load rate samples from CSV/TXT, .npy and .npz files.
 
-Only parsing lives here; units are converted by the caller, once.
+Only parsing lives here; units are converted by the caller, once. A text file's time
+column, named so in its header (``time``, ``t``, ``timestamp``, ``stamp``, ROS's ``%time``
+and ``field.header.stamp``, with an optional unit: ``time_s``, ``t [ms]``, ``stamp_ns``),
+is read beside the samples as stamps in ns: the caller takes the sample rate and the gaps
+from it (io.timing) and checks a given --rate against it.
 """
 
 from __future__ import annotations
@@ -23,6 +27,10 @@ class Series:
     values: np.ndarray
     sample_rate_hz: float | None
     source: str
+    #: the time column's stamps, ns (None: the file has none)
+    stamp_ns: np.ndarray | None = None
+    #: the time column's header name and the unit it was read in, e.g. "time_s (s)"
+    time_column: str | None = None
 
 
 def _pick_column(data: np.ndarray, column: str | int | None, names: list[str] | None,
@@ -44,6 +52,54 @@ def _pick_column(data: np.ndarray, column: str | int | None, names: list[str] | 
 #: text sample files (also gzip-compressed, ``.csv.gz``); any other suffix is refused by name
 TEXT_SUFFIXES = (".csv", ".txt", ".tsv", ".dat")
 _DECIMAL_COMMA = re.compile(r"^[+-]?(\d+,\d*|,\d+)([eE][+-]?\d+)?$")
+
+#: a time column's header: a name, then an optional unit (time_s, "t [ms]", "Time (s)", stamp_ns)
+_TIME_HEADER = re.compile(r"(?P<name>%time|t|time|times|timestamps?|time_stamps?|stamps?|(?:field\.)?header\.stamp)"
+                          r"(?:\s*[_\-.]?\s*[(\[]?\s*(?P<unit>s|sec|ms|us|µs|ns)\s*[)\]]?)?")
+_NS_PER_UNIT = {"s": 10**9, "ms": 10**6, "us": 10**3, "ns": 1}
+#: a unit-less time column is seconds, but ROS's (rostopic echo -p) are ns
+_ROS_NS_NAMES = ("%time", "header.stamp", "field.header.stamp")
+
+
+def _time_unit(header: str) -> str | None:
+    """The unit of a time column's header name ('s', 'ms', 'us', 'ns'), or None when the
+    header does not name a time column."""
+    m = _TIME_HEADER.fullmatch(header.strip().lower())
+    if m is None:
+        return None
+    unit = m.group("unit")
+    if unit is None:
+        return "ns" if m.group("name") in _ROS_NS_NAMES else "s"
+    return {"sec": "s", "µs": "us"}.get(unit, unit)
+
+
+def _time_column(header: list[str]) -> int | None:
+    """Index of the header's time column: a header stamp before any other (a ROS CSV has the
+    receive time %time too; the analysis of bags also takes header stamps), else the first."""
+    found = [i for i, h in enumerate(header) if _time_unit(h) is not None]
+    stamps = [i for i in found if header[i].strip().lower() in _ROS_NS_NAMES[1:]]
+    return (stamps or found or [None])[0]
+
+
+def _stamps_ns(cells: list[str], unit: str, number, where: str, lines: list[tuple[int, str]]) -> np.ndarray:
+    """A time column's cells as int64 ns: integers exactly (ROS ns stamps exceed float's 53
+    bits), decimals rounded to the ns."""
+    per = _NS_PER_UNIT[unit]
+    out = np.empty(len(cells), np.int64)
+    for i, c in enumerate(cells):
+        text = number(c)
+        try:
+            try:
+                out[i] = int(text) * per
+            except ValueError:
+                out[i] = round(float(text) * per)
+        except ValueError:
+            raise InputError(f"{where}: line {lines[i][0]}, time column holds {c!r}, not a time — fix the "
+                             f"cell or comment the line out with #") from None
+        except OverflowError:
+            raise InputError(f"{where}: line {lines[i][0]}, time {c!r} read in {unit} is beyond what int64 ns "
+                             f"hold — name the column's unit in its header (e.g. stamp_ns)") from None
+    return out
 
 
 def _read_text(path: Path) -> str:
@@ -121,7 +177,11 @@ def _load_text(path: Path, column: str | int | None) -> Series:
             what = "the header" if header else "the first row"
             raise InputError(f"{path}: line {lineno} has {len(r)} cells, {what} has {ncol} — "
                              f"make every row the same width")
-    k = _column_index(column, header, ncol, str(path))
+    t = _time_column(header) if header else None
+    # a time column and one other: that one holds the samples
+    k = 1 - t if column is None and t is not None and ncol == 2 else _column_index(column, header, ncol, str(path))
+    if t is not None and k == t:
+        raise InputError(f"{path}: column {k} ({header[k]!r}) is the time column — pick a rate column with --column")
     cells = [r[k] for r in rows]
     values = np.empty(len(cells))
     for i, c in enumerate(cells):
@@ -134,7 +194,11 @@ def _load_text(path: Path, column: str | int | None) -> Series:
             name = f" ({header[k]!r})" if header else ""
             raise InputError(f"{path}: line {lineno}, column {k}{name} {what} — fix the cell, pick another "
                              f"--column, or comment the line out with #") from None
-    return Series(values, None, str(path))
+    if t is None:
+        return Series(values, None, str(path))
+    unit = _time_unit(header[t])
+    stamps = _stamps_ns([r[t] for r in rows], unit, number, str(path), lines)
+    return Series(values, None, str(path), stamps, f"{header[t].strip()} ({unit})")
 
 
 def _column_index(column: str | int | None, names: list[str] | None, ncol: int, where: str) -> int:

@@ -14,7 +14,34 @@ def test_csv_with_comments_header_and_named_column(tmp_path):
     p.write_text("# static run\ntime_s,rate_dps\n0.00,0.5\n0.01,0.25  # spike?\n\n0.02,-0.125\n")
     s = load_series(p, column="rate_dps")
     assert s.values.tolist() == [0.5, 0.25, -0.125]
-    assert load_series(p, column="0").values.tolist() == [0.0, 0.01, 0.02]
+    # the time column is read as stamps beside the samples, never as samples
+    assert s.stamp_ns.tolist() == [0, 10_000_000, 20_000_000] and s.time_column == "time_s (s)"
+    assert load_series(p).values.tolist() == [0.5, 0.25, -0.125]        # the one column beside it
+    with pytest.raises(InputError, match=r"column 0 \('time_s'\) is the time column"):
+        load_series(p, column="0")
+
+
+@pytest.mark.parametrize("header, cells, unit, expected_ns", [
+    ("t [ms]", ["0", "2.5"], "ms", [0, 2_500_000]),
+    ("Time (s)", ["1.5", "1.51"], "s", [1_500_000_000, 1_510_000_000]),
+    ("stamp_ns", ["1700000000000000001", "1700000000010000001"], "ns",
+     [1_700_000_000_000_000_001, 1_700_000_000_010_000_001]),              # exact beyond float's 53 bits
+    ("%time", ["5", "7"], "ns", [5, 7]),                                  # rostopic echo -p: ns
+    ("\ufefftimestamp_us", ["10", "20"], "us", [10_000, 20_000]),         # a BOM is not part of the name
+])
+def test_a_time_column_is_read_in_the_unit_its_header_names(tmp_path, header, cells, unit, expected_ns):
+    p = tmp_path / "t.csv"
+    p.write_bytes((f"{header},rate\n" + "".join(f"{c},0.5\n" for c in cells)).encode("utf-8"))
+    s = load_series(p)
+    assert s.stamp_ns.tolist() == expected_ns and s.time_column.endswith(f"({unit})")
+    assert s.values.tolist() == [0.5] * len(cells)
+
+
+def test_a_column_that_only_looks_like_time_is_a_sample_column(tmp_path):
+    p = tmp_path / "t.csv"
+    p.write_text("tau,temperature,rate\n1,20,0.5\n2,21,0.25\n")
+    s = load_series(p, column="rate")
+    assert s.stamp_ns is None and s.values.tolist() == [0.5, 0.25]
 
 
 def test_whitespace_single_column_txt(tmp_path):
@@ -62,7 +89,7 @@ def test_missing_file(tmp_path):
 @pytest.mark.parametrize("text, column, expected", [
     ("t;x\n0,01;0,003456\n0,02;-0,5\n", "x", [0.003456, -0.5]),        # decimal comma, ';' separated
     ("0,01;0,003456\n0,02;-0,5\n", "1", [0.003456, -0.5]),
-    ("\ufefftime_s,x\n0,1.5\n1,2.5\n", "time_s", [0.0, 1.0]),          # a UTF-8 BOM is not part of the name
+    ("\ufeffa_s,x\n0,1.5\n1,2.5\n", "a_s", [0.0, 1.0]),                # a UTF-8 BOM is not part of the name
     ("\ufeff1.5\n2.5\n", None, [1.5, 2.5]),                               # nor makes the first sample a header
     ("name,x\nabc,1\ndef,2\n", "x", [1.0, 2.0]),                          # a text column elsewhere is fine
     ("a\tb\n1,5\t2,5\n", "b", [2.5]),                                     # tab separated, decimal comma
