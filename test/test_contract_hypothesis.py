@@ -75,11 +75,26 @@ def text_files(draw):
     else:
         rows = [[draw(cells) for _ in range(ncol)] for _ in range(min(n, 30))]
     header = [f"c{k}" for k in range(ncol)] if draw(st.booleans()) else None
+    if header and ncol >= 2 and draw(st.booleans()):
+        # a time column: 100 Hz stamps in its header's unit, sometimes with a gap, shuffled or a bad cell
+        name, per_s = draw(st.sampled_from([("time_s", 1), ("t [ms]", 10**3), ("stamp_ns", 10**9), ("%time", 10**9),
+                                            ("timestamp", 1), ("Time (us)", 10**6)]))
+        header[0] = name
+        t_ms = np.arange(len(rows), dtype=np.int64) * 10
+        how = draw(st.sampled_from(["uniform", "uniform", "gap", "shuffled", "cell"]))
+        if how == "gap":
+            t_ms[len(rows) // 2:] += 5000
+        elif how == "shuffled":
+            t_ms = np.random.default_rng(len(rows)).permutation(t_ms)
+        for r, v in zip(rows, t_ms):
+            r[0] = str(int(v) * per_s // 1000) if per_s >= 1000 else repr(int(v) / 1000)
+        if how == "cell" and rows:
+            rows[draw(st.integers(0, len(rows) - 1))][0] = draw(cells)
     lines = ([delim.join(header)] if header else []) + [delim.join(r) for r in rows]
     text = "\n".join(lines) + "\n"
     if draw(st.booleans()):
         text = "\ufeff" + text
-    valid = ["0", str(ncol - 1)] + ([f"c{k}" for k in range(ncol)] if header else []) + ([None] if ncol == 1 else [])
+    valid = ["0", str(ncol - 1)] + (header or []) + ([None] if ncol == 1 or header and header[0] != "c0" else [])
     column = draw(st.sampled_from(valid * 4 + [None, "-1", "5", "zz"]))
     return text, column
 
