@@ -14,7 +14,7 @@ crm100_driver:
     scale_lsb_per_dps: 0.0              # LSB per deg/s; > 0 overrides the range's 96/48/24/8
     timestamp_source: device            # device: bridge clock anchored to host time (offset + drift); host: receive time;
                                         # device_unanchored: bridge clock from the first frame on (emulator faster than real time)
-    rate_hz: 100.0                      # Hz, nominal sample rate (covariance from a model, host stamps)
+    rate_hz: 100.0                      # Hz, nominal sample rate (covariance from a model, host stamps); checked against the bridge's, WARN beyond 2 %
     noise_stddev_rad_s: 0.0             # rad/s per sample for angular_velocity_covariance; 0 = unknown
     noise_model_path: ""                # model.json from gyro-allan analyze; overrides noise_stddev_rad_s
     insensitive_axis_variance_rad2_s2: 1000000.0   # (rad/s)^2 on the two unmeasured axes, so estimators ignore them

@@ -109,6 +109,24 @@ class ParserStats:
     overrun_flags: int = 0
     unusable_frames: int = 0
     last_status: int | None = None
+    #: counter steps and device microseconds summed between consecutive frames (steps of
+    #: 1..MAX_RATE_STEP over at most a second: no reconnect, no restart), so that
+    #: steps / (us * 1e-6) is the rate the bridge samples at by its own clock, lost
+    #: frames included (device_rate_hz)
+    rate_steps: int = 0
+    rate_us: int = 0
+
+
+#: the longest counter step (and, below, device-clock step) the sample-rate sums take
+MAX_RATE_STEP = 1000
+MAX_RATE_US = 1_000_000
+
+
+def device_rate_hz(steps: int, us: int) -> float | None:
+    """The sample rate of counter steps over device microseconds (ParserStats' sums, or
+    their change over a window); None below 2 s of device time, where one sample more
+    or less moves it by over 0.5 % at 100 Hz."""
+    return steps / (us * 1e-6) if us >= 2_000_000 else None
 
 
 @dataclass
@@ -118,6 +136,7 @@ class BridgeParser:
     stats: ParserStats = field(default_factory=ParserStats)
     _buf: bytearray = field(default_factory=bytearray)
     _last_counter: int | None = None
+    _last_timestamp_us: int | None = None
 
     def feed(self, data: bytes) -> list[Frame]:
         """Append data and return every complete valid frame it finishes."""
@@ -163,12 +182,12 @@ class BridgeParser:
             status, rate_lsb, temp = struct.unpack(">BhH", resp[:5])
             ok = crm_checksum(resp[:5]) == resp[5]
             out.append(Frame(counter, ts, status, rate_lsb, temp, ok, flags, rng))
-            self._count(counter, status, ok, flags)
+            self._count(counter, ts, status, ok, flags)
             pos = end
         del buf[:pos]
         return out
 
-    def _count(self, counter: int, status: int, checksum_ok: bool, flags: int) -> None:
+    def _count(self, counter: int, timestamp_us: int, status: int, checksum_ok: bool, flags: int) -> None:
         st = self.stats
         st.frames += 1
         st.last_status = status
@@ -187,11 +206,17 @@ class BridgeParser:
             elif step != 1:
                 st.counter_gaps += 1
                 st.missed_frames += (step - 1) & 0xFFFF
+            dt_us = (timestamp_us - self._last_timestamp_us) & 0xFFFFFFFF
+            if 0 < step <= MAX_RATE_STEP and 0 < dt_us <= MAX_RATE_US:
+                st.rate_steps += step
+                st.rate_us += dt_us
         self._last_counter = counter
+        self._last_timestamp_us = timestamp_us
 
     def reset_sequence(self) -> None:
         """Forget the last counter (after a reconnect the bridge may have restarted)."""
         self._last_counter = None
+        self._last_timestamp_us = None
         self._buf.clear()
 
 

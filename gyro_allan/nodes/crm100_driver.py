@@ -14,6 +14,11 @@ diagonal so estimators ignore them; orientation_covariance[0] = -1 and
 linear_acceleration_covariance[0] = -1 (not provided). The sensitive-axis variance is
 ``noise_stddev_rad_s``^2, or the per-sample variance of a ``noise_model_path`` model.json
 at ``rate_hz``, or 0 (unknown) when neither is given.
+
+``rate_hz`` is checked against the rate the bridge samples at, its counter over its own
+clock (io.bridge.device_rate_hz, over at least 2 s of device time, lost frames included):
+off by more than RATE_TOLERANCE, /diagnostics turns WARN and one line says which rate to
+set (the variance from a model and the stamps' step across reconnects depend on it).
 """
 
 from __future__ import annotations
@@ -30,7 +35,7 @@ from sensor_msgs.msg import Imu, Temperature
 from gyro_allan.crm100 import RANGE_BY_COMMAND, RANGES, scale_lsb_per_dps, temperature_degc
 from gyro_allan.errors import GyroAllanError
 from gyro_allan.nodes import declare_parameters, run_node
-from gyro_allan.io.bridge import BridgeParser, Frame
+from gyro_allan.io.bridge import BridgeParser, Frame, device_rate_hz
 from gyro_allan.io.clock import DeviceClock, DeviceTimeline
 from gyro_allan.io.serial_link import SerialLink
 from gyro_allan.io.spi_link import SpiLink
@@ -57,6 +62,11 @@ PARAMETERS = {
     "stale_timeout_s": 1.0,
     "publisher_depth": 1000,
 }
+
+
+#: rate_hz and the bridge's measured sample rate may differ this much (a crystal's ppm and
+#: a window's one sample are far below it; a wrong setting, 2x or 1.25x, far above)
+RATE_TOLERANCE = 0.02
 
 
 class Crm100Driver(Node):
@@ -93,6 +103,10 @@ class Crm100Driver(Node):
         self._last_frame_wall = 0.0
         self._frames_at_last_diag = 0
         self._junk_at_last_diag = 0
+        #: the bridge's sample rate over the last >= 2 s of its clock, and the sums it started from
+        self.device_rate_hz: float | None = None
+        self._rate_mark = (0, 0)
+        self._rate_warned = False
         self._last_diag_wall = time.monotonic()
         self._no_frame_since = time.monotonic()
         self._baud_warned = False
@@ -214,6 +228,24 @@ class Crm100Driver(Node):
             self.pub_temp.publish(t_msg)
 
     # --- diagnostics --------------------------------------------------------------
+    def _rate_mismatch(self) -> bool:
+        """Update device_rate_hz from the parser's sums; True (and one warning line per
+        episode) while it is more than RATE_TOLERANCE away from rate_hz."""
+        st = self.parser.stats
+        steps, us = st.rate_steps - self._rate_mark[0], st.rate_us - self._rate_mark[1]
+        measured = device_rate_hz(steps, us)
+        if measured is not None:
+            self.device_rate_hz = measured
+            self._rate_mark = (st.rate_steps, st.rate_us)
+        rate_hz = float(self.p["rate_hz"])
+        off = self.device_rate_hz is not None and abs(self.device_rate_hz / rate_hz - 1.0) > RATE_TOLERANCE
+        if off and not self._rate_warned:
+            self._log("warn", f"the bridge on {self.link.port} samples at {self.device_rate_hz:.4g} Hz (its counter "
+                              f"over its clock), parameter rate_hz is {rate_hz:g} — set rate_hz:={self.device_rate_hz:.4g} "
+                              f"(the model variance and the stamps' step across reconnects use it)")
+        self._rate_warned = off
+        return off
+
     def _publish_diagnostics(self) -> None:
         st = self.parser.stats
         now = time.monotonic()
@@ -227,11 +259,16 @@ class Crm100Driver(Node):
             status.level, status.message = DiagnosticStatus.ERROR, f"port closed: {self.link.last_error or 'not opened yet'}"
         elif now - self._last_frame_wall > float(self.p["stale_timeout_s"]):
             status.level, status.message = DiagnosticStatus.STALE, "no valid frame"
+        elif self._rate_mismatch():
+            status.level, status.message = DiagnosticStatus.WARN, \
+                f"the bridge samples at {self.device_rate_hz:.4g} Hz, parameter rate_hz is {self.p['rate_hz']:g}"
         elif st.crm_status_faults or st.crm_checksum_errors or st.spi_errors:
             status.level, status.message = DiagnosticStatus.WARN, "sensor status, checksum or SPI faults"
         else:
             status.level, status.message = DiagnosticStatus.OK, "streaming"
-        values = {"frame_rate_hz": f"{rate:.2f}", "frames": st.frames, "bad_checksums": st.bad_checksums,
+        values = {"frame_rate_hz": f"{rate:.2f}",
+                  "device_rate_hz": "unknown" if self.device_rate_hz is None else f"{self.device_rate_hz:.3f}",
+                  "frames": st.frames, "bad_checksums": st.bad_checksums,
                   "junk_bytes": st.junk_bytes, "counter_gaps": st.counter_gaps, "missed_frames": st.missed_frames,
                   "duplicate_counters": st.duplicate_counters, "crm_status_faults": st.crm_status_faults,
                   "crm_checksum_errors": st.crm_checksum_errors, "unknown_frames": st.unknown_frames,

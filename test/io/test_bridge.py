@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gyro_allan.crm100 import crm_checksum, crm_response
-from gyro_allan.io.bridge import FRAME_LEN_V1, BridgeParser, encode_frame, fletcher16
+from gyro_allan.io.bridge import FRAME_LEN_V1, BridgeParser, device_rate_hz, encode_frame, fletcher16
 
 
 def frames(n: int, start: int = 0) -> list[bytes]:
@@ -66,6 +66,28 @@ def test_gaps_duplicates_and_wrap_are_counted():
     seq = [65534, 65535, 0, 1, 1, 5]
     p.feed(b"".join(encode_frame(c, 0, crm_response(0, 0, 600)) for c in seq))
     assert p.stats.counter_gaps == 1 and p.stats.missed_frames == 3 and p.stats.duplicate_counters == 1
+
+
+def test_the_device_rate_counts_lost_frames_and_skips_restarts_across_both_wraps():
+    """200 Hz by the bridge's counter and clock, whatever is lost, duplicated or wrapped."""
+    counter, t_us, out = 65000, 0xFFFFFFFF - 2_000_000, []
+    for k in range(1200):                                  # 6 s at 200 Hz, both fields wrap
+        if k == 300:
+            counter, t_us = counter + 3, t_us + 3 * 5000   # two frames lost on the way
+        elif k == 600:
+            counter, t_us = 7, t_us + 40_000_000           # a restart: counter anew, 40 s later
+        elif k == 900:
+            pass                                           # frame 899 once more: a duplicate
+        else:
+            counter, t_us = counter + 1, t_us + 5000
+        out.append(encode_frame(counter, t_us, crm_response(0, 0, 600)))
+    p = BridgeParser()
+    p.feed(b"".join(out))
+    s = p.stats
+    assert device_rate_hz(s.rate_steps, s.rate_us) == 200.0
+    # 1199 transitions between 1200 frames, the restart's and the duplicate's left out, the loss's one counted as 3
+    assert s.rate_us == 5000 * s.rate_steps and s.rate_steps == (1199 - 2) - 1 + 3 and s.duplicate_counters == 1
+    assert device_rate_hz(399, 1_995_000) is None                               # under 2 s of device time
 
 
 def test_bad_crm_checksum_and_status_are_counted_not_dropped():

@@ -71,6 +71,30 @@ def test_1_khz_for_10_s_with_zero_loss_and_the_specified_fields(spawn, listener,
     assert got["temp"] and got["temp"][0].temperature == pytest.approx(25.0, abs=0.2)
     last = got["diag"][-1]
     assert int(last["frames"]) == done["frames_sent"] and int(last["counter_gaps"]) == 0
+    # rate_hz agrees with the bridge's own counter over its clock: no warning
+    assert abs(float(next(d for d in reversed(got["diag"]) if d["device_rate_hz"] != "unknown")["device_rate_hz"])
+               - 1000.0) < 1.0
+    assert "samples at" not in drv.text()
+    assert drv.alive()
+
+
+def test_a_rate_hz_that_is_not_the_bridges_is_a_warning_naming_the_rate_to_set(spawn, listener, tmp_path):
+    from diagnostic_msgs.msg import DiagnosticStatus
+
+    got = collect(listener)
+    port = tmp_path / "ttyCRM"
+    drv = start_driver(spawn, listener, port)                     # rate_hz 100, the default
+    # the bridge samples at 200 Hz; at 3x real time, so the check must use the bridge's clock, not the wall's
+    emu = spawn("emulator", "gyro_allan.emulator", "--link", str(port), "--rate-hz", "200", "--speed", "3",
+                "--duration-s", "30")
+    listener.spin_for(20.0, until=lambda: any(d["_level"] == DiagnosticStatus.WARN for d in got["diag"]))
+    warn = [d for d in got["diag"] if d["_level"] == DiagnosticStatus.WARN]
+    assert warn, (got["diag"][-3:], drv.text()[-2000:])
+    assert abs(float(warn[-1]["device_rate_hz"]) - 200.0) < 1.0
+    assert float(warn[-1]["frame_rate_hz"]) > 400.0                  # the wall's rate is 3x the bridge's
+    lines = [ln for ln in drv.text().splitlines() if "samples at" in ln]
+    assert len(lines) == 1 and "samples at 200 Hz" in lines[0] and "set rate_hz:=200" in lines[0], lines
+    emu.stop()
     assert drv.alive()
 
 
