@@ -78,6 +78,8 @@ class Crm100Driver(Node):
         p = declare_parameters(self, PARAMETERS)
         if p["axis"] not in AXES:
             raise GyroAllanError(f"axis {p['axis']!r} is not an axis — give x, y or z")
+        if not (math.isfinite(float(p["rate_hz"])) and float(p["rate_hz"]) > 0):
+            raise GyroAllanError(f"rate_hz {p['rate_hz']} must be a positive number of Hz — e.g. 100.0")
         if p["timestamp_source"] not in ("device", "host", "device_unanchored"):
             raise GyroAllanError(f"timestamp_source {p['timestamp_source']!r} is unknown — give device, host or "
                                  f"device_unanchored")

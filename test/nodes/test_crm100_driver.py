@@ -163,6 +163,16 @@ def test_missing_port_and_wrong_baud_give_a_clear_line_and_no_crash(spawn, liste
     assert emu.events("done")[0]["scrambled_bytes"] > 0
 
 
+@pytest.mark.parametrize("value", ["0.0", "-100.0", "nan"])
+def test_a_rate_hz_that_is_not_a_positive_number_is_one_line_and_exit_2(spawn, tmp_path, value):
+    drv = spawn("driver", "gyro_allan.nodes.crm100_driver", "--ros-args", "-p", f"port:={tmp_path / 'tty'}",
+                "-p", f"rate_hz:={value}")
+    assert drv.p.wait(30) == 2
+    errors = [ln for ln in drv.text().splitlines() if ln.startswith("error:")]
+    assert len(errors) == 1 and "rate_hz" in errors[0] and "must be a positive number" in errors[0], drv.text()
+    assert "Traceback" not in drv.text()
+
+
 def test_ctrl_c_while_streaming_stops_cleanly_without_publish_errors(spawn, listener, tmp_path):
     got = collect(listener)
     port = tmp_path / "ttyCRM"
