@@ -57,8 +57,10 @@ _DECIMAL_COMMA = re.compile(r"^[+-]?(\d+,\d*|,\d+)([eE][+-]?\d+)?$")
 _TIME_HEADER = re.compile(r"(?P<name>%time|t|time|times|timestamps?|time_stamps?|stamps?|(?:field\.)?header\.stamp)"
                           r"(?:\s*[_\-.]?\s*[(\[]?\s*(?P<unit>s|sec|ms|us|µs|ns)\s*[)\]]?)?")
 _NS_PER_UNIT = {"s": 10**9, "ms": 10**6, "us": 10**3, "ns": 1}
-#: a unit-less time column is seconds, but ROS's (rostopic echo -p) are ns
-_ROS_NS_NAMES = ("%time", "header.stamp", "field.header.stamp")
+#: a message's header stamp, as rostopic echo -p names it (the analysis of bags takes these too)
+_HEADER_STAMP_NAMES = ("header.stamp", "field.header.stamp")
+#: a unit-less time column is seconds, but ROS's (rostopic echo -p: receive time and header stamp) are ns
+_ROS_NS_NAMES = ("%time", *_HEADER_STAMP_NAMES)
 
 
 def _time_unit(header: str) -> str | None:
@@ -77,7 +79,7 @@ def _time_column(header: list[str]) -> int | None:
     """Index of the header's time column: a header stamp before any other (a ROS CSV has the
     receive time %time too; the analysis of bags also takes header stamps), else the first."""
     found = [i for i, h in enumerate(header) if _time_unit(h) is not None]
-    stamps = [i for i in found if header[i].strip().lower() in _ROS_NS_NAMES[1:]]
+    stamps = [i for i in found if header[i].strip().lower() in _HEADER_STAMP_NAMES]
     return (stamps or found or [None])[0]
 
 
