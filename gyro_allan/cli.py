@@ -573,7 +573,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--out", required=True, help="output directory")
     c.set_defaults(func=cmd_compare)
 
-    pl = sub.add_parser("plan", help="how long to record: each term's 68 % half-width against length")
+    pl = sub.add_parser("plan", help="how long to record: each term's 68 %% half-width against length")
     pl.add_argument("--model", help="model.json from gyro-allan analyze")
     pl.add_argument("--term", action="append", default=[],
                     help="a term of a datasheet model, NAME=VALUE UNIT, e.g. angle_random_walk=0.22deg/sqrt(h) "

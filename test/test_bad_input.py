@@ -262,6 +262,16 @@ def test_version_and_one_line_argparse_errors():
     assert "invalid choice" in line
 
 
+@pytest.mark.parametrize("sub", [None, "analyze", "simulate", "compare", "plan", "demo"])
+def test_every_help_text_is_formatted(sub):
+    # a bare "%" in a help string is an argparse format: "68 % half" printed a dict there
+    r = run(*([sub] if sub else []), "--help")
+    assert r.returncode == 0 and r.stderr == ""
+    assert "option_strings" not in r.stdout and "%(" not in r.stdout
+    if sub is None:
+        assert "68 % half-width" in r.stdout
+
+
 def test_sourcing_env_sh_leaves_the_callers_shell_options_alone():
     r = subprocess.run(["bash", "-c", f"source {REPO / 'scripts' / 'env.sh'} && echo \"$-\" && set -o"],
                        capture_output=True, text=True, timeout=600)
