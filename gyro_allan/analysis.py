@@ -179,13 +179,14 @@ def summary_table(summary: dict) -> str:
     return "\n".join(rows)
 
 
-def read_source(path: str | Path, topic: str, stamps: str = "header", progress=None) -> ImuSeries:
-    """A bag (io.bag) or a recorder output directory (recording.read_recording) as one series."""
+def read_source(path: str | Path, topic: str | None, stamps: str = "header", progress=None) -> ImuSeries:
+    """A bag (io.bag) or a recorder output directory (recording.read_recording) as one
+    series; topic None: its only sensor_msgs/Imu topic (io.bag.imu_topic)."""
     from gyro_allan.recording import is_recording_dir, read_recording
 
     if is_recording_dir(path):
         return read_recording(path, topic, stamps, progress=progress)[0]
-    return read_imu(path, "/" + topic.lstrip("/"), stamps, progress=progress)
+    return read_imu(path, topic, stamps, progress=progress)
 
 
 def used_summary(series: ImuSeries) -> dict:
@@ -213,7 +214,7 @@ def used_line(used: dict) -> str:
             f"{used['corrupt_messages']} corrupt messages")
 
 
-def analyze_bag(path: str | Path, topic: str, axes: str, stamps: str, out: Path, plot: bool = True,
+def analyze_bag(path: str | Path, topic: str | None, axes: str, stamps: str, out: Path, plot: bool = True,
                 taus: str | list[float] = "log:10", overlapping: bool = True, ci: float = 0.68,
                 progress=None) -> dict:
     """read_source + analyze_series for one bag or recorder directory. The analysis modules

@@ -138,9 +138,12 @@ RATE_TOLERANCE = 0.01
 
 def timing_line(tm: dict) -> str:
     """io.timing.check_timing's report in one line (bags and sample files' time columns)."""
-    return (f"timing: {tm['out_of_order']} out of order (first at {tm['out_of_order_at']}), "
-            f"{tm['duplicates_dropped']} duplicates dropped (at {tm['duplicates_at']}), {tm['gaps']} gaps "
-            f"({tm['gap_seconds']:.3f} s, first at {tm['gaps_at']}), "
+    def where(key: str) -> str:
+        return f" (first at {tm[key]})" if tm[key] else ""
+
+    return (f"timing: {tm['out_of_order']} out of order{where('out_of_order_at')}, "
+            f"{tm['duplicates_dropped']} duplicates dropped{where('duplicates_at')}, {tm['gaps']} gaps "
+            f"({tm['gap_seconds']:.3f} s{', first at ' + str(tm['gaps_at']) if tm['gaps_at'] else ''}), "
             + (f"{tm['corrupt_messages']} corrupt messages skipped as gaps (first at {tm['corrupt_at']}), "
                if tm.get("corrupt_messages") else "")
             + f"step jitter between gaps {tm['step_jitter_relative']:.2%}"
@@ -530,7 +533,7 @@ def build_parser() -> argparse.ArgumentParser:
     _scale_args(a)
     a.add_argument("--column", help="column index (0-based) or header name")
     a.add_argument("--key", help="array name inside an .npz")
-    a.add_argument("--topic", default="/imu/data_raw", help="bags: the sensor_msgs/Imu topic")
+    a.add_argument("--topic", help="bags: the sensor_msgs/Imu topic (default: the bag's only Imu topic)")
     a.add_argument("--axes", default="gyro", help="bags: gyro, accel, all or a list such as x,z or accel:z")
     a.add_argument("--stamps", default="header", choices=["header", "receive"], help="bags: which time stamps")
     a.add_argument("--taus", default="log:10", help="octave, decade, log:K or a comma list of seconds (default log:10)")

@@ -39,7 +39,7 @@ class BagJob:
 
     path: str
     out: str
-    topic: str
+    topic: str | None
     axes: str
     stamps: str = "header"
     plot: bool = True

@@ -37,7 +37,7 @@ def is_recording_dir(path: str | Path) -> bool:
     return p.is_dir() and not (p / "metadata.yaml").exists() and bool(segments(p))
 
 
-def read_recording(output_dir: str | Path, topic: str, stamps: str = "header", progress=None):
+def read_recording(output_dir: str | Path, topic: str | None, stamps: str = "header", progress=None):
     """Every segment of a recorder output directory, motion intervals (quality.json) cut out.
 
     Returns (io.bag.ImuSeries, info). Segment files are joined in order; where a file's
@@ -61,7 +61,7 @@ def read_recording(output_dir: str | Path, topic: str, stamps: str = "header", p
             raise InputError(f"{qpath} is not readable JSON ({exc}) — restore it, or move it away to analyse "
                              f"without its motion intervals") from None
     motion = np.array(quality.get("motion_intervals_ns", []), dtype=np.int64).reshape(-1, 2)
-    topic = "/" + topic.lstrip("/")
+    topic = None if topic is None else "/" + topic.lstrip("/")
     parts, used_files, empty = [], [], []
     for f in files:
         try:
@@ -70,7 +70,11 @@ def read_recording(output_dir: str | Path, topic: str, stamps: str = "header", p
         except NoMessagesError:
             empty.append(f.name)        # killed before its first commit: nothing to lose
     if not parts:
-        raise InputError(f"the segments of {out} hold no {topic} messages — check the topic or record first")
+        raise InputError(f"the segments of {out} hold no {topic or 'sensor_msgs/Imu'} messages — check the "
+                         f"topic or record first")
+    if len({p.topic for p in parts}) > 1:     # topic None: each segment's only Imu topic
+        raise InputError(f"the segments of {out} hold different Imu topics "
+                         f"({', '.join(sorted({p.topic for p in parts}))}) — pick one with --topic")
     files = used_files
     # chains: runs of files each starting after the previous one ends
     chains: list[list] = [[parts[0]]]

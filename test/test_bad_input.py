@@ -333,6 +333,44 @@ def test_one_corrupt_bag_does_not_stop_the_others(tmp_path):
     assert (tmp_path / "o" / "good2" / "gyro_z" / "model.json").exists()
 
 
+def imu_bag_with_topics(path, topics, n=3000):
+    """A rosbag2 holding each (topic, type) of topics, Imu topics with n messages at 100 Hz."""
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from gyro_allan.io import imu_cdr
+    st, g, a = six_axis(n)
+    store = get_typestore(Stores.ROS2_KILTED)
+    with Writer(path, version=9) as w:
+        for topic, msgtype in topics:
+            conn = w.add_connection(topic, msgtype, typestore=store)
+            if msgtype == "sensor_msgs/msg/Imu":
+                for i, m in enumerate(imu_cdr.encode_cdr(st, g, a, "imu_link")):
+                    w.write(conn, int(st[i]), m.data)
+    return g
+
+
+def test_without_topic_the_bags_only_imu_topic_is_read_and_several_are_refused(tmp_path):
+    g = imu_bag_with_topics(tmp_path / "one", [("/camera/imu", "sensor_msgs/msg/Imu"),
+                                               ("/odom", "nav_msgs/msg/Odometry")])
+    r = run("analyze", str(tmp_path / "one"), "--out", str(tmp_path / "o1"), "--no-plot")
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith(f"{tmp_path / 'one'}: /camera/imu [imu_link], 3000 messages")
+    summary = json.loads((tmp_path / "o1" / "summary.json").read_text())
+    assert summary["topic"] == "/camera/imu" and "rostopic: /camera/imu" in (tmp_path / "o1" / "imu.yaml").read_text()
+    assert summary["used"]["samples"] == g.shape[0] and set(summary["axes"]) == {"gyro_x", "gyro_y", "gyro_z"}
+    imu_bag_with_topics(tmp_path / "two", [("/imu/data", "sensor_msgs/msg/Imu"),
+                                           ("/imu/data_raw", "sensor_msgs/msg/Imu")])
+    line = one_error_line(run("analyze", str(tmp_path / "two"), "--out", str(tmp_path / "o2")))
+    assert "holds 2 sensor_msgs/Imu topics (/imu/data, /imu/data_raw) — pick one with --topic" in line
+    assert not (tmp_path / "o2").exists()
+    r = run("analyze", str(tmp_path / "two"), "--topic", "imu/data_raw", "--out", str(tmp_path / "o2"), "--no-plot")
+    assert r.returncode == 0 and json.loads((tmp_path / "o2" / "summary.json").read_text())["topic"] == "/imu/data_raw"
+    imu_bag_with_topics(tmp_path / "none", [("/odom", "nav_msgs/msg/Odometry")])
+    line = one_error_line(run("analyze", str(tmp_path / "none"), "--out", str(tmp_path / "o3")))
+    assert "holds no sensor_msgs/Imu topic; topics in the bag: /odom [nav_msgs/msg/Odometry]" in line
+
+
 def test_bag_options_are_honoured_or_refused(tmp_path):
     st, g, a = six_axis(5000)
     write_imu_bag(tmp_path / "b", "/imu/data_raw", st, g, a)

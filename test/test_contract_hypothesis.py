@@ -221,7 +221,7 @@ def test_demo_on_generated_options(duration, rate, bias):
 
 @settings(max_examples=20, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(st.sampled_from(["all", "gyro", "accel", "x,z", "accel:z", "q", "x,,z", "gyro:w", ""]),
-       st.sampled_from(["/imu/data_raw"] * 3 + ["/nope", "imu/data_raw", ""]), st.sampled_from(["header", "receive"]),
+       st.sampled_from(["/imu/data_raw"] * 2 + [None, "/nope", "imu/data_raw", ""]), st.sampled_from(["header", "receive"]),
        st.sampled_from(["log:10", "octave", "nonsense"]))
 def test_bags_with_generated_options(axes, topic, stamps, taus):
     from gyro_allan.io.bag import write_imu_bag
@@ -231,7 +231,8 @@ def test_bags_with_generated_options(axes, topic, stamps, taus):
         rng = np.random.default_rng(1)
         st_ns = 1_700_000_000_000_000_000 + np.arange(n, dtype=np.int64) * 10_000_000
         write_imu_bag(tmp / "bag", "/imu/data_raw", st_ns, rng.standard_normal((n, 3)), rng.standard_normal((n, 3)))
-        argv = ["analyze", str(tmp / "bag"), f"--axes={axes}", f"--topic={topic}", "--stamps", stamps,
+        argv = ["analyze", str(tmp / "bag"), f"--axes={axes}", *([f"--topic={topic}"] if topic is not None else []),
+                "--stamps", stamps,
                 f"--taus={taus}", "--out", str(tmp / "out"), "--no-plot"]
         code = contract(argv, tmp, tmp / "out", kind="bag")
         if code == 0:

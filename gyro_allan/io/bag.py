@@ -79,9 +79,27 @@ def _open(path: Path):
     return reader
 
 
-def read_imu(path: str | Path, topic: str, stamps: str = "header", progress=None) -> ImuSeries:
-    """All sensor_msgs/Imu messages of ``topic`` in the bag at ``path``; ``progress(done,
-    total)`` is called after every block of messages."""
+def imu_topic(topics: dict, topic: str | None, path: Path) -> str:
+    """The topic to read: ``topic`` as given ("/" prefixed), or with None the bag's only
+    sensor_msgs/Imu topic; a bag with none or several is one line naming them."""
+    if topic is not None:
+        return "/" + topic.lstrip("/")
+    imu = [t for t, (m, _) in topics.items() if m in IMU_TYPES]
+    if len(imu) == 1:
+        return imu[0]
+    have = ", ".join(f"{t} [{m}]" for t, (m, _) in topics.items()) or "none"
+    if not imu:
+        # no topic at all: a segment killed before its first commit (NoMessagesError)
+        raise (InputError if topics else NoMessagesError)(
+            f"{path} holds no sensor_msgs/Imu topic; topics in the bag: {have} — record the IMU's "
+            f"sensor_msgs/Imu topic, or pass --topic")
+    raise InputError(f"{path} holds {len(imu)} sensor_msgs/Imu topics ({', '.join(imu)}) — "
+                     f"pick one with --topic")
+
+
+def read_imu(path: str | Path, topic: str | None, stamps: str = "header", progress=None) -> ImuSeries:
+    """All sensor_msgs/Imu messages of ``topic`` in the bag at ``path`` (None: its only Imu
+    topic, imu_topic); ``progress(done, total)`` is called after every block of messages."""
     import time
 
     if stamps not in ("header", "receive"):
@@ -91,6 +109,7 @@ def read_imu(path: str | Path, topic: str, stamps: str = "header", progress=None
     topics, reader = _bag_info(path)
     prefault = None
     try:
+        topic = imu_topic(topics, topic, path)
         if topic not in topics:
             have = ", ".join(f"{t} [{m}]" for t, (m, _) in topics.items()) or "none"
             raise InputError(f"topic {topic} is not in {path}; topics in the bag: {have} — pass --topic")
