@@ -11,7 +11,8 @@ analysis (0 when published, 2 on bad input, 1 on a failure): the offline scenes 
 Publishes
 - noise/parameters (diagnostic_msgs/DiagnosticStatus, transient local, so a late EKF gets
   it): common KeyValues, then ``<quantity>_<axis>.<field>`` per axis, units in the key
-  (README, "Noise parameters topic");
+  (README, "Analysis"); a failed analysis is level ERROR, naming the previous model still
+  in force;
 - imu/data: imu/data_raw with the fitted per-sample variance on the covariance diagonal of
   every analysed axis (from the first fit on; nothing before, so the node adds no load
   while the recording runs);
@@ -212,8 +213,10 @@ class NoiseAnalysis(Node):
                                         "model_path": "model.json, or an analysis output directory"}[name])
         self.docs: dict[str, dict] = {}
         self.models: dict[str, NoiseModel] = {}
+        self._fields: dict[str, str] = {}     # the last published model's noise/parameters
         self._busy = threading.Lock()
         self._sims: dict | None = None
+        self._sim_lock = threading.Lock()
         self._pending_pushes: dict[str, int] = {}
         self._finished = False
         self.pub_params = self.create_publisher(DiagnosticStatus, "noise/parameters", LATCHED)
@@ -271,7 +274,8 @@ class NoiseAnalysis(Node):
                 doc["path"] = str((out / key / "model.json").resolve())
                 docs[key] = doc
                 self.get_logger().info(f"fitted {label} {key}: " + report_line(doc))
-            common = {"output_dir": str(out.resolve()), "imu_yaml": str((out / "imu.yaml").resolve()),
+            common = {"source": str(Path(src).resolve()), "output_dir": str(out.resolve()),
+                      "imu_yaml": str((out / "imu.yaml").resolve()),
                       "plot": str((out / "allan.png").resolve()),
                       "motion_samples_excluded": str(summary["used"]["motion_samples_excluded"]),
                       "analysed_duration_s": f"{summary['used']['duration_s']:.6g}",
@@ -281,14 +285,28 @@ class NoiseAnalysis(Node):
             self.get_logger().info(f"wrote {out / 'imu.yaml'}, {out / 'allan.png'} and one model.json per axis "
                                    f"({', '.join(docs)}); {analysis.used_line(summary['used'])}")
         except GyroAllanError as exc:
-            self.get_logger().error(f"analysis failed: {exc}")
+            self._report_failure(src, str(exc))
             code = 2
         except Exception as exc:  # noqa: BLE001 - a node must report, not die
-            self.get_logger().error(f"analysis failed ({type(exc).__name__}: {exc})")
+            self._report_failure(src, f"{type(exc).__name__}: {exc}")
             code = 1
         finally:
             self._busy.release()
             self._finish(code)
+
+    def _report_failure(self, source: str | None, why: str) -> None:
+        """A failed analysis on noise/parameters (latched): ERROR with the reason. The previous
+        model, if any, stays in force (imu/data, imu/simulated, the EKF push) and its values
+        stay in the message, under a message that says whose they are; never silently."""
+        before = self._fields.get("source") or self._fields.get("model_path")
+        text = (f"analysis of {source or 'the recording'} failed: {why}; "
+                + (f"the values are still the previous model's ({before})" if self.docs else "no model is published"))
+        self.get_logger().error(text)
+        msg = DiagnosticStatus(name="gyro_allan: noise model", hardware_id=self.p["simulated_frame_id"],
+                               level=DiagnosticStatus.ERROR, message=text)
+        fields = {**self._fields, "analysis_failed": why, "failed_source": str(source or "")}
+        msg.values = [KeyValue(key=k, value=v) for k, v in fields.items()]
+        self.pub_params.publish(msg)
 
     def _load_models(self, path: str) -> None:
         """model_path: one model.json (that axis), or an analysis output directory (every axis in it)."""
@@ -330,6 +348,7 @@ class NoiseAnalysis(Node):
         fields = all_parameter_fields(docs, {"axes": ",".join(docs), **common})
         fields.update({f"{k}.error": why for k, why in errors.items()})
         msg.values = [KeyValue(key=k, value=v) for k, v in fields.items()]
+        self._fields = fields
         self.pub_params.publish(msg)
         if self.p["republish_covariance"] and self._imu_sub is None:
             # subscribed only once there is a covariance to add (no load while recording)
@@ -337,8 +356,8 @@ class NoiseAnalysis(Node):
                                                      QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
         self._pending_pushes = {t: 0 for t in self.p["ekf_targets"] if t}
         self._push_all()
-        if self.p["publish_simulated"] and self._sims is None:
-            self._start_simulation()
+        if self.p["publish_simulated"]:
+            self._start_simulation()      # again on every new model: never the last one's noise
 
     # --- EKF push ---------------------------------------------------------------------
     def _push_value(self, key: str | None, term: str, unit: str) -> float | None:
@@ -416,28 +435,34 @@ class NoiseAnalysis(Node):
         self.pub_imu.publish(msg)
 
     def _start_simulation(self) -> None:
+        """Simulators of the current models (replacing an earlier model's), one timer."""
         from gyro_allan.core.simulate import Simulator
         rate = float(self.p["simulated_rate_hz"]) or float(next(iter(self.docs.values()))["sample_rate_hz"])
         seed = int(self.p["simulation_seed"])
-        self._sim_rate = rate
-        self._sims = {k: Simulator(m, rate, np.random.default_rng([seed, SIM_STREAM[k]]))
-                      for k, m in self.models.items()}
-        self._sim_k = 0
-        self._sim_t0 = self.get_clock().now().nanoseconds
-        self._sim_template = Imu()
-        self._sim_template.header.frame_id = self.p["simulated_frame_id"]
-        self._sim_template.orientation_covariance[0] = -1.0
+        sims = {k: Simulator(m, rate, np.random.default_rng([seed, SIM_STREAM[k]])) for k, m in self.models.items()}
+        template = Imu()
+        template.header.frame_id = self.p["simulated_frame_id"]
+        template.orientation_covariance[0] = -1.0
         for quantity in ("gyro", "accel"):
-            if not any(k.startswith(quantity) for k in self._sims):
-                getattr(self._sim_template, COVARIANCE_FIELD[quantity])[0] = -1.0   # not simulated
+            if not any(k.startswith(quantity) for k in sims):
+                getattr(template, COVARIANCE_FIELD[quantity])[0] = -1.0   # not simulated
         for key, doc in self.docs.items():
             quantity, axis = key.split("_")
-            getattr(self._sim_template, COVARIANCE_FIELD[quantity])[4 * AXES[axis]] = per_sample_variance(doc)
-        self.create_timer(0.02, self._publish_simulated)
+            getattr(template, COVARIANCE_FIELD[quantity])[4 * AXES[axis]] = per_sample_variance(doc)
+        with self._sim_lock:       # the timer's batch sees the old state or the new, whole
+            first = self._sims is None
+            self._sim_rate, self._sims, self._sim_template = rate, sims, template
+            self._sim_k, self._sim_t0 = 0, self.get_clock().now().nanoseconds
+        if first:
+            self.create_timer(0.02, self._publish_simulated)
         self.get_logger().info(f"publishing imu/simulated at {rate:g} Hz on {', '.join(self._sims)} "
                                f"(noise only: no gravity, no constant bias; seed {seed})")
 
     def _publish_simulated(self) -> None:
+        with self._sim_lock:
+            self._publish_simulated_batch()
+
+    def _publish_simulated_batch(self) -> None:
         now = self.get_clock().now().nanoseconds
         due = int((now - self._sim_t0) * 1e-9 * self._sim_rate)
         n = due - self._sim_k

@@ -356,3 +356,59 @@ def test_a_correlation_time_without_an_axis_comes_with_its_amplitude_from_one_ax
     assert parse_parameter_map(["gyro_z.markov_1_correlation_time:tc:s", "sinusoid_frequency:f:Hz"],
                                ["gyro_z"]) == [("gyro_z", "markov_1_correlation_time", "tc", "s"),
                                                (None, "sinusoid_frequency", "f", "Hz")]
+
+
+def test_a_new_recording_replaces_the_model_everywhere_and_a_failed_one_says_so(spawn, listener, tmp_path):
+    """Two analyses in one node's life: the second model replaces the first on noise/parameters,
+    imu/data's covariance and imu/simulated (which kept simulating the first model before);
+    a third that fails is an ERROR on noise/parameters naming whose values are still in force."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from sensor_msgs.msg import Imu
+    from std_msgs.msg import String
+
+    from gyro_allan.core.model import NoiseModel
+
+    quiet = NoiseModel({"angle_random_walk": 1e-4})
+    loud = NoiseModel({"angle_random_walk": 1e-2})
+    write_z_bag(tmp_path / "first", quiet, 60_000, 11)
+    write_z_bag(tmp_path / "rec" / "segment_0000", loud, 60_000, 12)     # a recorder directory
+    ana = spawn("analysis", "gyro_allan.nodes.analysis", "--ros-args", "-p", f"bag_path:={tmp_path / 'first'}",
+                "-p", f"output_dir:={tmp_path / 'out'}", "-p", "simulation_seed:=5")
+    got: dict = {"params": None, "level": None, "message": "", "sim": []}
+    latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
+
+    def on_params(m):
+        got.update(params={kv.key: kv.value for kv in m.values}, level=m.level, message=m.message)
+    listener.create_subscription(DiagnosticStatus, "noise/parameters", on_params, latched)
+    listener.create_subscription(Imu, "imu/simulated", lambda m: got["sim"].append(m.angular_velocity.z), 1000)
+    done = listener.create_publisher(String, "recording/done", latched)
+
+    def sim_sd(seconds: float = 5.0) -> float:
+        got["sim"].clear()
+        listener.spin_for(seconds)
+        return float(np.std(got["sim"]))
+
+    def per_sample_sd(p) -> float:
+        return math.sqrt(float(p["gyro_z.imu_angular_velocity_variance_rad2_s2"]))
+
+    listener.spin_for(90.0, until=lambda: got["params"] is not None and len(got["sim"]) > 100)
+    first = got["params"]
+    assert first is not None and first["source"] == str((tmp_path / "first").resolve())
+    assert abs(sim_sd() / per_sample_sd(first) - 1) < 0.1
+    done.publish(String(data=json.dumps({"output_dir": str(tmp_path / "rec"), "recorded_s": 600.0})))
+    listener.spin_for(90.0, until=lambda: got["params"] is not first)
+    second = got["params"]
+    assert second is not first and second["source"] == str((tmp_path / "rec").resolve()), ana.text()[-2000:]
+    assert got["level"] == DiagnosticStatus.OK
+    assert abs(per_sample_sd(second) / per_sample_sd(first) - 100) < 5
+    # the simulation follows the new model (it went on with the first one's: a 100x too quiet topic)
+    assert abs(sim_sd() / per_sample_sd(second) - 1) < 0.1
+    done.publish(String(data=json.dumps({"output_dir": str(tmp_path / "missing"), "recorded_s": 1.0})))
+    listener.spin_for(30.0, until=lambda: got["level"] == DiagnosticStatus.ERROR)
+    assert got["level"] == DiagnosticStatus.ERROR, ana.text()[-2000:]
+    assert got["message"].startswith(f"analysis of {tmp_path / 'missing'} failed: ")
+    assert f"the values are still the previous model's ({(tmp_path / 'rec').resolve()})" in got["message"]
+    p = got["params"]
+    assert p["failed_source"] == str(tmp_path / "missing") and p["analysis_failed"]
+    assert p["gyro_z.angle_random_walk_rad_per_s_per_sqrtHz"] == second["gyro_z.angle_random_walk_rad_per_s_per_sqrtHz"]
+    assert ana.alive()
