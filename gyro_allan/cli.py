@@ -270,13 +270,15 @@ def _analyze_bags(args: argparse.Namespace) -> int:
     from gyro_allan import fleet
 
     taus = _parse_taus(args.taus)
-    jobs = [fleet.BagJob(str(path), str(out / Path(path).name.replace(".", "_")), args.topic, args.axes,
+    names = fleet.recording_names(args.input)
+    jobs = [fleet.BagJob(str(path), str(out / sub), args.topic, args.axes,
                          args.stamps, not args.no_plot, tuple(taus) if isinstance(taus, list) else taus,
-                         args.overlap, args.ci) for path in args.input]
+                         args.overlap, args.ci, name)
+            for path, name, sub in zip(args.input, names, fleet.recording_dirs(names))]
     t0 = time.perf_counter()
     results = []
     for r in fleet.run(jobs, args.scheduler, args.workers,
-                       progress=lambda job: Progress(f"reading {Path(job.path).name}", unit="messages")):
+                       progress=lambda job: Progress(f"reading {job.label}", unit="messages")):
         if r.summary is None:
             print(f"error: {r.job.path}: {r.error}", file=sys.stderr)
         else:
@@ -290,6 +292,9 @@ def _analyze_bags(args: argparse.Namespace) -> int:
     doc["engine"] = (f"dask scheduler {args.scheduler}" if args.scheduler else
                      f"dask LocalCluster, {args.workers} worker processes" if args.workers else "this process")
     with Outputs(out) as o:
+        for r in results:
+            if r.summary is not None:        # each bag's directory is this run's (outputs.Outputs.adopt)
+                o.adopt(Path(r.job.out).relative_to(out))
         o.path("fleet_summary.md").write_text(text)
         o.path("fleet_summary.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
     failed = [r for r in results if r.summary is None]
@@ -297,7 +302,7 @@ def _analyze_bags(args: argparse.Namespace) -> int:
           f"{len(failed)} failed, {len(doc['outliers'])} outlier values) in {wall:.2f} s on {doc['engine']}")
     if failed:
         print(f"error: {len(failed)} of {len(results)} bags could not be analysed "
-              f"({', '.join(Path(r.job.path).name for r in failed)}) — see the lines above; the others are written",
+              f"({', '.join(r.job.label for r in failed)}) — see the lines above; the others are written",
               file=sys.stderr)
         return EXIT_USAGE
     return 0
@@ -367,7 +372,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                  ramp_omega0_rad_s=args.ramp_omega0)
     if time.monotonic() - t0 > 2.0:
         print(f"simulate: {y.size} samples in {time.monotonic() - t0:.1f} s", file=sys.stderr)
-    with Outputs(out.parent) as o:
+    with Outputs(out.parent, replace=False) as o:     # one named file in a shared directory
         if out.suffix == ".npy":
             np.save(o.path(out.name), y)
         else:

@@ -46,6 +46,45 @@ class BagJob:
     taus: str | tuple[float, ...] = "log:10"
     overlapping: bool = True
     ci: float = 0.68
+    #: the recording's name in the fleet, unique (recording_names); its file name by default
+    name: str = ""
+
+    @property
+    def label(self) -> str:
+        return self.name or Path(self.path).name
+
+
+def recording_names(paths: Sequence[str | Path]) -> list[str]:
+    """A unique name per recording: its file name, with as many parent directories as it
+    takes to tell apart recordings of the same name (robot1/imu.bag, robot2/imu.bag); the
+    same recording given twice is one line."""
+    full = [Path(p).resolve() for p in paths]
+    seen: dict[Path, str] = {}
+    for p, given in zip(full, paths):
+        if p in seen:
+            raise InputError(f"{given} is given twice (as {seen[p]} too) — give each recording once")
+        seen[p] = str(given)
+    depth = [1] * len(full)
+    while True:
+        names = ["/".join(p.parts[-d:]) for p, d in zip(full, depth)]
+        clash = {n for n in names if names.count(n) > 1}
+        if not clash:
+            return names
+        depth = [d + 1 if n in clash else d for n, d in zip(names, depth)]
+
+
+def recording_dirs(names: Sequence[str]) -> list[str]:
+    """The output subdirectory of each recording name (recording_names): robot1_imu_bag,
+    with _2, _3 ... where two names map to one (imu.bag and imu_bag)."""
+    out: list[str] = []
+    for name in names:
+        d = base = name.replace("/", "_").replace(".", "_")
+        k = 1
+        while d in out:
+            k += 1
+            d = f"{base}_{k}"
+        out.append(d)
+    return out
 
 
 @dataclass(frozen=True)
@@ -140,7 +179,7 @@ def _rows(results: Sequence[BagResult]) -> dict[tuple[str, str], list[tuple[str,
         for key, doc in r.summary["axes"].items():
             for name, t in doc["terms"].items():
                 lo, hi = t["display_ci68"]
-                rows.setdefault((key, name), []).append((Path(r.job.path).name, t["display_value"],
+                rows.setdefault((key, name), []).append((r.job.label, t["display_value"],
                                                          (hi - lo) / 2.0, t["display_unit"]))
     return rows
 
@@ -187,11 +226,11 @@ def fleet_summary(results: Sequence[BagResult]) -> tuple[str, dict]:
         if len(vals) < len(analysed):
             lines.append(f"| ({len(analysed) - len(vals)} recordings) | {axis} | {term} | not kept | | | | |")
     for r in failed:
-        doc["not_analysed"].append({"recording": Path(r.job.path).name, "error": r.error,
+        doc["not_analysed"].append({"recording": r.job.label, "error": r.error,
                                     **({"traceback": r.traceback} if r.traceback else {})})
-        lines.append(f"| {Path(r.job.path).name} | — | not analysed | {r.error} | | | | |")
+        lines.append(f"| {r.job.label} | — | not analysed | {r.error} | | | | |")
     for r in results:
-        doc["bags"].append({"recording": Path(r.job.path).name, "path": r.job.path, "out": r.job.out,
+        doc["bags"].append({"recording": r.job.label, "path": r.job.path, "out": r.job.out,
                             "wall_s": r.wall_s, "worker": r.worker, "error": r.error})
     if doc["outliers"]:
         lines += ["", f"{len(doc['outliers'])} outlier(s): "

@@ -191,6 +191,68 @@ def test_an_output_name_taken_by_a_directory_leaves_every_file_as_it_was(white, 
     assert not [p for p in tmp_path.iterdir() if ".partial-" in p.name]
 
 
+def test_a_run_into_an_earlier_runs_out_leaves_only_its_own_answer(tmp_path):
+    # six axes with a plot, then one axis without: the five other axes' model.json and the
+    # old allan.png stayed beside the new summary, and model_path / simulate --model took them
+    imu_bag_with_topics(tmp_path / "b", [("/imu/data_raw", "sensor_msgs/msg/Imu")])
+    out = tmp_path / "o"
+    assert run("analyze", tmp_path / "b", "--axes", "all", "--out", out).returncode == 0
+    assert (out / "allan.png").exists() and (out / "accel_x" / "model.json").exists()
+    (out / "notes.txt").write_text("mine")
+    (out / "accel_y" / "mine.txt").write_text("mine too")
+    r = run("analyze", tmp_path / "b", "--axes", "z", "--no-plot", "--out", out)
+    assert r.returncode == 0, r.stderr
+    assert r.stderr.startswith(f"note: removed 11 file(s) an earlier run wrote in {out} that this run does not "
+                               f"write (accel_x/allan.csv, accel_x/model.json, accel_y/allan.csv, accel_y/model.json, …)")
+    assert sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()) == [
+        ".gyro_allan_outputs.json", "accel_y/mine.txt", "gyro_z/allan.csv", "gyro_z/model.json", "imu.yaml",
+        "notes.txt", "summary.json"]
+    assert list(json.loads((out / "summary.json").read_text())["axes"]) == ["gyro_z"]
+    # a fleet of three bags, then of two: the third bag's directory goes
+    for name in ("c", "d"):
+        imu_bag_with_topics(tmp_path / name, [("/imu/data_raw", "sensor_msgs/msg/Imu")])
+    fleet = tmp_path / "fleet"
+    assert run("analyze", tmp_path / "b", tmp_path / "c", tmp_path / "d", "--no-plot", "--out", fleet).returncode == 0
+    assert (fleet / "d" / "gyro_z" / "model.json").exists()
+    r = run("analyze", tmp_path / "b", tmp_path / "c", "--no-plot", "--out", fleet)
+    assert r.returncode == 0 and not (fleet / "d").exists() and (fleet / "c" / "gyro_z" / "model.json").exists()
+    assert "note: removed 9 file(s) an earlier run wrote in" in r.stderr and "(d/.gyro_allan_outputs.json, d/gyro_x" in r.stderr
+    # simulate writes one named file into a shared directory: the others stay
+    model = out / "gyro_z" / "model.json"
+    (tmp_path / "sims").mkdir()
+    for name in ("one.npy", "two.npy"):
+        assert run("simulate", "--model", model, "--duration", 10, "--rate", 100, "--out", tmp_path / "sims" / name
+                   ).returncode == 0
+    assert sorted(p.name for p in (tmp_path / "sims").iterdir()) == ["one.npy", "two.npy"]
+
+
+def test_fleet_recordings_of_one_name_get_their_own_directories_and_a_repeated_one_is_refused(tmp_path):
+    # robot1/calib and robot2/calib both went to OUT/calib: the second overwrote the first
+    for robot, seed in (("robot1", 0), ("robot2", 1)):
+        (tmp_path / robot).mkdir()
+        write_imu_bag(tmp_path / robot / "calib", "/imu/data_raw", *six_axis(3000, seed))
+    out = tmp_path / "fleet"
+    r = run("analyze", tmp_path / "robot1" / "calib", tmp_path / "robot2" / "calib", "--no-plot", "--out", out)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((out / "fleet_summary.json").read_text())
+    assert [b["recording"] for b in doc["bags"]] == ["robot1/calib", "robot2/calib"]
+    n = [json.loads((out / d / "gyro_z" / "model.json").read_text())["terms"]["angle_random_walk"]["value"]
+         for d in ("robot1_calib", "robot2_calib")]
+    assert n[0] != n[1]              # two recordings, two answers
+    assert "| robot2/calib | gyro_z |" in (out / "fleet_summary.md").read_text()
+    line = one_error_line(run("analyze", tmp_path / "robot1" / "calib", tmp_path / "robot2" / ".." / "robot1" / "calib",
+                              "--out", tmp_path / "twice"))
+    assert "is given twice" in line and not (tmp_path / "twice").exists()
+
+
+def test_a_manifest_names_only_files_inside_its_directory(tmp_path):
+    from gyro_allan.outputs import MANIFEST, read_manifest
+    (tmp_path / MANIFEST).write_text(json.dumps(["a/b.json", "../x", "/etc/passwd", "", 3, "c.txt"]))
+    assert read_manifest(tmp_path) == {"a/b.json", "c.txt"}
+    (tmp_path / MANIFEST).write_text("{not json")
+    assert read_manifest(tmp_path) == set()
+
+
 def test_bad_input_found_after_the_out_check_creates_no_directory(tmp_path):
     p = tmp_path / "t.csv"
     p.write_text("a,b\n1,2\n3,4\n")
@@ -234,7 +296,7 @@ def test_the_plot_is_skipped_in_one_line_without_matplotlib(white, tmp_path):
     assert r.returncode == 0, r.stderr
     assert [ln for ln in r.stderr.splitlines() if ln.strip()] == [
         "note: allan.png not written: matplotlib is not installed — pip install matplotlib"]
-    assert {p.name for p in (tmp_path / "o").iterdir()} == {"allan.csv", "model.json", "imu.yaml"}
+    assert {p.name for p in (tmp_path / "o").iterdir()} == {"allan.csv", "model.json", "imu.yaml", ".gyro_allan_outputs.json"}
 
 
 @pytest.mark.slow
