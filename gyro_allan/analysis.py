@@ -84,7 +84,7 @@ def _axis_fit(series: ImuSeries, quantity: str, axis: str, res, t_allan: float, 
     if plot_to is not None:
         plot_to[0].panel(plot_to[1], _panel(quantity, axis, fit))
     key = f"{quantity}_{axis}"
-    report.write_allan_csv(o.path(f"{key}/allan.csv"), res)
+    report.write_allan_csv(o.path(f"{key}/allan.csv"), res, quantity)
     doc = report.model_dict(fit, axis, {"timing_s": {"allan": t_allan, "fit": t_fit}, "topic": series.topic},
                             quantity=quantity)
     report.write_model_json(o.path(f"{key}/model.json"), doc)

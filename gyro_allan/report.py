@@ -22,10 +22,16 @@ from gyro_allan.units import rad_s_to_deg_h
 MODEL_METHOD = "allan-wls"
 
 
-def write_allan_csv(path: Path, res: AllanResult) -> Path:
-    """``tau_s,adev,adev_lo,adev_hi,n_terms``; ADEV and bounds in rad/s."""
+#: allan.csv's unit suffix of the ADEV columns, per quantity (SI)
+CSV_UNIT = {"gyro": "rad_s", "accel": "m_s2"}
+
+
+def write_allan_csv(path: Path, res: AllanResult, quantity: str = "gyro") -> Path:
+    """``tau_s,adev_rad_s,adev_lo68_rad_s,adev_hi68_rad_s,n_terms`` (an accelerometer's in
+    m/s^2: ``adev_m_s2``; the bounds' level is the curve's ci, in percent)."""
     data = np.column_stack([res.tau_s, res.adev, res.adev_lo, res.adev_hi, res.n_terms])
-    np.savetxt(path, data, delimiter=",", header="tau_s,adev,adev_lo,adev_hi,n_terms",
+    u, pct = CSV_UNIT[quantity], int(round(res.ci * 100))
+    np.savetxt(path, data, delimiter=",", header=f"tau_s,adev_{u},adev_lo{pct}_{u},adev_hi{pct}_{u},n_terms",
                comments="", fmt=["%.9g", "%.12e", "%.12e", "%.12e", "%d"])
     return Path(path)
 

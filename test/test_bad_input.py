@@ -443,10 +443,14 @@ def test_bag_options_are_honoured_or_refused(tmp_path):
             "--no-plot", "--axes", "x")
     assert r.returncode == 0, r.stderr
     rows = np.loadtxt(tmp_path / "o1" / "gyro_x" / "allan.csv", delimiter=",", skiprows=1)
+    header = (tmp_path / "o1" / "gyro_x" / "allan.csv").read_text().splitlines()[0]
+    assert header == "tau_s,adev_rad_s,adev_lo90_rad_s,adev_hi90_rad_s,n_terms"      # the level and the unit
     m = np.round(rows[:, 0] * 100).astype(int)
     assert np.all((m & (m - 1)) == 0)                           # octave taus only
     assert rows[0, 4] == 4999                                   # non-overlapping: N - 1 differences at m = 1
-    r = run("analyze", tmp_path / "b", "--out", tmp_path / "o2", "--no-plot", "--axes", "x")
+    r = run("analyze", tmp_path / "b", "--out", tmp_path / "o2", "--no-plot", "--axes", "x,accel:z")
+    assert (tmp_path / "o2" / "accel_z" / "allan.csv").read_text().startswith(
+        "tau_s,adev_m_s2,adev_lo68_m_s2,adev_hi68_m_s2,n_terms\n")
     lo68 = np.loadtxt(tmp_path / "o2" / "gyro_x" / "allan.csv", delimiter=",", skiprows=1)[0, 2]
     assert rows[0, 2] < lo68                                    # the 90 % interval is wider than 68 %
 

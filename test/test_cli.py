@@ -34,7 +34,7 @@ def test_analyze_writes_csv_plot_model_and_yaml(tmp_path, csv_deg_s):
             "--taus", "octave", "--out", out)
     assert r.returncode == 0, r.stderr
     lines = (out / "allan.csv").read_text().splitlines()
-    assert lines[0] == "tau_s,adev,adev_lo,adev_hi,n_terms"
+    assert lines[0] == "tau_s,adev_rad_s,adev_lo68_rad_s,adev_hi68_rad_s,n_terms"
     tau, adev, lo, hi, n = np.loadtxt(out / "allan.csv", delimiter=",", skiprows=1).T
     # ADEV in rad/s whatever the input unit: white noise of density N gives N / sqrt(tau)
     assert np.all(lo < adev) and np.all(adev < hi)
