@@ -73,8 +73,9 @@ def _out_dir(path: str) -> Path:
 def analyze_samples(rate_rad_s: np.ndarray, sample_rate_hz: float, out: Path, *, taus: str | list[float],
                     overlapping: bool, ci: float, axis: str, rostopic: str, label: str,
                     plot: bool = True, truth=None, quiet: bool = False, also=None,
-                    timing: dict | None = None) -> dict:
-    """Allan curve, fit and every output file for one channel; returns the model.json dict.
+                    timing: dict | None = None, quantity: str = "gyro") -> dict:
+    """Allan curve, fit and every output file for one channel (a gyro's rate in rad/s, or
+    with quantity accel an accelerometer's m/s^2); returns the model.json dict.
 
     ``also(outputs)`` writes further files into the same all-or-nothing set (the demo's recording).
     ``timing``: io.timing.check_timing's report of the file's time column; its gap-free
@@ -100,18 +101,18 @@ def analyze_samples(rate_rad_s: np.ndarray, sample_rate_hz: float, out: Path, *,
     extra = {"timing_s": {"allan": t_allan, "fit": t_fit}}
     if timing is not None:
         extra["time_column"] = {k: v for k, v in timing.items() if k != "segments"} | {"segments": len(timing["segments"])}
-    doc = report.model_dict(fit, axis, extra)
+    doc = report.model_dict(fit, axis, extra, quantity=quantity)
     with Outputs(out) as o:
-        report.write_allan_csv(o.path("allan.csv"), display)
+        report.write_allan_csv(o.path("allan.csv"), display, quantity)
         report.write_model_json(o.path("model.json"), doc)
-        report.write_kalibr_yaml(o.path("imu.yaml"), {("gyro", axis): fit}, rostopic,
+        report.write_kalibr_yaml(o.path("imu.yaml"), {(quantity, axis): fit}, rostopic,
                                  f"{label}, {res.duration_s:.1f} s at {sample_rate_hz:g} Hz")
         written = ["allan.csv", "model.json", "imu.yaml"]
         if also is not None:
             written.append(also(o))
         if plot:
             from gyro_allan.plot import Panel, plot_allan
-            if plot_allan(o.path("allan.png"), [Panel(f"gyro {axis}", [(label, display)], fit)],
+            if plot_allan(o.path("allan.png"), [Panel(f"{quantity} {axis}", [(label, display)], fit, quantity)],
                           title=f"{label}: {res.duration_s / 3600:.2f} h at {sample_rate_hz:g} Hz"):
                 written.append("allan.png")
     if not quiet:
@@ -120,16 +121,18 @@ def analyze_samples(rate_rad_s: np.ndarray, sample_rate_hz: float, out: Path, *,
               + f"; Allan {t_allan:.2f} s, fit {t_fit:.2f} s")
         if timing is not None:
             print(timing_line(timing) + f"; {len(timing['segments'])} gap-free segment(s) analysed")
-        print(report.allan_table(display))
+        print(report.allan_table(display, quantity=quantity))
         print()
-        print(report.fit_table(fit, truth))
+        print(report.fit_table(fit, truth, quantity))
         print()
         print("wrote " + ", ".join(str(out / f) for f in written))
     return doc
 
 
-#: a sample file's unit: a physical rate, or raw sensor counts with --scale
-UNITS = ["rad/s", "deg/s", "deg/h", "counts"]
+#: a sample file's physical units: a gyro's rate, an accelerometer's acceleration (units.sample_unit)
+PHYSICAL_UNITS = ["rad/s", "deg/s", "deg/h", "m/s^2", "g", "mg"]
+#: ... or raw sensor counts with --scale
+UNITS = [*PHYSICAL_UNITS, "counts"]
 
 
 #: a --rate and the rate a file states (fs_hz, its time column) must agree this closely
@@ -150,25 +153,27 @@ def timing_line(tm: dict) -> str:
             + ("; NON-UNIFORM sampling" if tm["non_uniform"] else ""))
 
 
-def _load_rate(args: argparse.Namespace) -> tuple[np.ndarray, float, str, dict | None]:
-    """Rate samples in rad/s, their rate in Hz, a label and the time column's timing report
-    (None without one), from INPUT --units [--scale] --rate.
+def _load_rate(args: argparse.Namespace) -> tuple[np.ndarray, float, str, dict | None, str]:
+    """Samples in SI (a gyro's rad/s, an accelerometer's m/s^2), their rate in Hz, a label,
+    the time column's timing report (None without one) and the quantity (gyro, accel), from
+    INPUT --units [--scale [--scale-unit]] --rate.
 
     The rate a file states wins over none and must agree with a given --rate: an .npz's
     fs_hz, or a text file's time column (its median step, io.timing, which also sorts the
     samples, drops duplicate stamps and finds the gaps)."""
     from gyro_allan.io.series import load_series
-    from gyro_allan.units import rate_unit_factor
+    from gyro_allan.units import sample_unit
 
     if args.units == "counts":
         if not (args.scale and math.isfinite(args.scale) and args.scale > 0):
             raise InputError("--units counts needs the sensor's sensitivity — give --scale LSB_PER_UNIT "
                              "(e.g. --scale 96 --scale-unit deg/s for a CRM100 at +-75 deg/s)")
-        factor = rate_unit_factor(args.scale_unit) / args.scale
+        factor, quantity = sample_unit(args.scale_unit)
+        factor /= args.scale
     else:
         if args.scale is not None:
             raise InputError(f"--scale applies to --units counts only — drop it (the samples are in {args.units})")
-        factor = rate_unit_factor(args.units)
+        factor, quantity = sample_unit(args.units)
     series = load_series(args.input, column=args.column, key=args.key)
     if args.rate is not None:
         from gyro_allan.core.allan import check_sample_rate
@@ -202,7 +207,7 @@ def _load_rate(args: argparse.Namespace) -> tuple[np.ndarray, float, str, dict |
         print(f"warning: every sample of {series.source} is an integer (up to {np.max(np.abs(values)):.0f}) — "
               f"if these are raw sensor counts, give --units counts --scale LSB_PER_UNIT; analysing them as "
               f"{args.units}", file=sys.stderr)
-    return values.astype(np.float64) * factor, float(rate), Path(series.source).name, timing
+    return values.astype(np.float64) * factor, float(rate), Path(series.source).name, timing, quantity
 
 
 def _looks_like_counts(values: np.ndarray) -> bool:
@@ -227,12 +232,12 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         raise InputError(f"--workers/--scheduler spread bags over a Dask cluster; {args.input} is a sample file — "
                          f"drop the option")
     if args.units is None:
-        raise InputError(f"{args.input} is a sample file — say its unit with --units rad/s|deg/s|deg/h|counts")
+        raise InputError(f"{args.input} is a sample file — say its unit with --units {'|'.join(UNITS)}")
     out = _out_dir(args.out)
-    y, rate, label, timing = _load_rate(args)
+    y, rate, label, timing, quantity = _load_rate(args)
     analyze_samples(y, rate, out, taus=_parse_taus(args.taus), overlapping=args.overlap,
                     ci=args.ci, axis=args.axis, rostopic=args.rostopic, label=label,
-                    plot=not args.no_plot, timing=timing)
+                    plot=not args.no_plot, timing=timing, quantity=quantity)
     return 0
 
 
@@ -327,7 +332,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     """gyro-allan compare INPUT --units U [--rate HZ] --out DIR: Allan model against ARMA."""
     from gyro_allan.compare import compare_models, comparison_markdown, write_comparison
 
-    y, rate, label, timing = _load_rate(args)
+    y, rate, label, timing, quantity = _load_rate(args)
+    if quantity != "gyro":
+        raise InputError(f"compare models a gyro's rate; --units {args.units} is an accelerometer's — "
+                         f"analyze it instead (gyro-allan analyze {args.input} --units {args.units})")
     if timing is not None and len(timing["segments"]) > 1:
         raise InputError(f"{args.input}: its time column shows {timing['gaps']} gap(s), and the ARMA fit needs "
                          f"gap-free samples — compare a gap-free stretch, or use analyze (it pools the segments)")
@@ -345,7 +353,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def cmd_simulate(args: argparse.Namespace) -> int:
     """gyro-allan simulate --model model.json --duration S --rate HZ --out FILE."""
     from gyro_allan.core.simulate import simulate
-    from gyro_allan.report import load_model_json
+    from gyro_allan.report import load_model_json, model_quantity
 
     out = Path(args.out)
     if out.suffix not in (".npy", ".csv", ".txt"):
@@ -376,7 +384,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         if out.suffix == ".npy":
             np.save(o.path(out.name), y)
         else:
-            np.savetxt(o.path(out.name), y, header="rate_rad_s", comments="", fmt="%.12e")
+            header = "accel_m_s2" if model_quantity(args.model) == "accel" else "rate_rad_s"
+            np.savetxt(o.path(out.name), y, header=header, comments="", fmt="%.12e")
     print(f"wrote {y.size} samples ({args.duration:g} s at {args.rate:g} Hz, rad/s) to {out}; "
           f"terms: {', '.join(model.names)}")
     return 0
@@ -510,8 +519,9 @@ def _input_args(p: argparse.ArgumentParser) -> None:
 
 def _scale_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scale", type=float, help="--units counts: the sensitivity, LSB per --scale-unit")
-    p.add_argument("--scale-unit", default="deg/s", choices=UNITS[:3],
-                   help="the unit --scale is per (default deg/s, as datasheets give LSB/(deg/s))")
+    p.add_argument("--scale-unit", default="deg/s", choices=PHYSICAL_UNITS,
+                   help="the unit --scale is per (default deg/s, as datasheets give LSB/(deg/s); "
+                        "an accelerometer's LSB/g: g)")
 
 
 class Parser(argparse.ArgumentParser):
@@ -534,7 +544,7 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("input", nargs="+", help="CSV/TXT, .npy or .npz file of rate samples; or one or more bags "
                    "(ROS 1 .bag, rosbag2 directory, .mcap, .db3)")
     a.add_argument("--rate", type=float, help="sample rate, Hz (a text file's time column or an .npz fs_hz array gives it; a --rate must agree with them within 1 %%)")
-    a.add_argument("--units", choices=UNITS, help="unit of the samples (sample files; counts: raw, with --scale)")
+    a.add_argument("--units", choices=UNITS, help="unit of the samples (sample files): a gyro's rate, an accelerometer's m/s^2, g or mg; counts: raw, with --scale")
     _scale_args(a)
     a.add_argument("--column", help="column index (0-based) or header name")
     a.add_argument("--key", help="array name inside an .npz")
@@ -554,7 +564,7 @@ def build_parser() -> argparse.ArgumentParser:
                                        "its workers must see the bags and --out at the same paths")
     a.set_defaults(func=cmd_analyze)
 
-    s = sub.add_parser("simulate", help="rate samples (rad/s) from a model.json")
+    s = sub.add_parser("simulate", help="samples from a model.json: a gyro's rate (rad/s), an accelerometer's m/s^2")
     s.add_argument("--model", required=True)
     s.add_argument("--duration", type=float, required=True, help="seconds")
     s.add_argument("--rate", type=float, required=True, help="Hz")

@@ -36,15 +36,15 @@ def write_allan_csv(path: Path, res: AllanResult, quantity: str = "gyro") -> Pat
     return Path(path)
 
 
-def allan_table(res: AllanResult, max_rows: int = 24) -> str:
-    """A short table of ADEV in deg/h for the terminal."""
+def allan_table(res: AllanResult, max_rows: int = 24, quantity: str = "gyro") -> str:
+    """A short table of ADEV for the terminal: a gyro's in deg/h, an accelerometer's in ug."""
     pct = int(round(res.ci * 100))
-    lines = [f"{'tau_s':>12} {'adev_deg_h':>12} {f'lo{pct}_deg_h':>12} {f'hi{pct}_deg_h':>12} {'n_terms':>10}"]
+    u, to = ("deg_h", rad_s_to_deg_h) if quantity == "gyro" else ("ug", ACCEL_TERMS["bias_instability"].to_display)
+    lines = [f"{'tau_s':>12} {'adev_' + u:>12} {f'lo{pct}_' + u:>12} {f'hi{pct}_' + u:>12} {'n_terms':>10}"]
     idx = np.unique(np.linspace(0, res.tau_s.size - 1, min(max_rows, res.tau_s.size)).astype(int))
     for i in idx:
-        lines.append(f"{res.tau_s[i]:12.5g} {rad_s_to_deg_h(res.adev[i]):12.5g} "
-                     f"{rad_s_to_deg_h(res.adev_lo[i]):12.5g} {rad_s_to_deg_h(res.adev_hi[i]):12.5g} "
-                     f"{res.n_terms[i]:10d}")
+        lines.append(f"{res.tau_s[i]:12.5g} {to(res.adev[i]):12.5g} {to(res.adev_lo[i]):12.5g} "
+                     f"{to(res.adev_hi[i]):12.5g} {res.n_terms[i]:10d}")
     return "\n".join(lines)
 
 
@@ -202,6 +202,14 @@ def write_model_json(path: Path, doc: dict) -> Path:
     return Path(path)
 
 
+def model_quantity(path: str | Path) -> str:
+    """gyro or accel: what a model.json (or the directory holding it) describes; call after
+    load_model_json has accepted it."""
+    p = Path(path)
+    doc = json.loads((p / "model.json" if p.is_dir() else p).read_text())
+    return "accel" if doc.get("quantity") == "accel" else "gyro"
+
+
 def load_model_json(path: str | Path) -> NoiseModel:
     """Read the kept terms of a model.json into a NoiseModel; one-line errors on bad files."""
     p = Path(path)
@@ -304,26 +312,29 @@ def write_kalibr_yaml(path: Path, fits: dict[tuple[str, str], FitResult], rostop
     return Path(path)
 
 
-def fit_table(fit: FitResult, truth: NoiseModel | None = None) -> str:
-    """Kept terms with intervals in datasheet units, then what was omitted and why."""
-    lines = [f"{'term':<20} {'value':>12} {'ci68_lo':>12} {'ci68_hi':>12}  {'unit':<14}"
+def fit_table(fit: FitResult, truth: NoiseModel | None = None, quantity: str = "gyro") -> str:
+    """Kept terms with intervals in datasheet units (an accelerometer's by its own names),
+    then what was omitted and why."""
+    names = _term_names(quantity)
+    lines = [f"{'term':<24} {'value':>12} {'ci68_lo':>12} {'ci68_hi':>12}  {'unit':<14}"
              + (f" {'truth':>12} {'error':>8}" if truth else "") + f" {'read-off':>12}"]
     for name, e in fit.estimates.items():
-        t = TERM_BY_NAME[name]
-        row = (f"{name:<20} {t.to_display(e.value):12.5g} {t.to_display(e.ci68[0]):12.5g} "
-               f"{t.to_display(e.ci68[1]):12.5g}  {t.display_unit:<14}")
-        if t.param:
-            row += f" {t.param} {e.param:.4g} [{e.param_ci68[0]:.4g}, {e.param_ci68[1]:.4g}]"
+        label, unit, display_unit, to_display = names[name]
+        param = TERM_BY_NAME[name].param
+        row = (f"{label:<24} {to_display(e.value):12.5g} {to_display(e.ci68[0]):12.5g} "
+               f"{to_display(e.ci68[1]):12.5g}  {display_unit:<14}")
+        if param:
+            row += f" {param} {e.param:.4g} [{e.param_ci68[0]:.4g}, {e.param_ci68[1]:.4g}]"
         if truth:
             tv = truth.coefficients.get(name)
-            row += (f" {t.to_display(tv):12.5g} {e.value / tv - 1:+8.2%}" if tv else f" {'(none)':>12} {'':>8}")
+            row += (f" {to_display(tv):12.5g} {e.value / tv - 1:+8.2%}" if tv else f" {'(none)':>12} {'':>8}")
         ro = fit.readoff.get(name)
-        row += f" {t.to_display(ro):12.5g}" if ro is not None else f" {'n/a':>12}"
+        row += f" {to_display(ro):12.5g}" if ro is not None else f" {'n/a':>12}"
         lines.append(row)
         if name == "bias_instability":
-            fl = bias_stability_floor(e, fit.model, t.unit, t.display_unit, t.to_display)
-            lines.append(f"{'  bias stability':<20} {fl['display_value']:12.5g} {fl['display_ci68'][0]:12.5g} "
-                         f"{fl['display_ci68'][1]:12.5g}  {t.display_unit:<14} the ADEV floor 0.664 B "
+            fl = bias_stability_floor(e, fit.model, unit, display_unit, to_display)
+            lines.append(f"{'  bias stability':<24} {fl['display_value']:12.5g} {fl['display_ci68'][0]:12.5g} "
+                         f"{fl['display_ci68'][1]:12.5g}  {display_unit:<14} the ADEV floor 0.664 B "
                          f"(datasheets' figure), at tau {fl['tau_s']:.4g} s")
     for name, why in fit.omitted.items():
         lines.append(f"omitted  {why}")

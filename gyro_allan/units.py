@@ -23,6 +23,25 @@ RATE_UNITS_TO_RAD_S = {
 }
 
 
+#: standard acceleration of gravity, m/s^2 (3rd CGPM, 1901; ISO 80000-3)
+G_M_S2 = 9.80665
+
+#: factor from an input acceleration unit to m/s^2 (accelerometer sample files)
+ACCEL_UNITS_TO_M_S2 = {
+    "m/s^2": 1.0,
+    "g": G_M_S2,
+    "mg": G_M_S2 * 1e-3,
+}
+
+
+def sample_unit(units: str) -> tuple[float, str]:
+    """(factor to SI, quantity) of a sample file's unit: a rate to rad/s (gyro) or an
+    acceleration to m/s^2 (accel)."""
+    if units in ACCEL_UNITS_TO_M_S2:
+        return ACCEL_UNITS_TO_M_S2[units], "accel"
+    return rate_unit_factor(units), "gyro"
+
+
 def rate_unit_factor(units: str) -> float:
     """Return the factor that turns a rate in ``units`` into rad/s."""
     try:

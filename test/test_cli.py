@@ -180,3 +180,39 @@ def test_progress_line_is_updated_at_most_every_tenth_of_a_second_and_ends_with_
     updates = err.split("\r")[1:]
     assert 1 <= len(updates) <= 3, updates
     assert updates[-1].startswith("reading x: 5000/5000 messages") and err.endswith("\n")
+
+
+def test_an_accelerometer_file_is_analysed_as_one(tmp_path):
+    # a sample file could only be a gyro's: an accelerometer's samples given as "rad/s" came out
+    # as angle random walk in deg/sqrt(h) and a gyroscope_noise_density
+    rng = np.random.default_rng(8)
+    vrw = 1.5e-3                                              # m/s^2/sqrt(Hz)
+    a_m_s2 = rng.standard_normal(120_000) * vrw * math.sqrt(100.0) - 9.81
+    np.savez(tmp_path / "acc.npz", a_g=a_m_s2 / 9.80665, a_mg=a_m_s2 / 9.80665e-3, fs_hz=100.0)
+    np.save(tmp_path / "counts.npy", np.round(a_m_s2 / 9.80665 * 16384.0).astype(np.int32))   # 16384 LSB/g
+    values = {}
+    for name, args in {"g": ["--key", "a_g", "--units", "g"], "mg": ["--key", "a_mg", "--units", "mg"],
+                       "counts": ["--units", "counts", "--scale", 16384, "--scale-unit", "g", "--rate", 100]}.items():
+        src = tmp_path / ("counts.npy" if name == "counts" else "acc.npz")
+        out = tmp_path / name
+        r = run("analyze", src, *args, "--axis", "x", "--out", out, "--no-plot")
+        assert r.returncode == 0, r.stderr
+        doc = json.loads((out / "model.json").read_text())
+        assert doc["quantity"] == "accel" and doc["axis"] == "x"
+        t = doc["terms"]["velocity_random_walk"]
+        assert t["unit"] == "m/s^2/sqrt(Hz)" and t["display_unit"] == "m/s/sqrt(h)"
+        values[name] = t["value"]
+        assert t["ci68"][0] < vrw * 1.01 and vrw * 0.99 < t["ci68"][1]
+        yaml = (out / "imu.yaml").read_text()
+        assert "accelerometer_noise_density:" in yaml and "gyroscope" not in yaml
+        assert (out / "allan.csv").read_text().startswith("tau_s,adev_m_s2,")
+        assert "velocity_random_walk" in r.stdout and "adev_ug" in r.stdout and "deg" not in r.stdout
+    assert values["g"] == pytest.approx(values["mg"], rel=1e-9)
+    assert values["counts"] == pytest.approx(values["g"], rel=0.01)       # the counts' rounding
+    r = run("simulate", "--model", tmp_path / "g", "--duration", 600, "--rate", 100, "--out", tmp_path / "sim.csv")
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "sim.csv").read_text().startswith("accel_m_s2\n")
+    sim = np.loadtxt(tmp_path / "sim.csv", skiprows=1)
+    assert abs(np.std(sim) / (vrw * math.sqrt(100.0)) - 1) < 0.05
+    r = run("compare", tmp_path / "acc.npz", "--key", "a_g", "--units", "g", "--out", tmp_path / "cmp")
+    assert r.returncode == 2 and r.stderr.startswith("error: compare models a gyro's rate; --units g is an accelerometer's")

@@ -206,7 +206,7 @@ class AccelTerm:
     to_display: Callable[[float], float]
 
 
-_G = 9.80665
+_G = units.G_M_S2
 #: gyro term name -> its accelerometer counterpart (names, SI units, datasheet units)
 ACCEL_TERMS: dict[str, AccelTerm] = {
     "quantization": AccelTerm("velocity_quantization", "m/s", "mm/s", lambda v: v * 1e3),
