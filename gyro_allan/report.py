@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -55,6 +56,23 @@ def _term_names(quantity: str) -> dict[str, tuple[str, str, str, object]]:
     return {n: (n, t.unit, t.display_unit, t.to_display) for n, t in TERM_BY_NAME.items()}
 
 
+def _accel_words() -> tuple[re.Pattern, dict[str, str]]:
+    words = {n.replace("_", " "): a.name.replace("_", " ") for n, a in ACCEL_TERMS.items() if a.name != n}
+    return re.compile("|".join(sorted(map(re.escape, words), key=len, reverse=True))), words
+
+
+_ACCEL_WORDS = _accel_words()
+
+
+def reason_text(why: str, quantity: str) -> str:
+    """An omission reason (core.fit names the gyro's terms) in the quantity's words: an
+    accelerometer's "rate ramp" is its "acceleration ramp" (one pass, so no word is renamed twice)."""
+    if quantity != "accel":
+        return why
+    pattern, words = _ACCEL_WORDS
+    return pattern.sub(lambda m: words[m.group(0)], why)
+
+
 def model_dict(fit: FitResult, axis: str, extra: dict | None = None, quantity: str = "gyro") -> dict:
     """The model.json document (SI ``value``; datasheet ``display_value``).
 
@@ -84,7 +102,7 @@ def model_dict(fit: FitResult, axis: str, extra: dict | None = None, quantity: s
     per_sample = ({"imu_angular_velocity_variance_rad2_s2": var, "imu_angular_velocity_stddev_rad_s": math.sqrt(var)}
                   if quantity == "gyro" else
                   {"imu_linear_acceleration_variance_m2_s4": var, "imu_linear_acceleration_stddev_m_s2": math.sqrt(var)})
-    omitted = {names[k][0]: v for k, v in fit.omitted.items()}
+    omitted = {names[k][0]: reason_text(v, quantity) for k, v in fit.omitted.items()}
     doc = {"generator": f"gyro_allan {__version__}", "sample_rate_hz": res.sample_rate_hz,
            "duration_s": res.duration_s, "n_samples": res.n_samples, "axis": axis, "quantity": quantity,
            "method": MODEL_METHOD, "terms": terms, "omitted": omitted,
@@ -297,7 +315,7 @@ def write_kalibr_yaml(path: Path, fits: dict[tuple[str, str], FitResult], rostop
             if e is not None:
                 per_axis[a] = (e.value, "fit")
             elif term == "rate_random_walk":
-                why = fit.omitted.get(term, "not kept").split(":", 1)[-1].strip()
+                why = reason_text(fit.omitted.get(term, "not kept").split(":", 1)[-1].strip(), quantity)
                 per_axis[a] = (rrw_bound(fit.allan), f"bound; omitted: {why}")
             else:
                 per_axis[a] = (math.sqrt(fit.model.imu_rate_variance(rate) / rate), "from the per-sample variance")
@@ -337,7 +355,7 @@ def fit_table(fit: FitResult, truth: NoiseModel | None = None, quantity: str = "
                          f"{fl['display_ci68'][1]:12.5g}  {display_unit:<14} the ADEV floor 0.664 B "
                          f"(datasheets' figure), at tau {fl['tau_s']:.4g} s")
     for name, why in fit.omitted.items():
-        lines.append(f"omitted  {why}")
+        lines.append(f"omitted  {reason_text(why, quantity)}")
     lines += selection_lines(selection_dict(fit))
     if fit.band_statement:
         lines.append(f"WARNING    {fit.band_statement}")

@@ -207,6 +207,9 @@ def test_an_accelerometer_file_is_analysed_as_one(tmp_path):
         assert "accelerometer_noise_density:" in yaml and "gyroscope" not in yaml
         assert (out / "allan.csv").read_text().startswith("tau_s,adev_m_s2,")
         assert "velocity_random_walk" in r.stdout and "adev_ug" in r.stdout and "deg" not in r.stdout
+        # the omission reasons in an accelerometer's words, on the terminal and in model.json
+        said = " ".join(doc["omitted"].values()) + r.stdout
+        assert "acceleration ramp:" in said and "rate ramp" not in said and "rate random walk" not in said
     assert values["g"] == pytest.approx(values["mg"], rel=1e-9)
     assert values["counts"] == pytest.approx(values["g"], rel=0.01)       # the counts' rounding
     r = run("simulate", "--model", tmp_path / "g", "--duration", 600, "--rate", 100, "--out", tmp_path / "sim.csv")
