@@ -144,13 +144,20 @@ def timing_line(tm: dict) -> str:
     def where(key: str) -> str:
         return f" (first at {tm[key]})" if tm[key] else ""
 
-    return (f"timing: {tm['out_of_order']} out of order{where('out_of_order_at')}, "
-            f"{tm['duplicates_dropped']} duplicates dropped{where('duplicates_at')}, {tm['gaps']} gaps "
-            f"({tm['gap_seconds']:.3f} s{', first at ' + str(tm['gaps_at']) if tm['gaps_at'] else ''}), "
-            + (f"{tm['corrupt_messages']} corrupt messages skipped as gaps (first at {tm['corrupt_at']}), "
-               if tm.get("corrupt_messages") else "")
-            + f"step jitter between gaps {tm['step_jitter_relative']:.2%}"
-            + ("; NON-UNIFORM sampling" if tm["non_uniform"] else ""))
+    parts = [f"timing: {tm['out_of_order']} out of order{where('out_of_order_at')}"]
+    if tm.get("jittered_back"):
+        parts.append(f"{tm['jittered_back']} stamps less than a period behind the one before"
+                     f"{where('jittered_back_at')} (stamp jitter: kept in recorded order)")
+    parts.append(f"{tm['duplicates_dropped']} duplicates dropped{where('duplicates_at')}")
+    parts.append(f"{tm['gaps']} gaps ({tm['gap_seconds']:.3f} s"
+                 + (f", first at {tm['gaps_at']}" if tm["gaps_at"] else "") + ")")
+    if tm.get("corrupt_messages"):
+        parts.append(f"{tm['corrupt_messages']} corrupt messages skipped as gaps (first at {tm['corrupt_at']})")
+    if tm.get("nominal_from", "median step") != "median step":
+        parts.append(f"period {tm['nominal_step_ns'] * 1e-6:.6g} ms from the {tm['nominal_from']}")
+    parts.append(f"step jitter between gaps {tm['step_jitter_relative']:.2%}"
+                 + ("; NON-UNIFORM sampling" if tm["non_uniform"] else ""))
+    return ", ".join(parts)
 
 
 def _load_rate(args: argparse.Namespace) -> tuple[np.ndarray, float, str, dict | None, str]:
@@ -185,7 +192,7 @@ def _load_rate(args: argparse.Namespace) -> tuple[np.ndarray, float, str, dict |
 
         where = f"{series.source}: the time column {series.time_column}"
         _, values, timing = check_timing(series.stamp_ns, values, source=where)
-        step = timing["median_step_ns"]
+        step = timing["nominal_step_ns"]
         if not step > 0:
             raise InputError(f"{where} does not advance — fix the column, or rename it and pass --rate HZ")
         stated, what = 1e9 / step, f"{where} steps {step * 1e-6:.6g} ms"

@@ -103,15 +103,17 @@ def read_recording(output_dir: str | Path, topic: str | None, stamps: str = "hea
         segs += [(i + offset, j + offset) for i, j in tm["segments"]]
         timings.append(tm)
         offset += st.size
-    steps = np.array([tm["median_step_ns"] for tm in timings])
+    steps = np.array([tm["nominal_step_ns"] for tm in timings])
     if np.any(np.abs(steps / steps[0] - 1.0) > 0.01):
         raise InputError(f"the segments of {out} have different sample periods ({', '.join(f'{s * 1e-6:.4g}' for s in steps)} ms) "
                          f"— analyse each segment directory on its own")
     timing = dict(timings[0]) if len(timings) == 1 else {
         "messages": sum(t["messages"] for t in timings), "used": sum(t["used"] for t in timings),
-        "median_step_ns": float(steps[0]),
-        **{k: sum(t[k] for t in timings) for k in ("out_of_order", "duplicates_dropped", "gaps", "gap_seconds")},
-        **{k: timings[0][k] for k in ("out_of_order_at", "duplicates_at", "gaps_at")},
+        "median_step_ns": timings[0]["median_step_ns"], "nominal_step_ns": float(steps[0]),
+        "nominal_from": timings[0]["nominal_from"],
+        **{k: sum(t[k] for t in timings) for k in ("out_of_order", "duplicates_dropped", "gaps", "gap_seconds",
+                                                   "jittered_back")},
+        **{k: timings[0][k] for k in ("out_of_order_at", "duplicates_at", "gaps_at", "jittered_back_at")},
         "step_jitter_relative": max(t["step_jitter_relative"] for t in timings),
         "non_uniform": any(t["non_uniform"] for t in timings)}
     timing["messages"] = sum(p.timing["messages"] for p in parts)      # as read, before the motion cut

@@ -455,6 +455,24 @@ def test_bag_options_are_honoured_or_refused(tmp_path):
     assert rows[0, 2] < lo68                                    # the 90 % interval is wider than 68 %
 
 
+def test_a_bag_whose_stamps_jitter_is_analysed_whole_at_its_rate(tmp_path):
+    # a driver stamping on arrival (+-0.4 periods) and 0.1 % lost: the losses are the gaps
+    rng = np.random.default_rng(5)
+    n, step = 60_000, 2_500_000
+    st = 1_700_000_000_000_000_000 + np.arange(n, dtype=np.int64) * step + np.round(
+        rng.uniform(-0.4, 0.4, n) * step).astype(np.int64)
+    kept = rng.random(n) >= 0.001
+    runs = int(np.sum(np.diff(np.flatnonzero(kept)) > 1))
+    g = rng.standard_normal((n, 3)) * 1e-3 * 20.0
+    write_imu_bag(tmp_path / "b", "/imu/data_raw", st[kept], g[kept], g[kept])
+    r = run("analyze", tmp_path / "b", "--axes", "z", "--no-plot", "--out", tmp_path / "o")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert abs(summary["sample_rate_hz"] / 400.0 - 1) < 5e-4
+    assert summary["used"]["samples"] == int(kept.sum()) and abs(summary["used"]["gaps"] - runs) <= 3
+    assert "from the mean step between gaps (the steps jitter)" in r.stdout
+
+
 def test_a_gap_is_reported_as_a_gap_not_as_step_jitter(tmp_path):
     st, g, a = six_axis(6000)
     st[3000:] += 10_000_000_000                                 # a 10 s gap

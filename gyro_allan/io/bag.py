@@ -186,7 +186,7 @@ def read_imu(path: str | Path, topic: str | None, stamps: str = "header", progre
     stamp, gyro, accel, timing = check_timing(stamp, gyro, accel, source=f"{path}: the {stamps} stamps of {topic}")
     # corrupt messages are skipped: their stamps are missing, so they are gaps to the analysis
     timing["corrupt_messages"], timing["corrupt_at"] = corrupt, corrupt_at
-    rate = 1e9 / timing["median_step_ns"] if timing["median_step_ns"] > 0 else 0.0
+    rate = 1e9 / timing["nominal_step_ns"] if timing["nominal_step_ns"] > 0 else 0.0
     return ImuSeries(topic, frame_id, stamp, gyro, accel, rate, stamps, timing,
                      time.perf_counter() - t0, n_fast, n_slow)
 

@@ -1,24 +1,37 @@
 """Stamps to uniform segments: the one definition of a gap, the sample rate and disorder.
 
-A step between consecutive stamps longer than GAP_FACTOR nominal periods is a gap (the
-recorder counts with it live, the analysis splits the record at it). The Allan
+Stamps on a clock's grid (the usual case): a step between consecutive stamps longer than
+GAP_FACTOR nominal periods is a gap (the recorder counts with it live, the analysis splits
+the record at it). Stamps that jitter (a driver that stamps on arrival; over
+_JITTERED_SHARE of the steps off the median by more than _OFF_GRID): a gap is where
+samples are missing, where the stamps' phase against a uniform clock, r_k = t_k - t_0 - k T,
+steps up by at least half a period and stays (phase_gaps); a late stamp makes a long step
+and a short one and no lasting step, so it is jitter, reported as such, and stamps less
+than a period behind the one before stay in recorded order. Before that test, stamps
+jittering by +-0.3 periods cut 10 min at 400 Hz into 3552 "segments" of at most 1.2 s, and
++-0.6 periods reordered 3301 samples, put the rate 0.9 % low and was refused as "record
+longer without interruption". The Allan
 estimator needs uniform sampling, so a record is a list of gap-free segments; every
 segment is used (core.allan pools them), none is stitched across a gap.
 
-The nominal period is the median positive step in the order the stamps were stored: two
-stretches whose stamps overlap (a device clock that restarted) would, once sorted,
-interleave and halve the median step, i.e. double the inferred rate. Such a record is
-refused with one line; stretches that are merely stored out of order are sorted.
+The nominal period is the median positive step in the order the stamps were stored (for
+jittered stamps, the mean step between gaps: jittered_nominal): two stretches whose stamps
+overlap (a device clock that restarted) would, once sorted, interleave and halve the
+median step, i.e. double the inferred rate. Such a record is refused with one line;
+stretches that are merely stored out of order are sorted.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 
 from gyro_allan.errors import InputError
 
-#: a step above this many nominal periods is a gap
+#: a step above this many nominal periods is a gap (of stamps on a clock's grid)
 GAP_FACTOR = 1.5
+#: stamps on each side of a split whose mean phase must step by half a period (jittered stamps)
+PHASE_WINDOW = 32
 
 
 def gap_mask(step_ns: np.ndarray, nominal_step_ns: float) -> np.ndarray:
@@ -70,30 +83,122 @@ def _ordered_steps(stamp_ns: np.ndarray, chunk: int = _CHUNK) -> tuple[bool, flo
     return True, nominal
 
 
-def _gaps_and_jitter(stamp_ns: np.ndarray, nominal: float, chunk: int = _CHUNK) -> tuple[np.ndarray, float, float]:
-    """(gap positions, gap seconds, relative jitter of the steps that are not gaps) of sorted,
-    unique stamps, in chunks. The jitter is that of the steps between gaps: a gap is
+#: a step more than this far (relative) from the median step is off the clock's grid
+_OFF_GRID = 0.05
+#: ... and stamps with more such steps than this share jitter: their nominal period is
+#: the median over NOMINAL_WINDOW stamps, not the median step
+_JITTERED_SHARE = 0.25
+NOMINAL_WINDOW = 64
+
+
+def jittered_nominal(stamp_ns: np.ndarray, median_step: float, chunk: int = _CHUNK) -> float | None:
+    """The nominal period of stamps that jitter, ns, or None when they sit on a clock's grid.
+
+    Stamps sit on a grid when at most _JITTERED_SHARE of the steps that are not gaps (up to
+    GAP_FACTOR periods) lie over _OFF_GRID from the median step. Otherwise the median step
+    is biased (a step that goes back is dropped from it: +-0.6 periods of jitter put it
+    0.9 % long), and the period is the median of (t[k+w] - t[k]) / w over disjoint windows
+    of w = NOMINAL_WINDOW stamps: jitter enters it divided by w, a gap only the windows
+    that hold one."""
+    n = stamp_ns.size
+    if median_step <= 0 or n < 4 * NOMINAL_WINDOW:
+        return None
+    off = total = 0
+    for a in range(0, n - 1, chunk):
+        d = np.diff(stamp_ns[a:a + chunk + 1]).astype(np.float64)
+        d = d[d <= GAP_FACTOR * median_step]
+        off += int(np.count_nonzero(np.abs(d - median_step) > _OFF_GRID * median_step))
+        total += d.size
+    if not total or off <= _JITTERED_SHARE * total:
+        return None
+    ends = stamp_ns[::NOMINAL_WINDOW]
+    return float(np.median(np.diff(ends).astype(np.float64))) / NOMINAL_WINDOW
+
+
+def phase_gaps(stamp_ns: np.ndarray, nominal: float, w: int = PHASE_WINDOW) -> np.ndarray:
+    """The gaps of jittered stamps: where the phase r_k = t_k - t_0 - k T steps up for good.
+
+    D_k = mean(r[k+1 .. k+w]) - mean(r[k-w+1 .. k]) (running sums, O(n); fewer stamps at the
+    record's ends) peaks at a loss of m samples with height m T, and against per-stamp jitter
+    of sd s scatters by s sqrt(2 / w) (0.09 T at w = 32 and +-0.6 T); a gap is a peak of at
+    least T/2 that is the largest within w/2. It is then placed at the split of the stamps
+    within w/2 that leaves the fewest stamps on the wrong side of the two levels' midpoint
+    (a stamp late by more than half a period can make the longer step)."""
+    n = stamp_ns.size
+    if n < 2 * w or nominal <= 0:
+        return np.zeros(0, np.int64)
+    k = np.arange(n)
+    r = (stamp_ns - stamp_ns[0]).astype(np.float64) - k * nominal
+    c = np.concatenate(([0.0], np.cumsum(r)))
+    split = np.arange(n - 1)                          # after stamp k
+    lo = np.maximum(split + 1 - w, 0)
+    hi = np.minimum(split + 1 + w, n)
+    d = (c[hi] - c[split + 1]) / (hi - split - 1) - (c[split + 1] - c[lo]) / (split + 1 - lo)
+    half = w // 2
+    padded = np.concatenate((np.full(half, -np.inf), d, np.full(half, -np.inf)))
+    peak = (d >= 0.5 * nominal) & (d >= sliding_window_view(padded, 2 * half + 1).max(axis=1))
+    at = np.flatnonzero(peak)
+    if at.size > 1:                                  # a flat top: its first stamp
+        at = at[np.concatenate(([True], np.diff(at) > half))]
+    out = at.copy()
+    for i, g in enumerate(at):
+        a, b = max(g + 1 - w - half, 0), min(g + 1 + w + half, n)
+        seg = r[a:b]
+        mid = 0.5 * ((c[min(g + 1 + w, n)] - c[g + 1]) / (min(g + 1 + w, n) - g - 1)
+                     + (c[g + 1] - c[max(g + 1 - w, 0)]) / (g + 1 - max(g + 1 - w, 0)))
+        above = seg > mid
+        # wrong side for a split after stamp j: above before it, below after it
+        wrong_before = np.concatenate(([0], np.cumsum(above)))
+        wrong_after = np.concatenate((np.cumsum((~above)[::-1])[::-1], [0]))
+        cand = np.arange(max(g - half, a), min(g + half, b - 2) + 1)
+        cost = wrong_before[cand - a + 1] + wrong_after[cand - a + 1]
+        best = cand[cost == cost.min()]
+        out[i] = best[np.argmax(stamp_ns[best + 1] - stamp_ns[best])]     # ties: the longest step
+    return np.unique(out)
+
+
+def _gaps_and_jitter(stamp_ns: np.ndarray, nominal: float, jittered: bool = False, chunk: int = _CHUNK
+                     ) -> tuple[np.ndarray, float, float, float]:
+    """(gap positions, gap seconds, relative jitter of the steps that are not gaps, their
+    mean step in ns) of sorted, unique stamps, in chunks. Stamps on a clock's grid: every
+    step over GAP_FACTOR periods is a gap; jittered stamps: where the phase steps (phase_gaps). The jitter is that of the steps between gaps: a gap is
     reported as a gap, and the analysed segments lie between gaps, so their steps are what
     the Allan estimator sees."""
-    gaps, gap_ns, total, count = [], 0.0, 0.0, 0
-    for a in range(0, stamp_ns.size - 1, chunk):
-        d = np.diff(stamp_ns[a:a + chunk + 1])
-        mask = gap_mask(d, nominal) if nominal > 0 else np.zeros(d.size, bool)
-        g = np.flatnonzero(mask)
-        gaps.append(g + a)
-        gap_ns += float(np.sum(d[g] - nominal))
-        total += float(np.sum(d[~mask], dtype=np.float64))
-        count += d.size - g.size
-    gap_at = np.concatenate(gaps) if gaps else np.zeros(0, np.int64)
+    if jittered:
+        gap_at = phase_gaps(stamp_ns, nominal)
+    else:
+        found = []
+        for a in range(0, stamp_ns.size - 1, chunk):
+            d = np.diff(stamp_ns[a:a + chunk + 1])
+            found.append(np.flatnonzero(gap_mask(d, nominal)) + a if nominal > 0 else np.zeros(0, np.int64))
+        gap_at = np.concatenate(found) if found else np.zeros(0, np.int64)
+    gap_step = (stamp_ns[gap_at + 1] - stamp_ns[gap_at]).astype(np.float64)
+    gap_ns = float(np.sum(gap_step - nominal))
+    count = stamp_ns.size - 1 - gap_at.size
+    total = float(stamp_ns[-1] - stamp_ns[0]) - float(np.sum(gap_step)) if stamp_ns.size > 1 else 0.0
     if not count or nominal <= 0:
-        return gap_at, gap_ns * 1e-9, 0.0
+        return gap_at, gap_ns * 1e-9, 0.0, nominal
     mean, ss = total / count, 0.0
     for a in range(0, stamp_ns.size - 1, chunk):
         d = np.diff(stamp_ns[a:a + chunk + 1]).astype(np.float64)
-        d[gap_mask(d, nominal)] = mean
+        g = gap_at[(gap_at >= a) & (gap_at < a + d.size)] - a
+        d[g] = mean
         d -= mean
         ss += float(d @ d)
-    return gap_at, gap_ns * 1e-9, float(np.sqrt(ss / count) / nominal)
+    return gap_at, gap_ns * 1e-9, float(np.sqrt(ss / count) / nominal), mean
+
+
+def _nominal_and_gaps(s: np.ndarray, median_step: float) -> tuple[float, np.ndarray, float, float]:
+    """(nominal period ns, gaps, gap seconds, relative step jitter) of ordered stamps: the
+    median step on a clock's grid; for jittered stamps (jittered_nominal) the gaps found
+    with the windows' period, then the period is the mean step between them, the spans of
+    the gap-free segments over their steps (jitter enters divided by a segment's length)."""
+    windowed = jittered_nominal(s, median_step)
+    if windowed is None:
+        gaps, gap_s, jitter, _ = _gaps_and_jitter(s, median_step)
+        return median_step, gaps, gap_s, jitter
+    gaps, gap_s, jitter, mean = _gaps_and_jitter(s, windowed, jittered=True)
+    return mean, gaps, gap_s, jitter
 
 
 def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, source: str = "the stamps"):
@@ -105,11 +210,20 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
     """
     n = stamp_ns.size
     ordered, nominal = _ordered_steps(stamp_ns)
+    back_kept = np.zeros(0, np.int64)
+    if not ordered:
+        step = np.diff(stamp_ns)
+        med = nominal_step(stamp_ns, step)
+        # stamps that only jitter: each step back is shorter than a period and none repeats a
+        # stamp; the samples stay in the order they were recorded (sorting would swap them)
+        if med > 0 and step.min() > -med and np.all(step != 0):
+            ordered, nominal, back_kept = True, med, np.flatnonzero(step < 0)
+    median_step = nominal
     if ordered:
-        # already in order and unique (the usual case): no copies of big arrays, steps in chunks
+        # in order and unique (the usual case): no copies of big arrays, steps in chunks
         s, chans = stamp_ns, list(channels)
         back = order = dup = np.zeros(0, np.int64)
-        gaps, gap_s, jitter = _gaps_and_jitter(s, nominal)
+        nominal, gaps, gap_s, jitter = _nominal_and_gaps(s, nominal)
     else:
         step = np.diff(stamp_ns)
         back = np.flatnonzero(step < 0)
@@ -132,12 +246,15 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
                 f"already covered ({interleaved} samples would interleave, halving the period): a clock "
                 f"restarted, and no sample rate can be inferred — re-stamp the recording (e.g. --stamps "
                 f"receive) or analyse the stretches before and after message {i + 1} separately")
-        gaps, gap_s, jitter = _gaps_and_jitter(s, nominal)
+        median_step = nominal
+        nominal, gaps, gap_s, jitter = _nominal_and_gaps(s, nominal)
     segs = _between(gaps, s.size)
     lengths = [b - a for a, b in segs]
     report = {
-        "messages": int(n), "used": int(s.size), "median_step_ns": nominal,
+        "messages": int(n), "used": int(s.size), "median_step_ns": median_step, "nominal_step_ns": nominal,
+        "nominal_from": "median step" if nominal == median_step else "mean step between gaps (the steps jitter)",
         "out_of_order": int(back.size), "out_of_order_at": (back + 1)[:show].tolist(),
+        "jittered_back": int(back_kept.size), "jittered_back_at": (back_kept + 1)[:show].tolist(),
         "duplicates_dropped": int(dup.size), "duplicates_at": (order[dup][:show].tolist() if dup.size else []),
         "gaps": int(gaps.size), "gaps_at": gaps[:show].tolist(),
         "gap_seconds": gap_s, "step_jitter_relative": jitter, "non_uniform": bool(jitter > 0.05),

@@ -49,3 +49,42 @@ def test_a_nominal_step_beyond_int32_nanoseconds_is_exact():
     step = np.array([2_000_000_000] * 5 + [2_200_000_000] * 5)
     got = check_timing(np.concatenate(([0], np.cumsum(step))))[-1]
     assert got["median_step_ns"] == 2_100_000_000.0
+
+
+def jittered(seed: int, jitter_periods: float, loss: float, n: int = 240_000, step_ns: int = 2_500_000):
+    """400 Hz stamps with uniform +-jitter_periods of stamp jitter (the samples stay uniform)
+    and a share ``loss`` of messages lost; returns (stamps, sample index, lost runs)."""
+    rng = np.random.default_rng(seed)
+    k = np.arange(n)
+    stamp = 1_700_000_000_000_000_000 + k * step_ns + np.round(
+        rng.uniform(-jitter_periods, jitter_periods, n) * step_ns).astype(np.int64)
+    kept = rng.random(n) >= loss
+    runs = int(np.sum(np.diff(k[kept]) > 1))
+    return stamp[kept], k[kept].astype(float), runs
+
+
+@pytest.mark.parametrize("seed, jitter", [(0, 0.3), (1, 0.3), (2, 0.6), (3, 0.6), (4, 0.45)])
+def test_stamp_jitter_is_not_a_gap_and_does_not_move_the_rate(seed, jitter):
+    # +-0.3 periods cut 10 min at 400 Hz into 3552 "segments" of at most 1.2 s (a gap for every
+    # long step); +-0.6 swapped 3301 samples by sorting, put the rate at 396.5 Hz and was refused
+    stamp, index, runs = jittered(seed, jitter, 0.001)
+    s, idx, tm = check_timing(stamp, index)
+    assert np.array_equal(idx, index)                       # no sample dropped, none reordered
+    assert tm["out_of_order"] == tm["duplicates_dropped"] == 0
+    assert abs(1e9 / tm["nominal_step_ns"] / 400.0 - 1) < 5e-4, tm["nominal_step_ns"]
+    assert abs(tm["gaps"] - runs) <= 0.05 * runs, (tm["gaps"], runs)
+    # each loss is split at or next to its place (a stamp late by over half a period blurs it
+    # by one or two; two losses within PHASE_WINDOW / 2 stamps are one gap)
+    true = np.flatnonzero(np.diff(index) > 1)
+    found = np.array([b - 1 for a, b in tm["segments"][:-1]])
+    off = np.array([np.min(np.abs(found - t)) for t in true])
+    assert np.mean(off <= 2) >= 0.9, np.unique(off, return_counts=True)
+    assert tm["longest_segment_samples"] > 5000
+    assert tm["jittered_back"] > 0 if jitter > 0.5 else tm["jittered_back"] == 0
+
+
+def test_clean_stamps_keep_the_median_step_exactly():
+    stamp, index, runs = jittered(0, 0.0, 0.05)             # 5 % lost, no jitter
+    s, idx, tm = check_timing(stamp, index)
+    assert tm["nominal_step_ns"] == tm["median_step_ns"] == 2_500_000.0 and tm["nominal_from"] == "median step"
+    assert tm["gaps"] == runs
