@@ -108,6 +108,14 @@ def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, 
     segs = series.timing["segments"]
     longest = series.timing["longest_segment_samples"]
     if longest < 100:
+        tm = series.timing
+        mean_step = tm.get("span_ns", 0) / max(tm["used"] - 1, 1)
+        if len(segs) > 10 and tm["nominal_step_ns"] < 0.5 * mean_step:
+            # a gap every few messages and a median step far below the mean: bursts of arrivals
+            raise InputError(f"{series.topic}: the stamps come in bursts (median step {tm['nominal_step_ns'] * 1e-6:.4g} "
+                             f"ms, mean step {mean_step * 1e-6:.4g} ms; {len(segs)} stretches of at most {longest} "
+                             f"messages): they are arrival times, not sample times, and give no sample rate — "
+                             f"stamp the messages with the sensor's clock in the driver")
         raise InputError(f"{series.topic}: the longest gap-free stretch has only {longest} samples "
                          f"({len(segs)} segments between gaps) — record longer without interruption")
     n_used = sum(b - a for a, b in segs)

@@ -1,7 +1,7 @@
 """A recording's live Allan curves, refits and stop targets (no rclpy: the recorder node wires it).
 
 Every recorded axis has a core.live.LiveAllan fed with each flushed batch, broken into
-segments where the batch has a gap (io.timing.GAP_FACTOR nominal periods) or motion
+segments where the batch has a gap (io.timing.StampStream: the analysis' definitions) or motion
 (the recorder's static check, the intervals quality.json lists). Every
 ``live_fit_period_s`` of sensor time, ``evaluate`` fits each live curve
 (core.fit.fit_noise_model, the analysis' own fit) and, for every ``stop_when`` target,
@@ -24,7 +24,7 @@ from gyro_allan.core.allan import AllanResult
 from gyro_allan.core.live import EXACT_M, LiveAllan
 from gyro_allan.core.plan import parse_target, required_duration
 from gyro_allan.errors import GyroAllanError, InputError
-from gyro_allan.io.timing import gap_mask
+from gyro_allan.io.timing import StampStream
 
 
 def parse_stop_when(items: list[str]) -> dict[str, float]:
@@ -50,7 +50,7 @@ class LiveAxes:
     exact_m: int = EXACT_M
     curves: dict[str, LiveAllan] = field(default_factory=dict)
     step_ns: float | None = None
-    _last_ns: int | None = None
+    _stream: StampStream = field(default_factory=StampStream)
     _fitted_at_samples: int = 0
 
     @staticmethod
@@ -65,12 +65,13 @@ class LiveAxes:
         if not self.curves:
             self.step_ns = float(step_ns)
             self.curves = {self.key(q, a): LiveAllan(1e9 / self.step_ns, self.exact_m) for q, a in self.axes}
-        seq = stamps if self._last_ns is None else np.concatenate(([self._last_ns], stamps))
-        steps = np.diff(seq)
-        bad = gap_mask(steps, self.step_ns) | (steps <= 0)
-        # brk[i]: sample i does not continue sample i - 1 (a gap, a step back, the same stamp)
-        brk = bad if self._last_ns is not None else np.concatenate(([False], bad))
-        self._last_ns = int(stamps[-1])
+        # brk[i]: sample i does not continue sample i - 1 (a gap; on grid stamps also a step
+        # back or the same stamp): io.timing's definitions, jittered stamps included
+        brk = self._stream.gaps(stamps, self.step_ns)
+        if self._stream.nominal_ns and self._stream.nominal_ns != self.step_ns:
+            self.step_ns = self._stream.nominal_ns      # jittered stamps: the windows' period
+            for c in self.curves.values():
+                c.sample_rate_hz = 1e9 / self.step_ns
         moving = np.asarray(moving, bool)
         edge = brk.copy()
         edge[0] = True

@@ -22,6 +22,7 @@ import numpy as np
 
 from gyro_allan.errors import InputError, NoMessagesError
 from gyro_allan.io import imu_cdr
+from gyro_allan.io.timing import StampStream
 
 SEGMENT_PREFIX = "segment_"
 
@@ -110,7 +111,7 @@ def read_recording(output_dir: str | Path, topic: str | None, stamps: str = "hea
     timing = dict(timings[0]) if len(timings) == 1 else {
         "messages": sum(t["messages"] for t in timings), "used": sum(t["used"] for t in timings),
         "median_step_ns": timings[0]["median_step_ns"], "nominal_step_ns": float(steps[0]),
-        "nominal_from": timings[0]["nominal_from"],
+        "nominal_from": timings[0]["nominal_from"], "span_ns": sum(t["span_ns"] for t in timings),
         **{k: sum(t[k] for t in timings) for k in ("out_of_order", "duplicates_dropped", "gaps", "gap_seconds",
                                                    "jittered_back")},
         **{k: timings[0][k] for k in ("out_of_order_at", "duplicates_at", "gaps_at", "jittered_back_at")},
@@ -193,6 +194,9 @@ class Quality:
     motion_since_ns: int | None = None
     #: the static check's learned state per gyro axis: {"x": {"sigma": .., "reference": ..}}
     static_check: dict = field(default_factory=dict)
+    #: the gaps of the stamps as they arrive (io.timing's definitions; not saved: a restart
+    #: begins after a gap, and the stamps are probed again)
+    stream: StampStream = field(default_factory=StampStream, repr=False, compare=False)
 
     @property
     def recorded_s(self) -> float:
@@ -256,18 +260,26 @@ class Quality:
     def update(self, stamps: np.ndarray, gyro: np.ndarray, checks: dict[int, StaticCheck]) -> list[tuple[int, int, float]]:
         """Count one batch (stamps ns, gyro n x 3 rad/s); returns the motion onsets it found as
         (stamp ns, axis index, rate rad/s)."""
-        from gyro_allan.io.timing import gap_mask, nominal_step
+        from gyro_allan.io.timing import nominal_step
 
         seq = stamps if self.last_ns is None else np.concatenate(([self.last_ns], stamps))
         d = np.diff(seq)
         if self.nominal_step_ns is None and d.size > 10:
             self.nominal_step_ns = nominal_step(seq) or None
-        self.out_of_order += int(np.sum(d < 0))
-        self.duplicates += int(np.sum(d == 0))
+        if self.last_ns is not None:
+            self.stream.resume(self.last_ns)
+        gap = self.stream.gaps(stamps, self.nominal_step_ns)
+        if self.stream.nominal_ns:              # jittered stamps: the windows' period, not the median step
+            self.nominal_step_ns = self.stream.nominal_ns
+        # a step into a stamp (the first: from the last one counted)
+        into = np.concatenate((np.zeros(stamps.size - d.size, np.int64), d))
+        back = into < (-self.nominal_step_ns if self.stream.jittered and self.nominal_step_ns else 0)
+        self.out_of_order += int(np.sum(back))
+        self.duplicates += int(np.sum(into[stamps.size - d.size:] == 0))
         if self.nominal_step_ns:
-            big = gap_mask(d, self.nominal_step_ns)
+            big = gap & (into > 0)
             self.gaps += int(big.sum())
-            self.gap_s += float(np.sum(d[big] - self.nominal_step_ns)) * 1e-9
+            self.gap_s += float(np.sum(into[big] - self.nominal_step_ns)) * 1e-9
         self.samples += stamps.size
         self.first_ns = int(stamps.min()) if self.first_ns is None else min(self.first_ns, int(stamps.min()))
         self.last_ns = int(stamps.max()) if self.last_ns is None else max(self.last_ns, int(stamps.max()))

@@ -59,6 +59,22 @@ def test_a_decimal_comma_csv_gives_the_same_answer_as_the_dot_file(white, tmp_pa
     assert n_of(tmp_path / "o") == pytest.approx(n_ref, rel=1e-12)
 
 
+def test_a_time_column_rounded_to_milliseconds_gives_the_true_rate(tmp_path):
+    # 400 Hz written with 3 decimals: steps of 2 and 3 ms, whose median (3 ms) was taken as
+    # the period: analysed at 333.3 Hz, every tau 20 % long, without a word
+    n = 400 * 300
+    y = np.random.default_rng(3).standard_normal(n) * 0.02
+    p = tmp_path / "ms.csv"
+    np.savetxt(p, np.column_stack([np.round(np.arange(n) / 400.0, 3), y]), delimiter=",", header="time_s,rate",
+               comments="", fmt=["%.3f", "%.9e"])
+    r = run("analyze", p, "--units", "rad/s", "--no-plot", "--out", tmp_path / "o")
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((tmp_path / "o" / "model.json").read_text())
+    assert abs(doc["sample_rate_hz"] / 400.0 - 1) < 1e-5 and doc["n_samples"] == n
+    assert "period 2.5 ms from the mean step between gaps (the steps jitter)" in r.stdout
+    assert run("analyze", p, "--units", "rad/s", "--rate", 400, "--no-plot", "--out", tmp_path / "o2").returncode == 0
+
+
 def test_a_time_column_gives_the_rate_and_a_rate_that_disagrees_is_refused(white, tmp_path):
     d, y, n_ref = white
     p = tmp_path / "t.csv"
@@ -471,6 +487,18 @@ def test_a_bag_whose_stamps_jitter_is_analysed_whole_at_its_rate(tmp_path):
     assert abs(summary["sample_rate_hz"] / 400.0 - 1) < 5e-4
     assert summary["used"]["samples"] == int(kept.sum()) and abs(summary["used"]["gaps"] - runs) <= 3
     assert "from the mean step between gaps (the steps jitter)" in r.stdout
+
+
+def test_stamps_in_bursts_are_refused_as_arrival_times(tmp_path):
+    # four messages 50 us apart every 10 ms (a USB driver stamping reads): the median step
+    # (50 us) is no sample period, and "record longer without interruption" was no reason
+    n = 40_000
+    st = 1_700_000_000_000_000_000 + (np.arange(n) // 4) * 10_000_000 + (np.arange(n) % 4) * 50_000
+    g = np.random.default_rng(0).standard_normal((n, 3)) * 0.01
+    write_imu_bag(tmp_path / "b", "/imu/data_raw", st.astype(np.int64), g, g)
+    line = one_error_line(run("analyze", tmp_path / "b", "--out", tmp_path / "o"))
+    assert "the stamps come in bursts (median step 0.05 ms, mean step 2.5 ms" in line
+    assert "they are arrival times, not sample times" in line and not (tmp_path / "o").exists()
 
 
 def test_a_gap_is_reported_as_a_gap_not_as_step_jitter(tmp_path):

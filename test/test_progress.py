@@ -87,3 +87,33 @@ def test_accelerometer_axes_report_their_own_names_and_units():
     assert gyro["name"] == "angle_random_walk" and gyro["unit"] == "deg/sqrt(h)"
     assert acc["value"] == pytest.approx(10 * 1e-3 * 60, rel=0.05)
     assert doc["targets_reached"] and acc["reached"] and gyro["reached"]
+
+
+def test_jittered_stamps_give_the_live_curve_and_quality_count_the_analysis_gives():
+    # a driver stamping on arrival (+-0.4 periods) at 400 Hz, 0.1 % lost, 1 s batches: the live
+    # curves split at every long step (about 1 in 10) and quality.json counted each as a gap
+    from gyro_allan.io.timing import check_timing
+    from gyro_allan.recording import Quality
+
+    rng = np.random.default_rng(9)
+    n, step = 240_000, 2_500_000
+    stamps = 10**18 + step * np.arange(n, dtype=np.int64) + np.round(rng.uniform(-0.4, 0.4, n) * step).astype(np.int64)
+    kept = rng.random(n) >= 0.001
+    stamps, y = stamps[kept], rng.standard_normal(n)[kept] * 1e-3
+    live = LiveAxes([("gyro", "z")], {}, 60.0, exact_m=2**16)
+    q = Quality()
+    for a in range(0, y.size, 400):
+        st = stamps[a:a + 400]
+        g = np.zeros((st.size, 3))
+        g[:, 2] = y[a:a + 400]
+        q.update(st, g, {})
+        live.feed(st, g, np.zeros_like(g), np.zeros(st.size, bool), q.nominal_step_ns)
+    _, tm = check_timing(stamps)
+    assert q.stream.jittered and abs(q.nominal_step_ns / step - 1) < 5e-4
+    assert abs(q.gaps - tm["gaps"]) <= 0.05 * tm["gaps"] and q.out_of_order == 0
+    r = live.snapshot()["gyro_z"]
+    assert abs(len(r.segment_samples) - len(tm["segments"])) <= 0.05 * len(tm["segments"])
+    ref = allan_deviation(y, 1e9 / tm["nominal_step_ns"], "octave", segments=tm["segments"])
+    k = min(r.tau_s.size, ref.tau_s.size)
+    np.testing.assert_allclose(r.adev[:k], ref.adev[:k], rtol=0.02)
+    assert r.tau_s[-1] == pytest.approx(ref.tau_s[-1], rel=1e-3)      # its longest tau: whole segments, not bits

@@ -252,6 +252,7 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
     lengths = [b - a for a, b in segs]
     report = {
         "messages": int(n), "used": int(s.size), "median_step_ns": median_step, "nominal_step_ns": nominal,
+        "span_ns": int(s[-1] - s[0]) if s.size else 0,
         "nominal_from": "median step" if nominal == median_step else "mean step between gaps (the steps jitter)",
         "out_of_order": int(back.size), "out_of_order_at": (back + 1)[:show].tolist(),
         "jittered_back": int(back_kept.size), "jittered_back_at": (back_kept + 1)[:show].tolist(),
@@ -261,3 +262,66 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
         "segments": segs, "longest_segment_samples": max(lengths) if lengths else 0,
     }
     return (s, *chans, report)
+
+
+class StampStream:
+    """The gaps of stamps that arrive in batches (the recorder's quality count and live
+    curves), by check_timing's definitions: the grid rule, or for jittered stamps phase_gaps
+    over the last PHASE_WINDOW stamps and the batch (a batch's last stamps are judged on what
+    has arrived). Whether the stamps jitter is decided once PROBE stamps are in
+    (jittered_nominal); until then the grid rule applies."""
+
+    PROBE = 4 * NOMINAL_WINDOW
+
+    def __init__(self) -> None:
+        self.nominal_ns: float | None = None
+        self.jittered: bool | None = None
+        self._tail = np.zeros(0, np.int64)
+        self._probe: list[np.ndarray] = []
+        self._count = 0                 # stamps seen before this batch
+        self._between, self._steps = 0.0, 0     # jittered: sum and count of the steps between gaps
+        self._last_gap = -(1 << 62)     # stamp index of the last gap reported
+
+    def resume(self, last_ns: int) -> None:
+        """Go on after a stamp an earlier run counted (its tail is lost; the step from it is judged)."""
+        if not self._tail.size:
+            self._tail = np.array([last_ns], np.int64)
+
+    def gaps(self, stamps: np.ndarray, nominal_ns: float | None) -> np.ndarray:
+        """True before each stamp of the batch that follows a gap (a step back or a repeated
+        stamp counts as one on grid stamps; jittered stamps step back by jitter)."""
+        stamps = np.asarray(stamps, np.int64)
+        if self.jittered is None:
+            self._probe.append(stamps)
+            probe = np.concatenate(self._probe)
+            if probe.size >= self.PROBE:
+                med = nominal_step(probe)
+                windowed = jittered_nominal(probe, med) if np.all(np.diff(probe) > -med) else None
+                self.jittered = windowed is not None
+                self.nominal_ns = windowed
+                self._probe = []
+        nominal = self.nominal_ns or nominal_ns
+        seq = np.concatenate((self._tail, stamps))
+        out = np.zeros(stamps.size, bool)
+        if nominal:
+            if self.jittered:
+                g = phase_gaps(seq, nominal) + 1 - self._tail.size      # split after g: a gap before g + 1
+                g = g[(g >= 0) & (g < stamps.size)]
+                # a shift judged at the end of the last batch is not reported again
+                g = g[self._count + g - self._last_gap > PHASE_WINDOW // 2]
+                out[g] = True
+            else:
+                d = np.diff(seq[-stamps.size - 1:])           # the step into each stamp (the first: from the tail)
+                out[stamps.size - d.size:] = gap_mask(d, nominal) | (d <= 0)
+        hit = np.flatnonzero(out)
+        if hit.size:
+            self._last_gap = self._count + int(hit[-1])
+        if self.jittered and seq.size > stamps.size:
+            # the period as check_timing gives it: the mean step between gaps, so far
+            d = np.diff(seq[-stamps.size - 1:])
+            self._between += float(np.sum(d[~out], dtype=np.float64))
+            self._steps += int(np.count_nonzero(~out))
+            self.nominal_ns = self._between / self._steps if self._steps else self.nominal_ns
+        self._count += stamps.size
+        self._tail = seq[-PHASE_WINDOW:]
+        return out
