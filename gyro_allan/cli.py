@@ -153,10 +153,12 @@ def timing_line(tm: dict) -> str:
                  + (f", first at {tm['gaps_at']}" if tm["gaps_at"] else "") + ")")
     if tm.get("corrupt_messages"):
         parts.append(f"{tm['corrupt_messages']} corrupt messages skipped as gaps (first at {tm['corrupt_at']})")
-    if tm.get("nominal_from", "median step") != "median step":
+    jittered = tm.get("nominal_from", "median step") != "median step"
+    if jittered:
         parts.append(f"period {tm['nominal_step_ns'] * 1e-6:.6g} ms from the {tm['nominal_from']}")
     parts.append(f"step jitter between gaps {tm['step_jitter_relative']:.2%}"
-                 + ("; NON-UNIFORM sampling" if tm["non_uniform"] else ""))
+                 + ("; the samples are taken as uniform, the stamps as jittered" if jittered else
+                    "; NON-UNIFORM sampling" if tm["non_uniform"] else ""))
     return ", ".join(parts)
 
 

@@ -125,10 +125,13 @@ class Outputs:
         """Remove an earlier run's files (manifest entries) this run did not write, then the
         directories they leave empty; one note line says what went."""
         kept = []
+        root = self.out.resolve()
         for rel in sorted(stale):
             p = self.out / rel
             try:
-                if p.is_file() or p.is_symlink():
+                # through a directory since replaced by a link elsewhere: not this run's to remove
+                inside = p.parent.resolve().is_relative_to(root)
+                if inside and (p.is_file() or p.is_symlink()):
                     p.unlink()
                     self.removed.append(rel)
                     for d in p.parents:

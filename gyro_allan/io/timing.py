@@ -97,9 +97,10 @@ def jittered_nominal(stamp_ns: np.ndarray, median_step: float, chunk: int = _CHU
     Stamps sit on a grid when at most _JITTERED_SHARE of the steps that are not gaps (up to
     GAP_FACTOR periods) lie over _OFF_GRID from the median step. Otherwise the median step
     is biased (a step that goes back is dropped from it: +-0.6 periods of jitter put it
-    0.9 % long), and the period is the median of (t[k+w] - t[k]) / w over disjoint windows
-    of w = NOMINAL_WINDOW stamps: jitter enters it divided by w, a gap only the windows
-    that hold one."""
+    0.9 % long, one realisation) or wrong (stamps rounded to 1 ms at 400 Hz: 3 ms), and the
+    period is the median of (t[k+w] - t[k]) / w over disjoint windows of w = NOMINAL_WINDOW
+    stamps: jitter enters it divided by w, a gap only the windows that hold one. It finds
+    the gaps; _nominal_and_gaps then takes the mean step between them."""
     n = stamp_ns.size
     if median_step <= 0 or n < 4 * NOMINAL_WINDOW:
         return None
@@ -161,9 +162,10 @@ def _gaps_and_jitter(stamp_ns: np.ndarray, nominal: float, jittered: bool = Fals
                      ) -> tuple[np.ndarray, float, float, float]:
     """(gap positions, gap seconds, relative jitter of the steps that are not gaps, their
     mean step in ns) of sorted, unique stamps, in chunks. Stamps on a clock's grid: every
-    step over GAP_FACTOR periods is a gap; jittered stamps: where the phase steps (phase_gaps). The jitter is that of the steps between gaps: a gap is
-    reported as a gap, and the analysed segments lie between gaps, so their steps are what
-    the Allan estimator sees."""
+    step over GAP_FACTOR periods is a gap; jittered stamps: where the phase steps
+    (phase_gaps). The jitter is that of the steps between gaps: a gap is reported as a
+    gap, and the analysed segments lie between gaps, so their steps are what the Allan
+    estimator sees."""
     if jittered:
         gap_at = phase_gaps(stamp_ns, nominal)
     else:
