@@ -253,15 +253,14 @@ class NoiseAnalysis(Node):
     def _analyze(self, recording_dir: str | None) -> None:
         from gyro_allan import analysis
         code = 0
+        src = recording_dir or self.p["recording_dir"] or self.p["bag_path"]
         try:
             out = Path(self.p["output_dir"])
-            src = recording_dir or self.p["recording_dir"]
-            if src:
+            if recording_dir or self.p["recording_dir"]:
                 from gyro_allan.recording import read_recording
                 series = read_recording(src, self.p["imu_topic"])[0]
             else:
                 # a bag, or a recorder directory given as one, read as the CLI reads them
-                src = self.p["bag_path"]
                 series = analysis.read_source(src, self.p["imu_topic"])
             label = Path(src).name
             summary = analysis.analyze_series(series, self.axes, out, label=label)
