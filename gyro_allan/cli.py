@@ -424,12 +424,14 @@ def cmd_plan(args: argparse.Namespace) -> int:
     """gyro-allan plan (--model M | --term NAME=VALUE UNIT ...) --target TERM:PCT ... [--rate HZ]."""
     from gyro_allan.core.model import NoiseModel, TERM_BY_NAME
     from gyro_allan.core.plan import CAP_S, EDGE_HALF_WIDTH, halfwidths, parse_target, parse_term, plan
-    from gyro_allan.report import load_model_json
+    from gyro_allan.report import load_model_json, model_quantity, term_names
 
     if bool(args.model) == bool(args.term):
         raise InputError("no model, or two — give --model MODEL.json or --term NAME=VALUE UNIT (one per term)")
+    quantity = "gyro"
     if args.model:
         model = load_model_json(args.model)
+        quantity = model_quantity(args.model)      # an accelerometer's terms by its names and units
     else:
         terms = dict(parse_term(t) for t in args.term)
         model = NoiseModel(terms)
@@ -443,11 +445,16 @@ def cmd_plan(args: argparse.Namespace) -> int:
     targets = dict(parse_target(t) for t in args.target)
     out = _out_dir(args.out) if args.out else None
     p = plan(model, rate, targets)
-    doc = {"sample_rate_hz": p.sample_rate_hz, "cap_s": CAP_S,
-           "targets": {n: v for n, v in p.targets.items()},
-           "duration_s": p.duration_s, "per_term": p.per_term_s,
-           "table": {"length_s": list(p.table_s), "half_width_relative": {n: list(v) for n, v in p.table.items()}},
-           "model_si": dict(model.coefficients), "may_be_left_out": list(p.at_the_edge)}
+    names = term_names(quantity)
+    label = {n: names[n][0] for n in names}
+    doc = {"quantity": quantity, "sample_rate_hz": p.sample_rate_hz, "cap_s": CAP_S,
+           "targets": {label[n]: v for n, v in p.targets.items()},
+           "duration_s": p.duration_s, "per_term": {label[n]: v for n, v in p.per_term_s.items()},
+           "table": {"length_s": list(p.table_s),
+                     "half_width_relative": {label[n]: list(v) for n, v in p.table.items()}},
+           "model_si": {label[n]: v for n, v in model.coefficients.items()},
+           "model_si_unit": {label[n]: names[n][1] for n in model.coefficients},
+           "may_be_left_out": [label[n] for n in p.at_the_edge]}
     if args.json:
         print(json.dumps(doc, indent=2))
     else:
@@ -455,31 +462,32 @@ def cmd_plan(args: argparse.Namespace) -> int:
         head = f"{'term':<34}" + "".join(f"{h / 3600:>9g} h" for h in p.table_s)
         print(head)
         for n, row in p.table.items():
-            t = TERM_BY_NAME[n]
-            label = f"{t.symbol} = {t.to_display(model.coefficients[n]):.4g} {t.display_unit}"
-            print(f"{label:<34}" + "".join(f"{100 * v:>9.3g} %" for v in row))
+            _, _, display_unit, to_display = names[n]
+            text = f"{TERM_BY_NAME[n].symbol} = {to_display(model.coefficients[n]):.4g} {display_unit}"
+            print(f"{text:<34}" + "".join(f"{100 * v:>9.3g} %" for v in row))
         for n, target in p.targets.items():
             need = p.per_term_s[n]
             if need is not None:
-                print(f"{n} to {100 * target:g} %: record {_length_text(need)} ({need:.0f} s)")
+                print(f"{label[n]} to {100 * target:g} %: record {_length_text(need)} ({need:.0f} s)")
         if p.duration_s is not None:
             print(f"every target: record {_length_text(p.duration_s)} ({p.duration_s:.0f} s) of static data")
         for n in p.at_the_edge:
-            print(f"note: {n} to {100 * p.targets[n]:g} % is looser than {100 * EDGE_HALF_WIDTH:g} %: at that length "
-                  f"the model selection may leave {n} out (up to 10 % of recordings in bench/bench_plan.py); "
-                  f"plan {n}:{100 * EDGE_HALF_WIDTH:g}% or tighter to have it kept", file=sys.stderr)
+            print(f"note: {label[n]} to {100 * p.targets[n]:g} % is looser than {100 * EDGE_HALF_WIDTH:g} %: at that "
+                  f"length the model selection may leave {label[n]} out (up to 10 % of recordings in "
+                  f"bench/bench_plan.py); plan {label[n]}:{100 * EDGE_HALF_WIDTH:g}% or tighter to have it kept",
+                  file=sys.stderr)
     never = [n for n, v in p.per_term_s.items() if v is None]
     if never:
         # an answer the model cannot give is refused, not returned as the longest length tried
-        said = "; ".join(f"{n} to {100 * p.targets[n]:g} % (predicted {100 * halfwidths(model, CAP_S, rate)[n]:.3g} % "
-                         f"after {CAP_S / 3600:g} h)" for n in never)
+        said = "; ".join(f"{label[n]} to {100 * p.targets[n]:g} % (predicted "
+                         f"{100 * halfwidths(model, CAP_S, rate)[n]:.3g} % after {CAP_S / 3600:g} h)" for n in never)
         raise InputError(f"not reachable within {CAP_S / 3600:g} h: {said} — ask for a looser target")
     if out is not None:
         from gyro_allan.plot import plot_plan
 
         with Outputs(out) as o:
             (o.path("plan.json")).write_text(json.dumps(doc, indent=2) + "\n")
-            plot_plan(o.path("plan.png"), p, model)
+            plot_plan(o.path("plan.png"), p, model, label)
         if not args.json:
             print(f"wrote {out / 'plan.json'}, {out / 'plan.png'}")
     return 0

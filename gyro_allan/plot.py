@@ -383,8 +383,9 @@ def _serve() -> None:
         return
 
 
-def plot_plan(path: Path, plan, model) -> Path:
-    """plan.png: each term's predicted 68 % half-width against recording length, targets marked."""
+def plot_plan(path: Path, plan, model, names: dict[str, str] | None = None) -> Path:
+    """plan.png: each term's predicted 68 % half-width against recording length, targets
+    marked; names: how the legend names each term (an accelerometer's own names)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -401,7 +402,7 @@ def plot_plan(path: Path, plan, model) -> Path:
     for i, name in enumerate(model.names):
         color = f"C{i}"
         ax.loglog(lengths / 3600.0, [100 * r[name] for r in rows], color=color,
-                  label=f"{TERM_BY_NAME[name].symbol} ({name})")
+                  label=f"{TERM_BY_NAME[name].symbol} ({(names or {}).get(name, name)})")
         if name in plan.targets:
             ax.axhline(100 * plan.targets[name], color=color, ls=":", lw=1)
             need = plan.per_term_s[name]

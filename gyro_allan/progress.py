@@ -114,7 +114,7 @@ def evaluate(snapshot: dict[str, AllanResult], targets: dict[str, float], record
              cap_s: float) -> tuple[dict, dict]:
     """Fit every live curve and plan what each target still needs: (progress JSON, fits)."""
     from gyro_allan.core.fit import FitError, fit_noise_model
-    from gyro_allan.report import _term_names
+    from gyro_allan.report import term_names
 
     axes_doc: dict[str, dict] = {}
     fits = {}
@@ -131,7 +131,7 @@ def evaluate(snapshot: dict[str, AllanResult], targets: dict[str, float], record
             continue
         fits[key] = fit
         # the quantity's own names and datasheet units (an accelerometer's N is a velocity random walk)
-        names = _term_names(key.split("_")[0])
+        names = term_names(key.split("_")[0])
         terms = {}
         for name, e in fit.estimates.items():
             label, _, unit, conv = names[name]

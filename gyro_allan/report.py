@@ -49,7 +49,7 @@ def allan_table(res: AllanResult, max_rows: int = 24, quantity: str = "gyro") ->
     return "\n".join(lines)
 
 
-def _term_names(quantity: str) -> dict[str, tuple[str, str, str, object]]:
+def term_names(quantity: str) -> dict[str, tuple[str, str, str, object]]:
     """gyro term name -> (output name, SI unit, display unit, to_display) for the quantity."""
     if quantity == "accel":
         return {n: (a.name, a.unit, a.display_unit, a.to_display) for n, a in ACCEL_TERMS.items()}
@@ -80,7 +80,7 @@ def model_dict(fit: FitResult, axis: str, extra: dict | None = None, quantity: s
     m/s^2/sqrt(Hz) = m/s/sqrt(s), bias instability in m/s^2, acceleration random walk in m/s^3/sqrt(Hz)).
     """
     res = fit.allan
-    names = _term_names(quantity)
+    names = term_names(quantity)
     terms = {}
     for name in ALL_TERM_NAMES:
         if name not in fit.estimates:
@@ -173,7 +173,7 @@ def ekf_summary(fit: FitResult, quantity: str = "gyro") -> dict:
 def selection_dict(fit: FitResult, names: dict | None = None) -> dict:
     """model.json ``selection``: every subset tried with its statistics, and the winner."""
     sel = fit.selection
-    names = names or _term_names("gyro")
+    names = names or term_names("gyro")
     if sel is None:
         return {}
     rows = [{"terms": [names[n][0] for n in s.names], "label": s.label, "chi2": s.chi2, "dof": s.dof,
@@ -333,7 +333,7 @@ def write_kalibr_yaml(path: Path, fits: dict[tuple[str, str], FitResult], rostop
 def fit_table(fit: FitResult, truth: NoiseModel | None = None, quantity: str = "gyro") -> str:
     """Kept terms with intervals in datasheet units (an accelerometer's by its own names),
     then what was omitted and why."""
-    names = _term_names(quantity)
+    names = term_names(quantity)
     lines = [f"{'term':<24} {'value':>12} {'ci68_lo':>12} {'ci68_hi':>12}  {'unit':<14}"
              + (f" {'truth':>12} {'error':>8}" if truth else "") + f" {'read-off':>12}"]
     for name, e in fit.estimates.items():

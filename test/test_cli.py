@@ -217,5 +217,13 @@ def test_an_accelerometer_file_is_analysed_as_one(tmp_path):
     assert (tmp_path / "sim.csv").read_text().startswith("accel_m_s2\n")
     sim = np.loadtxt(tmp_path / "sim.csv", skiprows=1)
     assert abs(np.std(sim) / (vrw * math.sqrt(100.0)) - 1) < 0.05
+    # plan on an accelerometer's model: its names and units (it printed N in deg/sqrt(h))
+    r = run("plan", "--model", tmp_path / "g" / "model.json", "--target", "velocity_random_walk:1%", "--out",
+            tmp_path / "plan")
+    assert r.returncode == 0, r.stderr
+    assert "m/s/sqrt(h)" in r.stdout and "deg" not in r.stdout and "velocity_random_walk to 1 %" in r.stdout
+    doc = json.loads((tmp_path / "plan" / "plan.json").read_text())
+    assert doc["quantity"] == "accel" and list(doc["targets"]) == ["velocity_random_walk"]
+    assert doc["model_si_unit"]["velocity_random_walk"] == "m/s^2/sqrt(Hz)"
     r = run("compare", tmp_path / "acc.npz", "--key", "a_g", "--units", "g", "--out", tmp_path / "cmp")
     assert r.returncode == 2 and r.stderr.startswith("error: compare models a gyro's rate; --units g is an accelerometer's")

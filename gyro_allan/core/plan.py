@@ -144,11 +144,16 @@ def plan(model: NoiseModel, sample_rate_hz: float, targets: dict[str, float],
 
 
 def _term_by_name_or_symbol(text: str) -> str:
-    from gyro_allan.core.model import ALL_TERM_NAMES, TERM_BY_NAME
+    """A term's key from its name, an accelerometer's name for it (velocity_random_walk is
+    angle_random_walk's) or its IEEE symbol."""
+    from gyro_allan.core.model import ACCEL_TERMS, ALL_TERM_NAMES, TERM_BY_NAME
 
     name = text.strip()
     if name in TERM_BY_NAME:
         return name
+    by_accel = {a.name: n for n, a in ACCEL_TERMS.items()}
+    if name in by_accel:
+        return by_accel[name]
     by_symbol = {t.symbol: n for n, t in TERM_BY_NAME.items()}
     if name in by_symbol:
         return by_symbol[name]
