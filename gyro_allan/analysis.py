@@ -100,6 +100,36 @@ def analyze_series(series: ImuSeries, axes: list[tuple[str, str]], out: Path, *,
         return _analyze_series(series, axes, o, plot, label, taus, overlapping, ci, plotter)
 
 
+#: standard gravity, m/s^2 (units.G_M_S2); a static accelerometer's mean |a| lies within
+#: GRAVITY_TOLERANCE of it (local gravity 9.78-9.83, a MEMS part's bias and scale errors)
+GRAVITY_TOLERANCE = 0.05
+
+
+def gravity_warning(series: ImuSeries) -> str | None:
+    """A static recording's accelerometer should read gravity, 9.81 m/s^2 (sensor_msgs/Imu is
+    m/s^2): a mean |a| near 1 or 1000 is g or mg published as m/s^2, which makes every
+    accelerometer term 9.81x (or 1/102x) off; other values, a scale or a recording that was
+    not static. Near 0 (gravity removed by the driver) says nothing."""
+    from gyro_allan.units import G_M_S2
+
+    a = series.accel_m_s2
+    if a.size == 0:
+        return None
+    g = float(np.linalg.norm(a.mean(axis=0)))
+    if g < 0.5:
+        return None
+    if abs(g / G_M_S2 - 1) <= GRAVITY_TOLERANCE:
+        return None
+    for unit, factor in (("g", G_M_S2), ("mg", G_M_S2 * 1e-3)):
+        if abs(g * factor / G_M_S2 - 1) <= GRAVITY_TOLERANCE:
+            off = f"{factor:.4g}x too small" if factor > 1 else f"{1 / factor:.4g}x too large"
+            return (f"{series.topic}: the accelerometer's mean |a| is {g:.4g} — gravity in {unit}, not in m/s^2 as "
+                    f"sensor_msgs/Imu has it (REP 103): every accelerometer term is {off}; publish m/s^2 from "
+                    f"the driver")
+    return (f"{series.topic}: the accelerometer's mean |a| is {g:.4g} m/s^2, not gravity's {G_M_S2:.4g}: its scale "
+            f"is off, or the IMU was not static; the accelerometer terms are of what was published")
+
+
 def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, plot: bool,
                     label: str, taus: str | list[float], overlapping: bool, ci: float,
                     plotter: PlotProcess | None) -> dict:
@@ -119,6 +149,7 @@ def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, 
         raise InputError(f"{series.topic}: the longest gap-free stretch has only {longest} samples "
                          f"({len(segs)} segments between gaps) — record longer without interruption")
     n_used = sum(b - a for a, b in segs)
+    warnings = [w for w in [gravity_warning(series)] if w] if any(q == "accel" for q, _ in axes) else []
     t0 = time.perf_counter()
     # One axis' Allan passes at a time, on every core (the kernel releases the GIL), so one
     # angle record is alive beside the samples; each fit (GIL-bound) runs on its own thread
@@ -159,7 +190,7 @@ def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, 
                "used": used_summary(series),
                "read_s": series.read_s, "axes_s": t_axes, "decoded_fast": series.decoded_fast,
                "decoded_slow": series.decoded_slow, "axes": {f"{q}_{a}": doc for (q, a), (doc, _) in results.items()},
-               "errors": errors}
+               "errors": errors, "warnings": warnings}
     o.path("summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
     from gyro_allan import report
     report.write_kalibr_yaml(o.path("imu.yaml"), {k: fit for k, (_, fit) in results.items()}, series.topic,

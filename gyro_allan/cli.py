@@ -332,6 +332,8 @@ def _print_bag(path: str, summary: dict, total_s: float, args: argparse.Namespac
           f"axes {summary['axes_s']:.2f} s, total {total_s:.2f} s")
     print(timing_line(tm))
     print(used_line(summary["used"]))
+    for w in summary.get("warnings", []):
+        print(f"warning: {w}", file=sys.stderr)
     print(summary_table(summary))
     print(f"wrote {where}/summary.json, imu.yaml" + ("" if args.no_plot else ", allan.png")
           + " and one model.json per axis")

@@ -489,6 +489,26 @@ def test_a_bag_whose_stamps_jitter_is_analysed_whole_at_its_rate(tmp_path):
     assert "from the mean step between gaps (the steps jitter)" in r.stdout
 
 
+@pytest.mark.parametrize("mean, axes, said", [
+    ((0.01, -0.02, 1.0), "all", "gravity in g, not in m/s^2 as sensor_msgs/Imu has it (REP 103): every "
+                                "accelerometer term is 9.807x too small"),
+    ((10.0, 0.0, 1000.0), "accel:z", "gravity in mg, not in m/s^2 as sensor_msgs/Imu has it (REP 103): every "
+                                     "accelerometer term is 102x too large"),
+    ((0.0, 0.0, 5.0), "all", "the accelerometer's mean |a| is 5 m/s^2, not gravity's 9.807"),
+    ((0.1, 0.0, 9.79), "all", None), ((0.0, 0.0, 0.0), "all", None), ((0.0, 0.0, 1.0), "gyro", None)])
+def test_an_accelerometer_that_does_not_read_gravity_is_said(tmp_path, mean, axes, said):
+    # a driver publishing g as m/s^2: every accelerometer term 9.81x too small, without a word
+    st, g, a = six_axis()
+    write_imu_bag(tmp_path / "b", "/imu/data_raw", st, g, a * 0.01 + np.array(mean))
+    r = run("analyze", tmp_path / "b", "--axes", axes, "--no-plot", "--out", tmp_path / "o")
+    assert r.returncode == 0, r.stderr
+    warnings = json.loads((tmp_path / "o" / "summary.json").read_text())["warnings"]
+    if said is None:
+        assert warnings == [] and "warning:" not in r.stderr
+    else:
+        assert len(warnings) == 1 and said in warnings[0] and f"warning: {warnings[0]}" in r.stderr
+
+
 def test_stamps_in_bursts_are_refused_as_arrival_times(tmp_path):
     # four messages 50 us apart every 10 ms (a USB driver stamping reads): the median step
     # (50 us) is no sample period, and "record longer without interruption" was no reason

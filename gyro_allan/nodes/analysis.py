@@ -266,6 +266,8 @@ class NoiseAnalysis(Node):
             summary = analysis.analyze_series(series, self.axes, out, label=label)
             for key, why in summary["errors"].items():
                 self.get_logger().error(f"{key}: the fit failed ({why})")
+            for w in summary.get("warnings", []):
+                self.get_logger().warning(w)
             if not summary["axes"]:
                 raise GyroAllanError("no axis could be fitted: " + "; ".join(summary["errors"].values()))
             docs = {}
