@@ -112,7 +112,7 @@ def read_imu(path: str | Path, topic: str | None, stamps: str = "header", progre
         topic = imu_topic(topics, topic, path)
         if topic not in topics:
             have = ", ".join(f"{t} [{m}]" for t, (m, _) in topics.items()) or "none"
-            raise InputError(f"topic {topic} is not in {path}; topics in the bag: {have} — pass --topic")
+            raise InputError(f"topic {topic} is not in {path}; topics in the bag: {have} — pass --topic (the analysis node: imu_topic)")
         msgtype, expected = topics[topic]
         if msgtype not in IMU_TYPES:
             raise InputError(f"topic {topic} in {path} carries {msgtype}, not sensor_msgs/Imu — pick an Imu topic")
