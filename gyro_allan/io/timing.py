@@ -116,7 +116,21 @@ def jittered_nominal(stamp_ns: np.ndarray, median_step: float, chunk: int = _CHU
     return float(np.median(np.diff(ends).astype(np.float64))) / NOMINAL_WINDOW
 
 
-def phase_gaps(stamp_ns: np.ndarray, nominal: float, w: int = PHASE_WINDOW) -> np.ndarray:
+def phase_gaps(stamp_ns: np.ndarray, nominal: float, w: int = PHASE_WINDOW, chunk: int = _CHUNK) -> np.ndarray:
+    """_phase_gaps in chunks of stamps (with 2 w + 2 stamps of context on each side, all that
+    one split's test and placement read; the phase's offset cancels in them), so a 36 M-stamp
+    record needs no seven float64 arrays of its length."""
+    n = stamp_ns.size
+    pad = 2 * w + 2
+    found = []
+    for a in range(0, n, chunk):
+        lo, hi = max(0, a - pad), min(n, a + chunk + pad)
+        g = _phase_gaps(stamp_ns[lo:hi], nominal, w) + lo
+        found.append(g[(g >= a) & (g < a + chunk)])
+    return np.concatenate(found) if found else np.zeros(0, np.int64)
+
+
+def _phase_gaps(stamp_ns: np.ndarray, nominal: float, w: int = PHASE_WINDOW) -> np.ndarray:
     """The gaps of jittered stamps: where the phase r_k = t_k - t_0 - k T steps up for good.
 
     D_k = mean(r[k+1 .. k+w]) - mean(r[k-w+1 .. k]) (running sums, O(n); fewer stamps at the

@@ -88,3 +88,12 @@ def test_clean_stamps_keep_the_median_step_exactly():
     s, idx, tm = check_timing(stamp, index)
     assert tm["nominal_step_ns"] == tm["median_step_ns"] == 2_500_000.0 and tm["nominal_from"] == "median step"
     assert tm["gaps"] == runs
+
+
+def test_phase_gaps_in_chunks_are_the_whole_records():
+    from gyro_allan.io.timing import phase_gaps
+    stamp, _, _ = jittered(2, 0.6, 0.003)
+    whole = phase_gaps(stamp, 2_500_000.0, chunk=stamp.size)
+    assert whole.size > 500
+    for chunk in (10_000, 65_536, 99_991):
+        assert np.array_equal(phase_gaps(stamp, 2_500_000.0, chunk=chunk), whole), chunk
