@@ -70,7 +70,7 @@ def _out_dir(path: str) -> Path:
     return check_writable(Path(path))
 
 
-def analyze_samples(rate_rad_s: np.ndarray, sample_rate_hz: float, out: Path, *, taus: str | list[float],
+def analyze_samples(samples_si: np.ndarray, sample_rate_hz: float, out: Path, *, taus: str | list[float],
                     overlapping: bool, ci: float, axis: str, rostopic: str, label: str,
                     plot: bool = True, truth=None, quiet: bool = False, also=None,
                     timing: dict | None = None, quantity: str = "gyro") -> dict:
@@ -85,7 +85,7 @@ def analyze_samples(rate_rad_s: np.ndarray, sample_rate_hz: float, out: Path, *,
     from gyro_allan.core.fit import fit_noise_model
 
     t0 = time.perf_counter()
-    res = allan_deviation(rate_rad_s, sample_rate_hz, taus, overlapping=overlapping, ci=ci,
+    res = allan_deviation(samples_si, sample_rate_hz, taus, overlapping=overlapping, ci=ci,
                           progress=Progress("allan"), with_octaves=True,
                           segments=timing["segments"] if timing is not None else None)
     t_allan = time.perf_counter() - t0
@@ -168,7 +168,7 @@ def _load_rate(args: argparse.Namespace) -> tuple[np.ndarray, float, str, dict |
     INPUT --units [--scale [--scale-unit]] --rate.
 
     The rate a file states wins over none and must agree with a given --rate: an .npz's
-    fs_hz, or a text file's time column (its median step, io.timing, which also sorts the
+    fs_hz, or a text file's time column (its nominal step, io.timing, which also sorts the
     samples, drops duplicate stamps and finds the gaps)."""
     from gyro_allan.io.series import load_series
     from gyro_allan.units import sample_unit
@@ -391,13 +391,14 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                  ramp_omega0_rad_s=args.ramp_omega0)
     if time.monotonic() - t0 > 2.0:
         print(f"simulate: {y.size} samples in {time.monotonic() - t0:.1f} s", file=sys.stderr)
+    accel = model_quantity(args.model) == "accel"
+    unit, header = ("m/s^2", "accel_m_s2") if accel else ("rad/s", "rate_rad_s")
     with Outputs(out.parent, replace=False) as o:     # one named file in a shared directory
         if out.suffix == ".npy":
             np.save(o.path(out.name), y)
         else:
-            header = "accel_m_s2" if model_quantity(args.model) == "accel" else "rate_rad_s"
             np.savetxt(o.path(out.name), y, header=header, comments="", fmt="%.12e")
-    print(f"wrote {y.size} samples ({args.duration:g} s at {args.rate:g} Hz, rad/s) to {out}; "
+    print(f"wrote {y.size} samples ({args.duration:g} s at {args.rate:g} Hz, {unit}) to {out}; "
           f"terms: {', '.join(model.names)}")
     return 0
 
