@@ -57,6 +57,7 @@ def term_names(quantity: str) -> dict[str, tuple[str, str, str, object]]:
 
 
 def _accel_words() -> tuple[re.Pattern, dict[str, str]]:
+    """The gyro's term words that an accelerometer names otherwise, and one pattern of them."""
     words = {n.replace("_", " "): a.name.replace("_", " ") for n, a in ACCEL_TERMS.items() if a.name != n}
     return re.compile("|".join(sorted(map(re.escape, words), key=len, reverse=True))), words
 
