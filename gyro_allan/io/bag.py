@@ -79,6 +79,11 @@ def _open(path: Path):
     return reader
 
 
+def _topics_text(topics: dict) -> str:
+    """The bag's topics and their types, for an error line."""
+    return ", ".join(f"{t} [{m}]" for t, (m, _) in topics.items()) or "none"
+
+
 def imu_topic(topics: dict, topic: str | None, path: Path) -> str:
     """The topic to read: ``topic`` as given ("/" prefixed), or with None the bag's only
     sensor_msgs/Imu topic; a bag with none or several is one line naming them."""
@@ -87,7 +92,7 @@ def imu_topic(topics: dict, topic: str | None, path: Path) -> str:
     imu = [t for t, (m, _) in topics.items() if m in IMU_TYPES]
     if len(imu) == 1:
         return imu[0]
-    have = ", ".join(f"{t} [{m}]" for t, (m, _) in topics.items()) or "none"
+    have = _topics_text(topics)
     if not imu:
         # no topic at all: a segment killed before its first commit (NoMessagesError)
         raise (InputError if topics else NoMessagesError)(
@@ -111,8 +116,7 @@ def read_imu(path: str | Path, topic: str | None, stamps: str = "header", progre
     try:
         topic = imu_topic(topics, topic, path)
         if topic not in topics:
-            have = ", ".join(f"{t} [{m}]" for t, (m, _) in topics.items()) or "none"
-            raise InputError(f"topic {topic} is not in {path}; topics in the bag: {have} — pass --topic (the analysis node: imu_topic)")
+            raise InputError(f"topic {topic} is not in {path}; topics in the bag: {_topics_text(topics)} — pass --topic (the analysis node: imu_topic)")
         msgtype, expected = topics[topic]
         if msgtype not in IMU_TYPES:
             raise InputError(f"topic {topic} in {path} carries {msgtype}, not sensor_msgs/Imu — pick an Imu topic")

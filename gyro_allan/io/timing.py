@@ -318,6 +318,7 @@ class StampStream:
                 self._probe = []
         nominal = self.nominal_ns or nominal_ns
         seq = np.concatenate((self._tail, stamps))
+        d = np.diff(seq[-stamps.size - 1:])           # the step into each stamp (the first: from the tail)
         out = np.zeros(stamps.size, bool)
         if nominal:
             if self.jittered:
@@ -327,14 +328,12 @@ class StampStream:
                 g = g[self._count + g - self._last_gap > PHASE_WINDOW // 2]
                 out[g] = True
             else:
-                d = np.diff(seq[-stamps.size - 1:])           # the step into each stamp (the first: from the tail)
                 out[stamps.size - d.size:] = gap_mask(d, nominal) | (d <= 0)
         hit = np.flatnonzero(out)
         if hit.size:
             self._last_gap = self._count + int(hit[-1])
         if self.jittered and seq.size > stamps.size:
             # the period as check_timing gives it: the mean step between gaps, so far
-            d = np.diff(seq[-stamps.size - 1:])
             self._between += float(np.sum(d[~out], dtype=np.float64))
             self._steps += int(np.count_nonzero(~out))
             self.nominal_ns = self._between / self._steps if self._steps else self.nominal_ns
