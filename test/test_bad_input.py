@@ -209,7 +209,7 @@ def test_an_output_name_taken_by_a_directory_leaves_every_file_as_it_was(white, 
 
 def test_a_run_into_an_earlier_runs_out_leaves_only_its_own_answer(tmp_path):
     # six axes with a plot, then one axis without: the five other axes' model.json and the
-    # old allan.png stayed beside the new summary, and model_path / simulate --model took them
+    # old allan.png stayed beside the new summary, which the node's model_path loaded and simulate --model listed
     imu_bag_with_topics(tmp_path / "b", [("/imu/data_raw", "sensor_msgs/msg/Imu")])
     out = tmp_path / "o"
     assert run("analyze", tmp_path / "b", "--axes", "all", "--out", out).returncode == 0
