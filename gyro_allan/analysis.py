@@ -130,6 +130,21 @@ def gravity_warning(series: ImuSeries) -> str | None:
             f"is off, or the IMU was not static; the accelerometer terms are of what was published")
 
 
+def unmeasured_axes(series: ImuSeries, axes: list[tuple[str, str]]) -> dict[str, str]:
+    """The axes that are 0 in every message, each with why it is left out: an Imu field the
+    IMU does not fill (a single-axis gyro's other two axes, an IMU without accelerometer:
+    sensor_msgs/Imu has no "absent" value but covariance -1, and drivers publish 0). Such an
+    axis has no curve to fit; it is named, not reported as a failed fit. A constant that is
+    not 0 (a stuck sensor) stays an error of the fit."""
+    out = {}
+    for q, a in axes:
+        data = series.gyro_rad_s if q == "gyro" else series.accel_m_s2
+        if data.shape[0] and not np.any(data[:, AXES[a]]):
+            out[f"{q}_{a}"] = (f"0 in every one of {data.shape[0]} messages: a field this IMU does not fill "
+                               f"(or a signal that never moved by one step); left out")
+    return out
+
+
 def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, plot: bool,
                     label: str, taus: str | list[float], overlapping: bool, ci: float,
                     plotter: PlotProcess | None) -> dict:
@@ -155,8 +170,14 @@ def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, 
     # angle record is alive beside the samples; each fit (GIL-bound) runs on its own thread
     # while the next axis' passes run.
     results, errors, jobs = {}, {}, {}
+    unmeasured = unmeasured_axes(series, axes)
+    if unmeasured and len(unmeasured) == len(axes):
+        raise InputError(f"{series.topic}: {', '.join(unmeasured)} {'is' if len(axes) == 1 else 'are'} 0 in every "
+                         f"message — nothing to analyse; choose the axes the IMU measures (--axes, parameter axes)")
     with ThreadPoolExecutor(max_workers=1) as fits:
         for q, a in axes:
+            if f"{q}_{a}" in unmeasured:
+                continue
             try:
                 res, t_allan = _axis_curve(series, q, a, taus, overlapping, ci)
             except GyroAllanError as exc:
@@ -190,7 +211,7 @@ def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, 
                "used": used_summary(series),
                "read_s": series.read_s, "axes_s": t_axes, "decoded_fast": series.decoded_fast,
                "decoded_slow": series.decoded_slow, "axes": {f"{q}_{a}": doc for (q, a), (doc, _) in results.items()},
-               "errors": errors, "warnings": warnings}
+               "errors": errors, "not_measured": unmeasured, "warnings": warnings}
     o.path("summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
     from gyro_allan import report
     report.write_kalibr_yaml(o.path("imu.yaml"), {k: fit for k, (_, fit) in results.items()}, series.topic,
@@ -213,6 +234,10 @@ def summary_table(summary: dict) -> str:
                 flo, fhi = floor["display_ci68"]
                 rows.append(f"{key:<9} {'  bias stability (floor)':<26} {floor['display_value']:11.4g} {flo:11.4g} "
                             f"{fhi:11.4g}  {floor['display_unit']}  = 0.664 B, at tau {floor['tau_s']:.4g} s")
+    same: dict[str, list[str]] = {}
+    for key, why in summary.get("not_measured", {}).items():
+        same.setdefault(why, []).append(key)
+    rows += [f"{', '.join(keys)}: not measured — {why}" for why, keys in same.items()]
     for key, why in summary["errors"].items():
         rows.append(f"{key:<9} error: {why}")
     return "\n".join(rows)

@@ -509,6 +509,28 @@ def test_an_accelerometer_that_does_not_read_gravity_is_said(tmp_path, mean, axe
         assert len(warnings) == 1 and said in warnings[0] and f"warning: {warnings[0]}" in r.stderr
 
 
+def test_an_axis_the_imu_does_not_fill_is_named_as_not_measured_not_as_a_failed_fit(tmp_path):
+    # the package's own CRM100 driver (and any gyro-only IMU) publishes 0 on the axes it does
+    # not measure; with --axes all they were five "error: ... the signal is constant" lines
+    st, g, a = six_axis()
+    g[:, :2] = 0.0
+    a[:] = 0.0
+    a[:, 1] = 0.25                                    # a stuck value that is not 0 stays an error
+    write_imu_bag(tmp_path / "b", "/imu/data_raw", st, g, a)
+    r = run("analyze", tmp_path / "b", "--axes", "all", "--no-plot", "--out", tmp_path / "o")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert list(summary["axes"]) == ["gyro_z"]
+    assert sorted(summary["not_measured"]) == ["accel_x", "accel_z", "gyro_x", "gyro_y"]
+    assert list(summary["errors"]) == ["accel_y"] and "constant" in summary["errors"]["accel_y"]
+    assert "gyro_x, gyro_y, accel_x, accel_z: not measured — 0 in every one of 20000 messages" in r.stdout
+    assert not (tmp_path / "o" / "gyro_x").exists()
+    # nothing measured among the axes asked for: one line, no directory
+    line = one_error_line(run("analyze", tmp_path / "b", "--axes", "x,y", "--out", tmp_path / "o2"))
+    assert "gyro_x, gyro_y are 0 in every message — nothing to analyse" in line
+    assert not (tmp_path / "o2").exists()
+
+
 def test_stamps_in_bursts_are_refused_as_arrival_times(tmp_path):
     # four messages 50 us apart every 10 ms (a USB driver stamping reads): the median step
     # (50 us) is no sample period, and "record longer without interruption" was no reason

@@ -266,6 +266,8 @@ class NoiseAnalysis(Node):
             summary = analysis.analyze_series(series, self.axes, out, label=label)
             for key, why in summary["errors"].items():
                 self.get_logger().error(f"{key}: the fit failed ({why})")
+            for key, why in summary["not_measured"].items():
+                self.get_logger().info(f"{key}: not measured — {why}")
             for w in summary.get("warnings", []):
                 self.get_logger().warning(w)
             if not summary["axes"]:
@@ -281,7 +283,8 @@ class NoiseAnalysis(Node):
                       "motion_samples_excluded": str(summary["used"]["motion_samples_excluded"]),
                       "analysed_duration_s": f"{summary['used']['duration_s']:.6g}",
                       "analysed_segments": str(summary["used"]["segments"]),
-                      "analysed_samples": str(summary["used"]["samples"])}
+                      "analysed_samples": str(summary["used"]["samples"]),
+                      **{f"{k}.not_measured": why for k, why in summary["not_measured"].items()}}
             self._set_models(docs, common, summary["errors"])
             self.get_logger().info(f"wrote {out / 'imu.yaml'}, {out / 'allan.png'} and one model.json per axis "
                                    f"({', '.join(docs)}); {analysis.used_line(summary['used'])}")
