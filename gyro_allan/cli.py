@@ -148,12 +148,16 @@ def timing_line(tm: dict) -> str:
     if tm.get("jittered_back"):
         parts.append(f"{tm['jittered_back']} stamps less than a period behind the one before"
                      f"{where('jittered_back_at')} (stamp jitter: kept in recorded order)")
-    parts.append(f"{tm['duplicates_dropped']} duplicates dropped{where('duplicates_at')}")
+    jittered = tm.get("nominal_from", "median step") != "median step"
+    if tm.get("repeated_stamps"):
+        parts.append(f"{tm['repeated_stamps']} stamps repeat the one before with another sample"
+                     f"{where('repeated_stamps_at')} ("
+                     + ("a stamp clock coarser than the period: " if jittered else "") + "kept in recorded order)")
+    parts.append(f"{tm['duplicates_dropped']} duplicate messages dropped{where('duplicates_at')}")
     parts.append(f"{tm['gaps']} gaps ({tm['gap_seconds']:.3f} s"
                  + (f", first at {tm['gaps_at']}" if tm["gaps_at"] else "") + ")")
     if tm.get("corrupt_messages"):
         parts.append(f"{tm['corrupt_messages']} corrupt messages skipped as gaps (first at {tm['corrupt_at']})")
-    jittered = tm.get("nominal_from", "median step") != "median step"
     if jittered:
         parts.append(f"period {tm['nominal_step_ns'] * 1e-6:.6g} ms from the {tm['nominal_from']}")
     parts.append(f"step jitter between gaps {tm['step_jitter_relative']:.2%}"

@@ -113,8 +113,9 @@ def read_recording(output_dir: str | Path, topic: str | None, stamps: str = "hea
         "median_step_ns": timings[0]["median_step_ns"], "nominal_step_ns": float(steps[0]),
         "nominal_from": timings[0]["nominal_from"], "span_ns": sum(t["span_ns"] for t in timings),
         **{k: sum(t[k] for t in timings) for k in ("out_of_order", "duplicates_dropped", "gaps", "gap_seconds",
-                                                   "jittered_back")},
-        **{k: timings[0][k] for k in ("out_of_order_at", "duplicates_at", "gaps_at", "jittered_back_at")},
+                                                   "jittered_back", "repeated_stamps")},
+        **{k: timings[0][k] for k in ("out_of_order_at", "duplicates_at", "gaps_at", "jittered_back_at",
+                                      "repeated_stamps_at")},
         "step_jitter_relative": max(t["step_jitter_relative"] for t in timings),
         "non_uniform": any(t["non_uniform"] for t in timings)}
     timing["messages"] = sum(p.timing["messages"] for p in parts)      # as read, before the motion cut
@@ -182,7 +183,10 @@ class Quality:
     gaps: int = 0
     gap_s: float = 0.0
     out_of_order: int = 0
+    #: messages stored twice (stamp and gyro repeat the one before: io.timing drops them)
     duplicates: int = 0
+    #: stamps that repeat the one before with another sample (a coarse stamp clock: kept)
+    repeated_stamps: int = 0
     motion_intervals_ns: list[list[int]] = field(default_factory=list)
     motion_samples: int = 0
     first_ns: int | None = None
@@ -197,6 +201,8 @@ class Quality:
     #: the gaps of the stamps as they arrive (io.timing's definitions; not saved: a restart
     #: begins after a gap, and the stamps are probed again)
     stream: StampStream = field(default_factory=StampStream, repr=False, compare=False)
+    #: the last sample's gyro (rad/s), to tell a duplicate from a repeated stamp (not saved)
+    last_gyro: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @property
     def recorded_s(self) -> float:
@@ -228,7 +234,7 @@ class Quality:
     def to_dict(self) -> dict:
         return {"samples": self.samples, "gaps": self.gaps, "gap_s": self.gap_s,
                 "out_of_order": self.out_of_order, "duplicates": self.duplicates,
-                "motion_intervals_ns": self.intervals(), "motion_samples": self.motion_samples,
+                "repeated_stamps": self.repeated_stamps, "motion_intervals_ns": self.intervals(), "motion_samples": self.motion_samples,
                 "motion_since_ns": self.motion_since_ns,
                 "first_stamp_ns": self.first_ns, "last_stamp_ns": self.last_ns,
                 "nominal_step_ns": self.nominal_step_ns, "recorded_s": self.recorded_s,
@@ -248,6 +254,7 @@ class Quality:
                 intervals = intervals[:-1]        # the open interval goes on in this run
             return cls(samples=int(d["samples"]), gaps=int(d["gaps"]), gap_s=float(d["gap_s"]),
                        out_of_order=int(d["out_of_order"]), duplicates=int(d["duplicates"]),
+                       repeated_stamps=int(d.get("repeated_stamps", 0)),
                        motion_intervals_ns=intervals, motion_samples=int(d["motion_samples"]),
                        first_ns=d["first_stamp_ns"], last_ns=d["last_stamp_ns"],
                        nominal_step_ns=d.get("nominal_step_ns"), runs=int(d.get("runs", 1)),
@@ -275,7 +282,15 @@ class Quality:
         into = np.concatenate((np.zeros(stamps.size - d.size, np.int64), d))
         back = into < (-self.nominal_step_ns if self.stream.jittered and self.nominal_step_ns else 0)
         self.out_of_order += int(np.sum(back))
-        self.duplicates += int(np.sum(into[stamps.size - d.size:] == 0))
+        same = np.zeros(stamps.size, bool)         # this sample's gyro repeats the one before
+        same[1:] = np.all(gyro[1:] == gyro[:-1], axis=1)
+        if self.last_gyro is not None:
+            same[0] = bool(np.all(gyro[0] == self.last_gyro))
+        zero = np.zeros(stamps.size, bool)
+        zero[stamps.size - d.size:] = d == 0
+        self.duplicates += int(np.sum(zero & same))
+        self.repeated_stamps += int(np.sum(zero & ~same))
+        self.last_gyro = np.array(gyro[-1], dtype=float)
         if self.nominal_step_ns:
             big = gap & (into > 0)
             self.gaps += int(big.sum())

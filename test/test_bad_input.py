@@ -531,6 +531,24 @@ def test_an_axis_the_imu_does_not_fill_is_named_as_not_measured_not_as_a_failed_
     assert not (tmp_path / "o2").exists()
 
 
+def test_a_bag_stamped_by_a_clock_coarser_than_its_period_keeps_its_rate_and_its_samples(tmp_path):
+    # 2 kHz stamped with a 1 ms clock: every other stamp repeats. Each was dropped as a
+    # duplicate, the bag analysed as 1000 Hz from half its samples, and N came out sqrt(2) high
+    n, rate = 240_000, 2000.0
+    rng = np.random.default_rng(3)
+    st = 1_700_000_000_000_000_000 + (np.arange(n) * 1e9 / rate + 123_456).astype(np.int64) // 1_000_000 * 1_000_000
+    g = rng.standard_normal((n, 3)) * 0.01
+    write_imu_bag(tmp_path / "b", "/imu/data_raw", st, g, g)
+    r = run("analyze", tmp_path / "b", "--axes", "z", "--no-plot", "--out", tmp_path / "o")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["sample_rate_hz"] == pytest.approx(rate, rel=1e-5)
+    assert summary["used"]["samples"] == n and summary["timing_check"]["duplicates_dropped"] == 0
+    assert "120000 stamps repeat the one before with another sample" in r.stdout
+    arw = summary["axes"]["gyro_z"]["terms"]["angle_random_walk"]["value"]
+    assert arw == pytest.approx(0.01 / np.sqrt(rate), rel=0.02)          # sqrt(2) high before
+
+
 def test_stamps_in_bursts_are_refused_as_arrival_times(tmp_path):
     # four messages 50 us apart every 10 ms (a USB driver stamping reads): the median step
     # (50 us) is no sample period, and "record longer without interruption" was no reason

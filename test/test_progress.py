@@ -117,3 +117,35 @@ def test_jittered_stamps_give_the_live_curve_and_quality_count_the_analysis_give
     k = min(r.tau_s.size, ref.tau_s.size)
     np.testing.assert_allclose(r.adev[:k], ref.adev[:k], rtol=0.02)
     assert r.tau_s[-1] == pytest.approx(ref.tau_s[-1], rel=1e-3)      # its longest tau: whole segments, not bits
+
+
+def test_stamps_of_a_coarse_clock_give_the_live_curve_and_quality_count_the_analysis_gives():
+    # 2 kHz under a 1 ms stamp clock, 0.1 % lost, 0.2 s batches: quality.json counted every
+    # repeated stamp as a duplicate (the analysis dropped them too, and halved the rate)
+    from gyro_allan.io.timing import check_timing
+    from gyro_allan.recording import Quality
+
+    rng = np.random.default_rng(11)
+    n, rate = 240_000, 2000.0
+    stamps = 10**18 + ((np.arange(n) * 1e9 / rate + 3e5 + rng.uniform(-0.2, 0.2, n) * 5e5).astype(np.int64)
+                       // 1_000_000 * 1_000_000)
+    kept = rng.random(n) >= 0.001
+    stamps, y = stamps[kept], rng.standard_normal(n)[kept] * 1e-3
+    live = LiveAxes([("gyro", "z")], {}, 60.0, exact_m=2**16)
+    q = Quality()
+    for a in range(0, y.size, 400):
+        st = stamps[a:a + 400]
+        g = np.zeros((st.size, 3))
+        g[:, 2] = y[a:a + 400]
+        q.update(st, g, {})
+        live.feed(st, g, np.zeros_like(g), np.zeros(st.size, bool), q.nominal_step_ns)
+    _, _, tm = check_timing(stamps, y)
+    assert tm["used"] == y.size and tm["repeated_stamps"] == q.repeated_stamps > 0.4 * n and q.duplicates == 0
+    assert q.stream.jittered and abs(q.nominal_step_ns * rate / 1e9 - 1) < 5e-4
+    assert abs(q.gaps - tm["gaps"]) <= 0.05 * tm["gaps"]
+    r = live.snapshot()["gyro_z"]
+    assert abs(len(r.segment_samples) - len(tm["segments"])) <= 0.05 * len(tm["segments"])
+    ref = allan_deviation(y, 1e9 / tm["nominal_step_ns"], "octave", segments=tm["segments"])
+    k = min(r.tau_s.size, ref.tau_s.size)
+    np.testing.assert_allclose(r.adev[:k], ref.adev[:k], rtol=0.02)
+    assert r.tau_s[-1] == pytest.approx(ref.tau_s[-1], rel=1e-3)

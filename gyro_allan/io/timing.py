@@ -133,21 +133,29 @@ def phase_gaps(stamp_ns: np.ndarray, nominal: float, w: int = PHASE_WINDOW, chun
 def _phase_gaps(stamp_ns: np.ndarray, nominal: float, w: int = PHASE_WINDOW) -> np.ndarray:
     """The gaps of jittered stamps: where the phase r_k = t_k - t_0 - k T steps up for good.
 
-    D_k = mean(r[k+1 .. k+w]) - mean(r[k-w+1 .. k]) (running sums, O(n); fewer stamps at the
-    record's ends) peaks at a loss of m samples with height m T, and against per-stamp jitter
-    of sd s scatters by s sqrt(2 / w) (0.09 T at w = 32 and +-0.6 T); a gap is a peak of at
-    least T/2 that is the largest within w/2. It is then placed at the split of the stamps
-    within w/2 that leaves the fewest stamps on the wrong side of the two levels' midpoint
-    (a stamp late by more than half a period can make the longer step)."""
+    The phase is read at the stamps that step forward (_forward: every stamp, unless the
+    stamp clock is coarser than the period and stamps repeat; then the first stamp of each
+    tick, late by under a period, where a repeated stamp is late by up to the clock's
+    resolution). D_i = mean(r over the w such stamps after split i) - mean(r over the w
+    before) (running sums, O(n); fewer stamps at the record's ends) peaks at a loss of m
+    samples with height m T, and against per-stamp jitter of sd s scatters by s sqrt(2 / w)
+    (0.09 T at w = 32 and +-0.6 T); a gap is a peak of at least T/2 that is the largest
+    within w/2. It is then placed at the split of those stamps within w/2 that leaves the
+    fewest on the wrong side of the two levels' midpoint (a stamp late by more than half a
+    period can make the longer step), before the forward stamp after it."""
     n = stamp_ns.size
     if n < 2 * w or nominal <= 0:
         return np.zeros(0, np.int64)
-    k = np.arange(n)
-    r = (stamp_ns - stamp_ns[0]).astype(np.float64) - k * nominal
+    k = _forward(stamp_ns)
+    m = k.size
+    if m < 2 * w:
+        return np.zeros(0, np.int64)
+    t = stamp_ns[k]
+    r = (t - t[0]).astype(np.float64) - (k - k[0]) * nominal
     c = np.concatenate(([0.0], np.cumsum(r)))
-    split = np.arange(n - 1)                          # after stamp k
+    split = np.arange(m - 1)                          # after forward stamp i
     lo = np.maximum(split + 1 - w, 0)
-    hi = np.minimum(split + 1 + w, n)
+    hi = np.minimum(split + 1 + w, m)
     d = (c[hi] - c[split + 1]) / (hi - split - 1) - (c[split + 1] - c[lo]) / (split + 1 - lo)
     half = w // 2
     padded = np.concatenate((np.full(half, -np.inf), d, np.full(half, -np.inf)))
@@ -157,9 +165,9 @@ def _phase_gaps(stamp_ns: np.ndarray, nominal: float, w: int = PHASE_WINDOW) -> 
         at = at[np.concatenate(([True], np.diff(at) > half))]
     out = at.copy()
     for i, g in enumerate(at):
-        a, b = max(g + 1 - w - half, 0), min(g + 1 + w + half, n)
+        a, b = max(g + 1 - w - half, 0), min(g + 1 + w + half, m)
         seg = r[a:b]
-        mid = 0.5 * ((c[min(g + 1 + w, n)] - c[g + 1]) / (min(g + 1 + w, n) - g - 1)
+        mid = 0.5 * ((c[min(g + 1 + w, m)] - c[g + 1]) / (min(g + 1 + w, m) - g - 1)
                      + (c[g + 1] - c[max(g + 1 - w, 0)]) / (g + 1 - max(g + 1 - w, 0)))
         above = seg > mid
         # wrong side for a split after stamp j: above before it, below after it
@@ -168,14 +176,54 @@ def _phase_gaps(stamp_ns: np.ndarray, nominal: float, w: int = PHASE_WINDOW) -> 
         cand = np.arange(max(g - half, a), min(g + half, b - 2) + 1)
         cost = wrong_before[cand - a + 1] + wrong_after[cand - a + 1]
         best = cand[cost == cost.min()]
-        out[i] = best[np.argmax(stamp_ns[best + 1] - stamp_ns[best])]     # ties: the longest step
-    return np.unique(out)
+        out[i] = best[np.argmax(t[best + 1] - stamp_ns[k[best + 1] - 1])]     # ties: the longest step
+    return np.unique(k[out + 1] - 1)        # the gap: before the forward stamp after the split
+
+
+def _forward(stamp_ns: np.ndarray) -> np.ndarray:
+    """Indices of the stamps that step forward from the one before (the first stamp too):
+    all of them, unless stamps repeat or step back (then those are left out)."""
+    fwd = np.empty(stamp_ns.size, bool)
+    fwd[0] = True
+    np.greater(stamp_ns[1:], stamp_ns[:-1], out=fwd[1:])
+    return np.flatnonzero(fwd)
+
+
+def _segment_period(stamp_ns: np.ndarray, gaps: np.ndarray, chunk: int = _CHUNK) -> float:
+    """The period of jittered stamps between gaps, ns: the least-squares slope of stamp on
+    sample index with an intercept per gap-free segment (pooled over the segments:
+    sum S_xy / sum S_xx), in chunks. The mean step between gaps, span over steps, leans on
+    each segment's two end stamps, and those are biased where stamps repeat: the tick that
+    holds the sample before a loss is more likely a long one (2 kHz under 1 ms stamps,
+    +-0.3 periods of jitter, 0.1 % lost: the rate 1.6e-4 high, one realisation); the slope
+    weighs a segment's ends by ~6/L of its span, so their bias falls by ~L/6."""
+    n = stamp_ns.size
+    starts = np.concatenate(([0], gaps + 1))
+    ends = np.concatenate((gaps + 1, [n]))
+    sy, sxy = np.zeros(starts.size), np.zeros(starts.size)
+    for a in range(0, n, chunk):
+        b = min(n, a + chunk)
+        first = int(np.searchsorted(starts, a, side="right")) - 1       # the segment holding stamp a
+        inside = gaps[(gaps >= a) & (gaps < b - 1)] - a + 1               # segments starting in the chunk
+        seg = np.zeros(b - a, np.int64)
+        seg[inside] = 1
+        np.cumsum(seg, out=seg)
+        x = (np.arange(a, b) - starts[seg + first]).astype(np.float64)
+        y = (stamp_ns[a:b] - stamp_ns[starts[seg + first]]).astype(np.float64)
+        m = int(seg[-1]) + 1
+        sy[first:first + m] += np.bincount(seg, weights=y, minlength=m)
+        sxy[first:first + m] += np.bincount(seg, weights=x * y, minlength=m)
+    cnt = (ends - starts).astype(np.float64)        # x runs 0 .. L - 1 in a segment of L stamps
+    sx, sxx = cnt * (cnt - 1) / 2, (cnt - 1) * cnt * (2 * cnt - 1) / 6
+    ok = cnt > 1
+    den = float(np.sum(sxx[ok] - sx[ok] ** 2 / cnt[ok]))
+    return float(np.sum(sxy[ok] - sx[ok] * sy[ok] / cnt[ok])) / den if den > 0 else 0.0
 
 
 def _gaps_and_jitter(stamp_ns: np.ndarray, nominal: float, jittered: bool = False, chunk: int = _CHUNK
                      ) -> tuple[np.ndarray, float, float, float]:
     """(gap positions, gap seconds, relative jitter of the steps that are not gaps, their
-    mean step in ns) of sorted, unique stamps, in chunks. Stamps on a clock's grid: every
+    mean step in ns: for jittered stamps _segment_period) of ordered stamps, in chunks. Stamps on a clock's grid: every
     step over GAP_FACTOR periods is a gap; jittered stamps: where the phase steps
     (phase_gaps). The jitter is that of the steps between gaps: a gap is reported as a
     gap, and the analysed segments lie between gaps, so their steps are what the Allan
@@ -194,7 +242,7 @@ def _gaps_and_jitter(stamp_ns: np.ndarray, nominal: float, jittered: bool = Fals
     total = float(stamp_ns[-1] - stamp_ns[0]) - float(np.sum(gap_step)) if stamp_ns.size > 1 else 0.0
     if not count or nominal <= 0:
         return gap_at, gap_ns * 1e-9, 0.0, nominal
-    mean, ss = total / count, 0.0
+    mean, ss = (_segment_period(stamp_ns, gap_at) if jittered else total / count), 0.0
     for a in range(0, stamp_ns.size - 1, chunk):
         d = np.diff(stamp_ns[a:a + chunk + 1]).astype(np.float64)
         g = gap_at[(gap_at >= a) & (gap_at < a + d.size)] - a
@@ -213,12 +261,38 @@ def _nominal_and_gaps(s: np.ndarray, median_step: float) -> tuple[float, np.ndar
     if windowed is None:
         gaps, gap_s, jitter, _ = _gaps_and_jitter(s, median_step)
         return median_step, gaps, gap_s, jitter
-    gaps, gap_s, jitter, mean = _gaps_and_jitter(s, windowed, jittered=True)
+    # The windows' period is off by up to a stamp's resolution over NOMINAL_WINDOW (stamps
+    # from a 15.6 ms clock at 200 Hz: 2.3 %), which tilts the phase by w times that, most
+    # of the T/2 a gap needs; the mean step between the gaps found is off only by the
+    # time of the gaps missed over the span, so a second pass with it finds the gaps.
+    # A pass is repeated while its period tilts the phase over a window by over T/20.
+    nominal = windowed
+    for _ in range(3):
+        gaps, gap_s, jitter, mean = _gaps_and_jitter(s, nominal, jittered=True)
+        if PHASE_WINDOW * abs(mean - nominal) <= 0.05 * mean:
+            break
+        nominal = mean
     return mean, gaps, gap_s, jitter
 
 
+def _same_samples(channels: tuple[np.ndarray, ...] | list[np.ndarray], i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """True where message i carries the same values as message j in every channel."""
+    same = np.ones(i.size, bool)
+    for c in channels:
+        eq = c[i] == c[j]
+        same &= eq.all(axis=tuple(range(1, eq.ndim))) if eq.ndim > 1 else eq
+    return same
+
+
 def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, source: str = "the stamps"):
-    """Sort by stamp, drop exact duplicate stamps, find the gaps and the uniform segments.
+    """Sort by stamp, drop duplicate messages, find the gaps and the uniform segments.
+
+    A duplicate is a message stored twice: its stamp and its values repeat the one before.
+    A stamp that repeats with other values is a sample of its own whose stamp clock is
+    coarser than the sample period (a driver stamping with a 1 ms clock at 2 kHz, or a
+    15.6 ms one at 200 Hz): it is kept, in recorded order, and such stamps are jittered
+    stamps (jittered_nominal). Before, each was dropped as a duplicate: 2 kHz under 1 ms
+    stamps lost every other sample and was analysed as 1000 Hz, so N came out sqrt(2) high.
 
     Returns (stamp_ns, *channels, report): report holds counts and the first ``show``
     positions (indices into the record as stored) of each finding, and ``segments``, the
@@ -226,14 +300,16 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
     """
     n = stamp_ns.size
     ordered, nominal = _ordered_steps(stamp_ns)
-    back_kept = np.zeros(0, np.int64)
+    back_kept = repeated = repeated_at = np.zeros(0, np.int64)    # repeated: kept samples, stored positions
     if not ordered:
         step = np.diff(stamp_ns)
         med = nominal_step(stamp_ns, step)
-        # stamps that only jitter: each step back is shorter than a period and none repeats a
-        # stamp; the samples stay in the order they were recorded (sorting would swap them)
-        if med > 0 and step.min() > -med and np.all(step != 0):
+        # stamps that only jitter: each step back is shorter than a period and no message is
+        # stored twice; the samples stay in the order they were recorded (sorting would swap them)
+        zero = np.flatnonzero(step == 0)
+        if med > 0 and step.min() > -med and not np.any(_same_samples(channels, zero, zero + 1)):
             ordered, nominal, back_kept = True, med, np.flatnonzero(step < 0)
+            repeated = repeated_at = zero + 1
     median_step = nominal
     if ordered:
         # in order and unique (the usual case): no copies of big arrays, steps in chunks
@@ -247,11 +323,15 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
         nominal = nominal_step(stamp_ns, step)
         order = np.argsort(stamp_ns, kind="stable")
         s = stamp_ns[order]
+        chans = [c[order] for c in channels]
         dup = np.flatnonzero(np.diff(s) == 0) + 1
+        dup = dup[_same_samples(chans, dup - 1, dup)]   # the stable sort keeps a repeat after its first
         keep = np.ones(n, bool)
         keep[dup] = False
         s = s[keep]
-        chans = [c[order][keep] for c in channels]
+        chans = [c[keep] for c in chans]
+        repeated = np.flatnonzero(np.diff(s) == 0) + 1
+        repeated_at = order[np.flatnonzero(keep)[repeated]]
         d = np.diff(s)
         jumps = np.flatnonzero(step < -GAP_FACTOR * nominal) if nominal > 0 else np.zeros(0, int)
         interleaved = int(np.sum(d <= 0.5 * nominal)) if nominal > 0 else 0
@@ -272,6 +352,7 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
         "nominal_from": "median step" if nominal == median_step else "mean step between gaps (the steps jitter)",
         "out_of_order": int(back.size), "out_of_order_at": (back + 1)[:show].tolist(),
         "jittered_back": int(back_kept.size), "jittered_back_at": (back_kept + 1)[:show].tolist(),
+        "repeated_stamps": int(repeated.size), "repeated_stamps_at": repeated_at[:show].tolist(),
         "duplicates_dropped": int(dup.size), "duplicates_at": (order[dup][:show].tolist() if dup.size else []),
         "gaps": int(gaps.size), "gaps_at": gaps[:show].tolist(),
         "gap_seconds": gap_s, "step_jitter_relative": jitter, "non_uniform": bool(jitter > 0.05),

@@ -114,14 +114,16 @@ def test_disorder_duplicates_and_gaps_are_reported_with_positions(tmp_path):
     st, g, a = data()
     st = st.copy()
     st[[100, 101]] = st[[101, 100]]                 # out of order
-    st[200] = st[199]                               # duplicate
+    st[200] = st[199]                               # a message stored twice
+    g, a = g.copy(), a.copy()
+    g[200], a[200] = g[199], a[199]
     st[3000:] += 5_000_000_000                      # a 5 s gap
     path = tmp_path / "messy"
     write_imu_bag(path, "/imu/data_raw", st, g, a)
     s = read_imu(path, "/imu/data_raw")
     tm = s.timing
     assert tm["out_of_order"] == 1 and tm["out_of_order_at"] == [101]
-    assert tm["duplicates_dropped"] == 1 and tm["used"] == N - 1
+    assert tm["duplicates_dropped"] == 1 and tm["used"] == N - 1 and tm["repeated_stamps"] == 0
     # the duplicate took sample 200's place, so 199 -> 201 is a one-sample gap too
     assert tm["gaps"] == 2 and tm["gaps_at"] == [199, 2998]   # indices after de-duplication
     assert tm["gap_seconds"] == pytest.approx(5.01, abs=1e-6)

@@ -97,3 +97,64 @@ def test_phase_gaps_in_chunks_are_the_whole_records():
     assert whole.size > 500
     for chunk in (10_000, 65_536, 99_991):
         assert np.array_equal(phase_gaps(stamp, 2_500_000.0, chunk=chunk), whole), chunk
+
+
+def coarse(seed: int, rate_hz: float, tick_ns: int, jitter_periods: float, loss: float = 0.001,
+           minutes: float = 5.0):
+    """Stamps from a clock of tick_ns, coarser than the period (floored, after uniform
+    +-jitter_periods), a random phase, a share ``loss`` lost; (stamps, sample index, lost runs)."""
+    rng = np.random.default_rng(seed)
+    n = int(rate_hz * 60 * minutes)
+    k = np.arange(n)
+    period = 1e9 / rate_hz
+    t = (k * period + rng.uniform(0, 1e9) + rng.uniform(-jitter_periods, jitter_periods, n) * period).astype(np.int64)
+    stamp = 1_700_000_000_000_000_000 + t // tick_ns * tick_ns
+    kept = rng.random(n) >= loss
+    return stamp[kept], k[kept].astype(float), int(np.sum(np.diff(k[kept]) > 1))
+
+
+# thresholds chosen on seeds 0-4 (10 min): rate within 2.0e-5, gaps 0.87-0.95 of the losses;
+# the test runs fresh seeds
+@pytest.mark.parametrize("seed", [5, 6, 7])
+@pytest.mark.parametrize("rate_hz, tick_ns, jitter", [(2000, 1_000_000, 0.0), (2000, 1_000_000, 0.3),
+                                                      (200, 15_625_000, 0.3), (1000, 4_000_000, 0.2)])
+def test_stamps_of_a_clock_coarser_than_the_period_keep_every_sample_and_the_rate(seed, rate_hz, tick_ns, jitter):
+    # each repeated stamp was dropped as a duplicate: 2 kHz under 1 ms stamps lost every other
+    # sample and was analysed as 1000 Hz (N sqrt(2) high), 200 Hz under Windows' 15.6 ms clock as 64 Hz
+    stamp, index, runs = coarse(seed, rate_hz, tick_ns, jitter)
+    s, idx, tm = check_timing(stamp, index)
+    assert np.array_equal(idx, index)                       # no sample dropped, none reordered
+    assert tm["duplicates_dropped"] == 0 and tm["repeated_stamps"] > 0.4 * index.size
+    assert abs(1e9 / tm["nominal_step_ns"] / rate_hz - 1) < 5e-5, tm["nominal_step_ns"]
+    # two losses within 16 ticks are one gap
+    assert 0.8 * runs <= tm["gaps"] <= runs, (tm["gaps"], runs)
+    true = np.flatnonzero(np.diff(index) > 1)
+    found = np.array([b - 1 for a, b in tm["segments"][:-1]])
+    off = np.array([np.min(np.abs(true - f)) for f in found])
+    assert np.mean(off <= 16 * tick_ns * rate_hz / 1e9) >= 0.85, np.unique(off, return_counts=True)
+
+
+def test_a_message_stored_twice_is_dropped_and_a_repeated_stamp_with_its_own_sample_is_kept():
+    stamp, index, _ = jittered(0, 0.0, 0.0, n=10_000)
+    # a repeated stamp with its own sample (kept), then a message stored twice (dropped)
+    st = np.insert(stamp, [100, 5000], [stamp[99], stamp[4999]])
+    ix = np.insert(index, [100, 5000], [-1.0, index[4999]])
+    s, idx, tm = check_timing(st, ix)
+    assert tm["duplicates_dropped"] == 1 and tm["repeated_stamps"] == 1 and tm["repeated_stamps_at"] == [100]
+    assert idx.size == st.size - 1 and idx[100] == -1.0
+    # the same, stored out of order (the sorted path)
+    sw = st.copy()
+    sw[[7000, 7001]] = sw[[7001, 7000]]
+    s, idx, tm = check_timing(sw, ix)
+    assert tm["duplicates_dropped"] == 1 and tm["repeated_stamps"] == 1 and tm["out_of_order"] == 1
+    assert idx.size == st.size - 1 and -1.0 in idx
+
+
+@pytest.mark.parametrize("seed", [5, 6])
+def test_the_period_of_jittered_stamps_stays_within_1e_3_at_one_percent_lost(seed):
+    # the mean step between gaps leant on each segment's end stamps: 2.7-2.9e-3 long at 1 %
+    # lost (seeds 0-4); the least-squares slope per segment: 5.2-5.7e-4 (seeds 0-4), the
+    # rest from losses within PHASE_WINDOW / 2 stamps, one gap (26 % of the runs here)
+    stamp, index, runs = jittered(seed, 0.3, 0.01)
+    s, idx, tm = check_timing(stamp, index)
+    assert abs(1e9 / tm["nominal_step_ns"] / 400.0 - 1) < 1e-3, tm["nominal_step_ns"]
