@@ -69,7 +69,7 @@ class LiveAxes:
         # back or the same stamp): io.timing's definitions, jittered stamps included
         brk = self._stream.gaps(stamps, self.step_ns)
         if self._stream.nominal_ns and self._stream.nominal_ns != self.step_ns:
-            self.step_ns = self._stream.nominal_ns      # jittered stamps: the mean step between gaps
+            self.step_ns = self._stream.nominal_ns      # jittered stamps: the slope between gaps
             for c in self.curves.values():
                 c.sample_rate_hz = 1e9 / self.step_ns
         moving = np.asarray(moving, bool)

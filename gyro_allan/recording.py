@@ -276,7 +276,7 @@ class Quality:
         if self.last_ns is not None:
             self.stream.resume(self.last_ns)
         gap = self.stream.gaps(stamps, self.nominal_step_ns)
-        if self.stream.nominal_ns:              # jittered stamps: the mean step between gaps, not the median step
+        if self.stream.nominal_ns:              # jittered stamps: the slope between gaps, not the median step
             self.nominal_step_ns = self.stream.nominal_ns
         # a step into a stamp (the first: from the last one counted)
         into = np.concatenate((np.zeros(stamps.size - d.size, np.int64), d))

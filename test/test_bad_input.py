@@ -71,7 +71,7 @@ def test_a_time_column_rounded_to_milliseconds_gives_the_true_rate(tmp_path):
     assert r.returncode == 0, r.stderr
     doc = json.loads((tmp_path / "o" / "model.json").read_text())
     assert abs(doc["sample_rate_hz"] / 400.0 - 1) < 1e-5 and doc["n_samples"] == n
-    assert "period 2.5 ms from the mean step between gaps (the steps jitter)" in r.stdout
+    assert "period 2.5 ms from the slope of the stamps between gaps (the steps jitter)" in r.stdout
     assert run("analyze", p, "--units", "rad/s", "--rate", 400, "--no-plot", "--out", tmp_path / "o2").returncode == 0
 
 
@@ -486,7 +486,7 @@ def test_a_bag_whose_stamps_jitter_is_analysed_whole_at_its_rate(tmp_path):
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert abs(summary["sample_rate_hz"] / 400.0 - 1) < 5e-4
     assert summary["used"]["samples"] == int(kept.sum()) and abs(summary["used"]["gaps"] - runs) <= 3
-    assert "from the mean step between gaps (the steps jitter)" in r.stdout
+    assert "from the slope of the stamps between gaps (the steps jitter)" in r.stdout
 
 
 @pytest.mark.parametrize("mean, axes, said", [

@@ -15,7 +15,7 @@ estimator needs uniform sampling, so a record is a list of gap-free segments; ev
 segment is used (core.allan pools them), none is stitched across a gap.
 
 The nominal period is the median positive step in the order the stamps were stored (for
-jittered stamps, the mean step between gaps: jittered_nominal): two stretches whose stamps
+jittered stamps, the slope of the stamps between gaps: SegmentSlope): two stretches whose stamps
 overlap (a device clock that restarted) would, once sorted, interleave and halve the
 median step, i.e. double the inferred rate. Such a record is refused with one line;
 stretches that are merely stored out of order are sorted.
@@ -24,7 +24,6 @@ stretches that are merely stored out of order are sorted.
 from __future__ import annotations
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 
 from gyro_allan.errors import InputError
 
@@ -100,7 +99,7 @@ def jittered_nominal(stamp_ns: np.ndarray, median_step: float, chunk: int = _CHU
     0.9 % long, one realisation) or wrong (stamps rounded to 1 ms at 400 Hz: 3 ms), and the
     period is the median of (t[k+w] - t[k]) / w over disjoint windows of w = NOMINAL_WINDOW
     stamps: jitter enters it divided by w, a gap only the windows that hold one. It finds
-    the gaps; _nominal_and_gaps then takes the mean step between them."""
+    the gaps; _nominal_and_gaps then takes the slope of the stamps between them."""
     n = stamp_ns.size
     if median_step <= 0 or n < 4 * NOMINAL_WINDOW:
         return None
@@ -150,16 +149,17 @@ def _phase_gaps(stamp_ns: np.ndarray, nominal: float, w: int = PHASE_WINDOW) -> 
     m = k.size
     if m < 2 * w:
         return np.zeros(0, np.int64)
-    t = stamp_ns[k]
-    r = (t - t[0]).astype(np.float64) - (k - k[0]) * nominal
+    t = stamp_ns if m == n else stamp_ns[k]          # every stamp forward: no gather
+    r = (t - t[0]).astype(np.float64)
+    r -= (k - k[0]) * nominal
     c = np.concatenate(([0.0], np.cumsum(r)))
     split = np.arange(m - 1)                          # after forward stamp i
     lo = np.maximum(split + 1 - w, 0)
     hi = np.minimum(split + 1 + w, m)
     d = (c[hi] - c[split + 1]) / (hi - split - 1) - (c[split + 1] - c[lo]) / (split + 1 - lo)
     half = w // 2
-    padded = np.concatenate((np.full(half, -np.inf), d, np.full(half, -np.inf)))
-    peak = (d >= 0.5 * nominal) & (d >= sliding_window_view(padded, 2 * half + 1).max(axis=1))
+    from scipy.ndimage import maximum_filter1d     # O(n) running max (a window view's max: O(n w))
+    peak = (d >= 0.5 * nominal) & (d >= maximum_filter1d(d, 2 * half + 1, mode="constant", cval=-np.inf))
     at = np.flatnonzero(peak)
     if at.size > 1:                                  # a flat top: its first stamp
         at = at[np.concatenate(([True], np.diff(at) > half))]
@@ -189,42 +189,90 @@ def _forward(stamp_ns: np.ndarray) -> np.ndarray:
     return np.flatnonzero(fwd)
 
 
+class SegmentSlope:
+    """The period of jittered stamps, ns: the least-squares slope of stamp on sample index
+    with an intercept per gap-free segment, pooled (sum S_xy / sum S_xx), fed stamp batches
+    in order (check_timing's chunks, the recorder's messages). The mean step between gaps,
+    span over steps, leans on each segment's two end stamps, and those are biased where
+    stamps repeat: the tick that holds the sample before a loss is more likely a long one
+    (2 kHz under 1 ms stamps, +-0.3 periods of jitter, 0.1 % lost: the rate 1.6e-4 high,
+    one realisation); the slope weighs a segment's ends by ~6/L of its span, so their bias
+    falls by ~L/6. x and y count from the segment's first stamp (float64 is exact there)."""
+
+    def __init__(self) -> None:
+        self._sxx = self._sxy = 0.0                 # the finished segments'
+        self._cur = np.zeros(5)                     # the open segment's n, sum x, y, xx, xy
+        self._t0 = 0                                # its first stamp
+
+    def add(self, stamps: np.ndarray, new: np.ndarray) -> None:
+        """stamps (ns) in order; new[i]: a gap before stamps[i] (a segment begins there)."""
+        if not stamps.size:
+            return
+        ids = np.cumsum(new)                        # piece 0 goes on with the open segment
+        m = int(ids[-1]) + 1
+        starts = np.concatenate(([0], np.flatnonzero(new)))
+        if new[0]:
+            starts = starts[1:]
+        if ids[0]:                                  # the open segment ends before this batch
+            self._close()
+            ids -= 1
+            m -= 1
+        base_n = np.zeros(m)
+        base_n[0] = self._cur[0] if self._cur[0] else 0.0
+        base_t = stamps[starts].copy()
+        if self._cur[0]:
+            base_t[0] = self._t0
+        x = (np.arange(stamps.size) - starts[ids]) + base_n[ids]
+        y = (stamps - base_t[ids]).astype(np.float64)
+        length = np.diff(np.concatenate((starts, [stamps.size]))).astype(np.float64)
+        # a piece's x runs base .. base + L - 1: its count, sum and sum of squares in closed form
+        sums = np.array([length, length * base_n + length * (length - 1) / 2,
+                         np.bincount(ids, weights=y, minlength=m),
+                         length * base_n ** 2 + base_n * length * (length - 1)
+                         + (length - 1) * length * (2 * length - 1) / 6,
+                         np.bincount(ids, weights=x * y, minlength=m)])
+        if not self._cur[0]:
+            self._t0 = int(stamps[0])
+        for p in range(m):
+            if p:
+                self._close()
+                self._t0 = int(base_t[p])
+            self._cur += sums[:, p]
+
+    def _close(self) -> None:
+        n, sx, sy, sxx, sxy = self._cur
+        if n > 1:
+            self._sxx += sxx - sx * sx / n
+            self._sxy += sxy - sx * sy / n
+        self._cur = np.zeros(5)
+
+    @property
+    def period_ns(self) -> float:
+        """The slope so far (0 before a segment holds two stamps)."""
+        n, sx, sy, sxx, sxy = self._cur
+        den = self._sxx + (sxx - sx * sx / n if n > 1 else 0.0)
+        num = self._sxy + (sxy - sx * sy / n if n > 1 else 0.0)
+        return num / den if den > 0 else 0.0
+
+
 def _segment_period(stamp_ns: np.ndarray, gaps: np.ndarray, chunk: int = _CHUNK) -> float:
-    """The period of jittered stamps between gaps, ns: the least-squares slope of stamp on
-    sample index with an intercept per gap-free segment (pooled over the segments:
-    sum S_xy / sum S_xx), in chunks. The mean step between gaps, span over steps, leans on
-    each segment's two end stamps, and those are biased where stamps repeat: the tick that
-    holds the sample before a loss is more likely a long one (2 kHz under 1 ms stamps,
-    +-0.3 periods of jitter, 0.1 % lost: the rate 1.6e-4 high, one realisation); the slope
-    weighs a segment's ends by ~6/L of its span, so their bias falls by ~L/6."""
-    n = stamp_ns.size
-    starts = np.concatenate(([0], gaps + 1))
-    ends = np.concatenate((gaps + 1, [n]))
-    sy, sxy = np.zeros(starts.size), np.zeros(starts.size)
-    for a in range(0, n, chunk):
-        b = min(n, a + chunk)
-        first = int(np.searchsorted(starts, a, side="right")) - 1       # the segment holding stamp a
-        inside = gaps[(gaps >= a) & (gaps < b - 1)] - a + 1               # segments starting in the chunk
-        seg = np.zeros(b - a, np.int64)
-        seg[inside] = 1
-        np.cumsum(seg, out=seg)
-        x = (np.arange(a, b) - starts[seg + first]).astype(np.float64)
-        y = (stamp_ns[a:b] - stamp_ns[starts[seg + first]]).astype(np.float64)
-        m = int(seg[-1]) + 1
-        sy[first:first + m] += np.bincount(seg, weights=y, minlength=m)
-        sxy[first:first + m] += np.bincount(seg, weights=x * y, minlength=m)
-    cnt = (ends - starts).astype(np.float64)        # x runs 0 .. L - 1 in a segment of L stamps
-    sx, sxx = cnt * (cnt - 1) / 2, (cnt - 1) * cnt * (2 * cnt - 1) / 6
-    ok = cnt > 1
-    den = float(np.sum(sxx[ok] - sx[ok] ** 2 / cnt[ok]))
-    return float(np.sum(sxy[ok] - sx[ok] * sy[ok] / cnt[ok])) / den if den > 0 else 0.0
+    """SegmentSlope of a whole record, in chunks."""
+    fit = SegmentSlope()
+    for a in range(0, stamp_ns.size, chunk):
+        b = min(stamp_ns.size, a + chunk)
+        new = np.zeros(b - a, bool)
+        g = gaps[(gaps >= a - 1) & (gaps < b - 1)] - a + 1
+        new[g] = True
+        fit.add(stamp_ns[a:b], new)
+    return fit.period_ns
 
 
 def _gaps_and_jitter(stamp_ns: np.ndarray, nominal: float, jittered: bool = False, chunk: int = _CHUNK
                      ) -> tuple[np.ndarray, float, float, float]:
     """(gap positions, gap seconds, relative jitter of the steps that are not gaps, their
-    mean step in ns: for jittered stamps _segment_period) of ordered stamps, in chunks. Stamps on a clock's grid: every
-    step over GAP_FACTOR periods is a gap; jittered stamps: where the phase steps
+    mean step in ns, for jittered stamps SegmentSlope's period) of ordered stamps, in
+    chunks. Stamps on a clock's grid: every step over GAP_FACTOR periods is a gap;
+    jittered stamps: where the phase steps
     (phase_gaps). The jitter is that of the steps between gaps: a gap is reported as a
     gap, and the analysed segments lie between gaps, so their steps are what the Allan
     estimator sees."""
@@ -255,15 +303,15 @@ def _gaps_and_jitter(stamp_ns: np.ndarray, nominal: float, jittered: bool = Fals
 def _nominal_and_gaps(s: np.ndarray, median_step: float) -> tuple[float, np.ndarray, float, float]:
     """(nominal period ns, gaps, gap seconds, relative step jitter) of ordered stamps: the
     median step on a clock's grid; for jittered stamps (jittered_nominal) the gaps found
-    with the windows' period, then the period is the mean step between them, the spans of
-    the gap-free segments over their steps (jitter enters divided by a segment's length)."""
+    with the windows' period, then the period is the slope of the stamps between them
+    (SegmentSlope: jitter enters divided by a segment's length to the power 1.5)."""
     windowed = jittered_nominal(s, median_step)
     if windowed is None:
         gaps, gap_s, jitter, _ = _gaps_and_jitter(s, median_step)
         return median_step, gaps, gap_s, jitter
     # The windows' period is off by up to a stamp's resolution over NOMINAL_WINDOW (stamps
     # from a 15.6 ms clock at 200 Hz: 2.3 %), which tilts the phase by w times that, most
-    # of the T/2 a gap needs; the mean step between the gaps found is off only by the
+    # of the T/2 a gap needs; the slope between the gaps found is off only by the
     # time of the gaps missed over the span, so a second pass with it finds the gaps.
     # A pass is repeated while its period tilts the phase over a window by over T/20.
     nominal = windowed
@@ -349,7 +397,7 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
     report = {
         "messages": int(n), "used": int(s.size), "median_step_ns": median_step, "nominal_step_ns": nominal,
         "span_ns": int(s[-1] - s[0]) if s.size else 0,
-        "nominal_from": "median step" if nominal == median_step else "mean step between gaps (the steps jitter)",
+        "nominal_from": "median step" if nominal == median_step else "slope of the stamps between gaps (the steps jitter)",
         "out_of_order": int(back.size), "out_of_order_at": (back + 1)[:show].tolist(),
         "jittered_back": int(back_kept.size), "jittered_back_at": (back_kept + 1)[:show].tolist(),
         "repeated_stamps": int(repeated.size), "repeated_stamps_at": repeated_at[:show].tolist(),
@@ -376,7 +424,7 @@ class StampStream:
         self._tail = np.zeros(0, np.int64)
         self._probe: list[np.ndarray] = []
         self._count = 0                 # stamps seen before this batch
-        self._between, self._steps = 0.0, 0     # jittered: sum and count of the steps between gaps
+        self._slope = SegmentSlope()    # jittered: the period between gaps
         self._last_gap = -(1 << 62)     # stamp index of the last gap reported
 
     def resume(self, last_ns: int) -> None:
@@ -413,11 +461,10 @@ class StampStream:
         hit = np.flatnonzero(out)
         if hit.size:
             self._last_gap = self._count + int(hit[-1])
-        if self.jittered and seq.size > stamps.size:
-            # the period as check_timing gives it: the mean step between gaps, so far
-            self._between += float(np.sum(d[~out], dtype=np.float64))
-            self._steps += int(np.count_nonzero(~out))
-            self.nominal_ns = self._between / self._steps if self._steps else self.nominal_ns
+        if self.jittered:
+            # the period as check_timing gives it (SegmentSlope), so far
+            self._slope.add(stamps, out)
+            self.nominal_ns = self._slope.period_ns or self.nominal_ns
         self._count += stamps.size
         self._tail = seq[-PHASE_WINDOW:]
         return out

@@ -158,3 +158,27 @@ def test_the_period_of_jittered_stamps_stays_within_1e_3_at_one_percent_lost(see
     stamp, index, runs = jittered(seed, 0.3, 0.01)
     s, idx, tm = check_timing(stamp, index)
     assert abs(1e9 / tm["nominal_step_ns"] / 400.0 - 1) < 1e-3, tm["nominal_step_ns"]
+
+
+def test_the_segment_slope_in_batches_is_the_per_segment_least_squares_fit():
+    from gyro_allan.io.timing import SegmentSlope, _segment_period
+    stamp, index, _ = jittered(4, 0.5, 0.003, n=50_000)
+    s, _, tm = check_timing(stamp, index)
+    gaps = np.array([b - 1 for a, b in tm["segments"][:-1]], np.int64)
+    # reference: each segment's centred sums, on whole arrays, in exact integers where they can be
+    sxx = sxy = 0.0
+    for a, b in tm["segments"]:
+        x = np.arange(b - a, dtype=float)
+        y = (s[a:b] - s[a]).astype(float)
+        sxx += float(np.sum((x - x.mean()) ** 2))
+        sxy += float(np.sum((x - x.mean()) * (y - y.mean())))
+    ref = sxy / sxx
+    assert tm["nominal_step_ns"] == pytest.approx(ref, rel=1e-12)
+    for chunk in (997, 4096, s.size):
+        assert _segment_period(s, gaps, chunk=chunk) == pytest.approx(ref, rel=1e-12), chunk
+    fit = SegmentSlope()                               # batches that begin and end on gaps
+    edges = sorted({0, s.size, *(gaps[:3] + 1).tolist(), 12_345})
+    for a, b in zip(edges[:-1], edges[1:]):
+        new = np.isin(np.arange(a, b), gaps + 1)
+        fit.add(s[a:b], new)
+    assert fit.period_ns == pytest.approx(ref, rel=1e-12)
