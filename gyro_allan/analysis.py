@@ -164,7 +164,8 @@ def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, 
         raise InputError(f"{series.topic}: the longest gap-free stretch has only {longest} samples "
                          f"({len(segs)} segments between gaps) — record longer without interruption")
     n_used = sum(b - a for a, b in segs)
-    warnings = [w for w in [gravity_warning(series)] if w] if any(q == "accel" for q, _ in axes) else []
+    warnings = [w for w in [motion_warning(series)] if w]
+    warnings += [w for w in [gravity_warning(series)] if w] if any(q == "accel" for q, _ in axes) else []
     t0 = time.perf_counter()
     # One axis' Allan passes at a time, on every core (the kernel releases the GIL), so one
     # angle record is alive beside the samples; each fit (GIL-bound) runs on its own thread
@@ -243,14 +244,72 @@ def summary_table(summary: dict) -> str:
     return "\n".join(rows)
 
 
-def read_source(path: str | Path, topic: str | None, stamps: str = "header", progress=None) -> ImuSeries:
+def read_source(path: str | Path, topic: str | None, stamps: str = "header", progress=None,
+                keep_motion: bool = False) -> ImuSeries:
     """A bag (io.bag) or a recorder output directory (recording.read_recording) as one
-    series; topic None: its only sensor_msgs/Imu topic (io.bag.imu_topic)."""
+    series; topic None: its only sensor_msgs/Imu topic (io.bag.imu_topic). A bag's motion
+    is cut out as the recorder cuts it (cut_motion) unless keep_motion; a recorder
+    directory's was cut by its recorder (quality.json)."""
     from gyro_allan.recording import is_recording_dir, read_recording
 
     if is_recording_dir(path):
         return read_recording(path, topic, stamps, progress=progress)[0]
-    return read_imu(path, topic, stamps, progress=progress)
+    series = read_imu(path, topic, stamps, progress=progress)
+    return series if keep_motion else cut_motion(series)
+
+
+#: the timing report's counts of what the first check found, kept when motion is cut
+_FIRST_CHECK = ("messages", "out_of_order", "out_of_order_at", "duplicates_dropped", "duplicates_at",
+                "jittered_back", "jittered_back_at", "repeated_stamps", "repeated_stamps_at",
+                "corrupt_messages", "corrupt_at")
+
+
+def cut_motion(series: ImuSeries) -> ImuSeries:
+    """The series without the samples the recorder's static check flags (recording.find_motion:
+    a gyro rate over 10 sigma from its followed static reference), re-checked so each cut is
+    a gap; the intervals go into timing["motion"] and a warning (motion_warning). Before, a
+    bag with a 10 s turn at 0.5 rad/s in 30 min of 200 Hz noise was fitted as a bias
+    instability of 4247 deg/h with no angle random walk, without a word."""
+    from gyro_allan.io.timing import check_timing
+    from gyro_allan.recording import find_motion
+
+    if series.stamp_ns.size < 2 or series.sample_rate_hz <= 0:
+        return series
+    intervals, peak = find_motion(series.stamp_ns, series.gyro_rad_s, series.sample_rate_hz)
+    if not intervals:
+        return series
+    st = series.stamp_ns
+    keep = np.ones(st.size, bool)
+    for a, b in intervals:
+        keep[np.searchsorted(st, a):np.searchsorted(st, b)] = False
+    first = series.timing
+    st, gyro, accel, tm = check_timing(st[keep], series.gyro_rad_s[keep], series.accel_m_s2[keep],
+                                       source=f"{series.topic}: the stamps left after the motion cut")
+    tm.update({k: first[k] for k in _FIRST_CHECK if k in first})
+    t0 = int(series.stamp_ns[0])
+    tm["motion_samples_excluded"] = int((~keep).sum())
+    tm["motion"] = {"intervals_s": [[(a - t0) * 1e-9, (b - a) * 1e-9] for a, b in intervals],
+                    "peak_sigma": peak, "threshold_sigma": 10.0}
+    return dataclasses.replace(series, stamp_ns=st, gyro_rad_s=gyro, accel_m_s2=accel,
+                               sample_rate_hz=1e9 / tm["nominal_step_ns"] if tm["nominal_step_ns"] else 0.0,
+                               timing=tm)
+
+
+def motion_warning(series: ImuSeries) -> str | None:
+    """One line on the motion cut_motion took out, or None."""
+    m = series.timing.get("motion")
+    if not m:
+        return None
+    iv = m["intervals_s"]
+    total = sum(d for _, d in iv)
+    start, longest = max(iv, key=lambda x: x[1])
+    axis, sigma = max(m["peak_sigma"].items(), key=lambda x: x[1])
+    return (f"{series.topic}: the gyro rate left its static level (motion, or spikes) — {len(iv)} interval(s), "
+            f"{total:.3f} s in all "
+            f"({series.timing['motion_samples_excluded']} samples; the longest {longest:.3f} s from {start:.3f} s "
+            f"into the record, gyro_{axis} up to {sigma:.0f} sigma of its noise from the static reference), cut "
+            f"out as the recorder cuts motion (over {m['threshold_sigma']:g} sigma); the terms are of the static "
+            f"stretches — --keep-motion to analyse every sample")
 
 
 def used_summary(series: ImuSeries) -> dict:
@@ -280,7 +339,7 @@ def used_line(used: dict) -> str:
 
 def analyze_bag(path: str | Path, topic: str | None, axes: str, stamps: str, out: Path, plot: bool = True,
                 taus: str | list[float] = "log:10", overlapping: bool = True, ci: float = 0.68,
-                progress=None) -> dict:
+                progress=None, keep_motion: bool = False) -> dict:
     """read_source + analyze_series for one bag or recorder directory. The analysis modules
     (preload) and matplotlib (plot.PlotProcess' child) are imported while it is read."""
     from contextlib import nullcontext
@@ -291,7 +350,7 @@ def analyze_bag(path: str | Path, topic: str | None, axes: str, stamps: str, out
         loading = preload()
         # the stamps' work is done once their segments are known: the Allan passes' angle
         # record takes their memory instead of adding to it
-        series = read_source(path, topic, stamps, progress=progress)
+        series = read_source(path, topic, stamps, progress=progress, keep_motion=keep_motion)
         series = dataclasses.replace(series, stamp_ns=np.zeros(0, np.int64))
         loading.join()
         return analyze_series(series, parse_axes(axes), out, plot=plot, label=Path(path).name, taus=taus,

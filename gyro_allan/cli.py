@@ -282,7 +282,7 @@ def _analyze_bags(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         summary = analyze_bag(args.input[0], args.topic, args.axes, args.stamps, out, plot=not args.no_plot,
                               taus=_parse_taus(args.taus), overlapping=args.overlap, ci=args.ci,
-                              progress=Progress(f"reading {Path(args.input[0]).name}", unit="messages"))
+                              keep_motion=args.keep_motion, progress=Progress(f"reading {Path(args.input[0]).name}", unit="messages"))
         _print_bag(args.input[0], summary, time.perf_counter() - t0, args, out)
         return 0
     from gyro_allan import fleet
@@ -291,7 +291,7 @@ def _analyze_bags(args: argparse.Namespace) -> int:
     names = fleet.recording_names(args.input)
     jobs = [fleet.BagJob(str(path), str(out / sub), args.topic, args.axes,
                          args.stamps, not args.no_plot, tuple(taus) if isinstance(taus, list) else taus,
-                         args.overlap, args.ci, name)
+                         args.overlap, args.ci, name, args.keep_motion)
             for path, name, sub in zip(args.input, names, fleet.recording_dirs(names))]
     t0 = time.perf_counter()
     results = []
@@ -575,6 +575,8 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--topic", help="bags: the sensor_msgs/Imu topic (default: the bag's only Imu topic)")
     a.add_argument("--axes", default="gyro", help="bags: gyro, accel, all or a list such as x,z or accel:z")
     a.add_argument("--stamps", default="header", choices=["header", "receive"], help="bags: which time stamps")
+    a.add_argument("--keep-motion", action="store_true",
+                   help="bags: analyse every sample (motion is cut out by default, as the recorder cuts it)")
     a.add_argument("--taus", default="log:10", help="octave, decade, log:K or a comma list of seconds (default log:10)")
     a.add_argument("--overlap", dest="overlap", action="store_true", default=True, help="overlapping estimator (default)")
     a.add_argument("--no-overlap", dest="overlap", action="store_false", help="non-overlapping estimator")

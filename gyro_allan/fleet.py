@@ -48,6 +48,8 @@ class BagJob:
     ci: float = 0.68
     #: the recording's name in the fleet, unique (recording_names); its file name by default
     name: str = ""
+    #: analyse every sample, motion too (analysis.cut_motion not applied)
+    keep_motion: bool = False
 
     @property
     def label(self) -> str:
@@ -118,7 +120,8 @@ def analyze_one(job: BagJob, progress=None) -> BagResult:
     taus = list(job.taus) if isinstance(job.taus, tuple) else job.taus
     try:
         summary = analyze_bag(job.path, job.topic, job.axes, job.stamps, Path(job.out), plot=job.plot,
-                              taus=taus, overlapping=job.overlapping, ci=job.ci, progress=progress)
+                              taus=taus, overlapping=job.overlapping, ci=job.ci, progress=progress,
+                              keep_motion=job.keep_motion)
         return BagResult(job, summary, None, time.perf_counter() - t0, _where())
     except GyroAllanError as exc:
         return BagResult(job, None, str(exc), time.perf_counter() - t0, _where())

@@ -298,6 +298,12 @@ class Quality:
         self.samples += stamps.size
         self.first_ns = int(stamps.min()) if self.first_ns is None else min(self.first_ns, int(stamps.min()))
         self.last_ns = int(stamps.max()) if self.last_ns is None else max(self.last_ns, int(stamps.max()))
+        return self.track_motion(stamps, gyro, checks)
+
+    def track_motion(self, stamps: np.ndarray, gyro: np.ndarray, checks: dict[int, StaticCheck]
+                     ) -> list[tuple[int, int, float]]:
+        """The static checks on one batch in stamp order: motion intervals and samples; returns
+        the onsets found as (stamp ns, axis index, rate rad/s)."""
         flags = {k: c.update(stamps * 1e-9, gyro[:, k]) for k, c in checks.items()}
         for k, c in checks.items():
             if c.sigma is not None:
@@ -317,6 +323,29 @@ class Quality:
                 self.motion_intervals_ns.append([self.motion_since_ns, int(stamps[i])])
                 self.motion_since_ns = None
         return onsets
+
+
+def find_motion(stamp_ns: np.ndarray, gyro: np.ndarray, rate_hz: float, k_sigma: float = 10.0,
+                batch_s: float = 10.0) -> tuple[list[list[int]], dict[str, float]]:
+    """The recorder's static check over a whole record in stamp order (a bag analysed after
+    the fact): StaticCheck per gyro axis on batches of batch_s, Quality's motion runs.
+    Returns the motion intervals [start, stop) ns and each axis' largest departure in sigma
+    ({"x": 35.2}). An axis that is 0 throughout flags nothing (its reference is 0)."""
+    q = Quality()
+    checks = {k: StaticCheck(k_sigma=k_sigma) for k in range(3)}
+    step = max(1, int(round(batch_s * rate_hz)))
+    peak = {k: 0.0 for k in checks}
+    for a in range(0, stamp_ns.size, step):
+        st, g = stamp_ns[a:a + step], gyro[a:a + step]
+        known = {k: (c.sigma, c.reference) for k, c in checks.items() if c.sigma is not None}
+        q.track_motion(st, g, checks)
+        for k, c in checks.items():
+            sigma, ref = known.get(k, (c.sigma, c.reference))     # what the batch was judged against
+            if sigma is not None:
+                peak[k] = max(peak[k], float(np.max(np.abs(g[:, k] - ref))) / sigma)
+    if q.motion_since_ns is not None:
+        q.motion_intervals_ns.append([q.motion_since_ns, int(stamp_ns[-1]) + 1])
+    return q.motion_intervals_ns, {"xyz"[k]: v for k, v in peak.items()}
 
 
 def restore_checks(quality: Quality, checks: dict[int, StaticCheck]) -> None:

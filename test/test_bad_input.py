@@ -549,6 +549,63 @@ def test_a_bag_stamped_by_a_clock_coarser_than_its_period_keeps_its_rate_and_its
     assert arw == pytest.approx(0.01 / np.sqrt(rate), rel=0.02)          # sqrt(2) high before
 
 
+def test_a_bag_in_which_the_imu_turned_is_cut_where_it_moved_and_says_so(tmp_path):
+    # 30 min at 200 Hz of white noise (N = 1e-3 rad/s/sqrt(Hz)), a 10 s turn at 0.5 rad/s about
+    # z: it was fitted as a bias instability of 4247 deg/h with no angle random walk, no word
+    n, rate = 360_000, 200.0
+    rng = np.random.default_rng(5)
+    st = 1_700_000_000_000_000_000 + np.arange(n, dtype=np.int64) * 5_000_000
+    g = rng.standard_normal((n, 3)) * 1e-3 * np.sqrt(rate)
+    g[180_000:182_000, 2] += 0.5
+    write_imu_bag(tmp_path / "b", "/imu/data_raw", st, g, rng.standard_normal((n, 3)) * 0.01 + [0, 0, 9.81])
+    r = run("analyze", tmp_path / "b", "--no-plot", "--out", tmp_path / "o")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["used"]["motion_samples_excluded"] == 2000 and summary["used"]["segments"] == 2
+    (w,) = summary["warnings"]
+    assert "the gyro rate left its static level (motion, or spikes) — 1 interval(s), 10.000 s in all" in w
+    assert "from 900.000 s into the record, gyro_z up to" in w and f"warning: {w}" in r.stderr
+    terms = summary["axes"]["gyro_z"]["terms"]
+    assert list(terms) == ["angle_random_walk"]
+    assert terms["angle_random_walk"]["value"] == pytest.approx(1e-3, rel=0.02)
+    # --keep-motion: every sample, no cut, no warning (and the turn's curve)
+    r = run("analyze", tmp_path / "b", "--no-plot", "--keep-motion", "--axes", "z", "--out", tmp_path / "k")
+    assert r.returncode == 0, r.stderr
+    kept = json.loads((tmp_path / "k" / "summary.json").read_text())
+    assert kept["used"]["motion_samples_excluded"] == 0 and kept["warnings"] == []
+    assert list(kept["axes"]["gyro_z"]["terms"]) != ["angle_random_walk"]
+
+
+def test_the_motion_check_cuts_nothing_from_static_noise():
+    # false alarms: 3 h of the CRM100 model at 100 Hz, of white + rate random walk at 200 Hz
+    # (the Kalibr-like case) and of a gyro quantised to a third of its noise, 3 seeds each
+    from gyro_allan.core.model import NoiseModel
+    from gyro_allan.core.simulate import simulate
+    from gyro_allan.crm100 import crm100_truth
+    from gyro_allan.recording import find_motion
+
+    kalibr = NoiseModel({"angle_random_walk": 1e-3, "rate_random_walk": 2e-5})
+    for model, rate, lsb in [(crm100_truth(), 100.0, 0.0), (kalibr, 200.0, 0.0), (kalibr, 200.0, 0.0047)]:
+        for seed in (20, 21, 22):
+            rng = np.random.default_rng(seed)
+            g = np.column_stack([simulate(model, 3 * 3600.0, rate, rng) for _ in range(3)])
+            if lsb:
+                g = np.round(g / lsb) * lsb
+            st = np.arange(g.shape[0], dtype=np.int64) * int(1e9 / rate)
+            intervals, peak = find_motion(st, g, rate)
+            assert intervals == [] and max(peak.values()) < 8, (rate, lsb, seed, peak)
+
+
+def test_the_motion_check_cuts_nothing_from_the_real_adis16405(adis_path):
+    from gyro_allan.recording import find_motion
+
+    d = np.load(adis_path)
+    g = np.radians(d["gyro_dps"])
+    st = np.arange(g.shape[0], dtype=np.int64) * 10_000_000
+    intervals, peak = find_motion(st, g, 100.0)
+    assert intervals == [] and max(peak.values()) < 8, peak
+
+
 def test_stamps_in_bursts_are_refused_as_arrival_times(tmp_path):
     # four messages 50 us apart every 10 ms (a USB driver stamping reads): the median step
     # (50 us) is no sample period, and "record longer without interruption" was no reason

@@ -54,6 +54,7 @@ PARAMETERS = {
     "imu_topic": "imu/data_raw",
     "axes": "z",
     "exit_after_analysis": False,
+    "keep_motion": False,
     "republish_covariance": True,
     "publish_simulated": True,
     "simulated_rate_hz": 0.0,
@@ -261,7 +262,7 @@ class NoiseAnalysis(Node):
                 series = read_recording(src, self.p["imu_topic"])[0]
             else:
                 # a bag, or a recorder directory given as one, read as the CLI reads them
-                series = analysis.read_source(src, self.p["imu_topic"])
+                series = analysis.read_source(src, self.p["imu_topic"], keep_motion=bool(self.p["keep_motion"]))
             label = Path(src).name
             summary = analysis.analyze_series(series, self.axes, out, label=label)
             for key, why in summary["errors"].items():
