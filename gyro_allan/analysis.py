@@ -235,6 +235,9 @@ def summary_table(summary: dict) -> str:
                 flo, fhi = floor["display_ci68"]
                 rows.append(f"{key:<9} {'  bias stability (floor)':<26} {floor['display_value']:11.4g} {flo:11.4g} "
                             f"{fhi:11.4g}  {floor['display_unit']}  = 0.664 B, at tau {floor['tau_s']:.4g} s")
+        if doc.get("fit_statement"):
+            # the values above are not a model of this axis' curve: said beside them, never only in model.json
+            rows.append(f"{key:<9} WARNING: {doc['fit_statement']}")
     same: dict[str, list[str]] = {}
     for key, why in summary.get("not_measured", {}).items():
         same.setdefault(why, []).append(key)

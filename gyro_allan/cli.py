@@ -317,7 +317,8 @@ def _analyze_bags(args: argparse.Namespace) -> int:
         o.path("fleet_summary.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
     failed = [r for r in results if r.summary is None]
     print(f"wrote {out / 'fleet_summary.md'} and .json ({len(results) - len(failed)} recordings analysed, "
-          f"{len(failed)} failed, {len(doc['outliers'])} outlier values) in {wall:.2f} s on {doc['engine']}")
+          f"{len(failed)} failed, {len(doc['outliers'])} outlier values, {len(doc['warnings'])} warnings) in "
+          f"{wall:.2f} s on {doc['engine']}")
     if failed:
         print(f"error: {len(failed)} of {len(results)} bags could not be analysed "
               f"({', '.join(r.job.label for r in failed)}) — see the lines above; the others are written",

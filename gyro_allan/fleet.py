@@ -235,6 +235,15 @@ def fleet_summary(results: Sequence[BagResult]) -> tuple[str, dict]:
     for r in results:
         doc["bags"].append({"recording": r.job.label, "path": r.job.path, "out": r.job.out,
                             "wall_s": r.wall_s, "worker": r.worker, "error": r.error})
+    # what each recording's own analysis said beside its values: a model that does not
+    # describe its curve, motion cut out, an accelerometer not in m/s^2
+    doc["warnings"] = [{"recording": r.job.label, "axis": key, "warning": doc_["fit_statement"]}
+                       for r in analysed for key, doc_ in r.summary["axes"].items() if doc_.get("fit_statement")]
+    doc["warnings"] += [{"recording": r.job.label, "axis": None, "warning": w}
+                        for r in analysed for w in r.summary.get("warnings", [])]
+    if doc["warnings"]:
+        lines += ["", f"{len(doc['warnings'])} warning(s):", ""]
+        lines += [f"- {w['recording']}{' ' + w['axis'] if w['axis'] else ''}: {w['warning']}" for w in doc["warnings"]]
     if doc["outliers"]:
         lines += ["", f"{len(doc['outliers'])} outlier(s): "
                   + "; ".join(f"{o['recording']} {o['axis']} {o['term']} {o['display_value']:.4g} {o['display_unit']} "

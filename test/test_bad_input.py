@@ -574,6 +574,9 @@ def test_a_bag_in_which_the_imu_turned_is_cut_where_it_moved_and_says_so(tmp_pat
     kept = json.loads((tmp_path / "k" / "summary.json").read_text())
     assert kept["used"]["motion_samples_excluded"] == 0 and kept["warnings"] == []
     assert list(kept["axes"]["gyro_z"]["terms"]) != ["angle_random_walk"]
+    # that model does not describe the curve, and the terminal says so beside its values
+    assert "no subset of the terms fits this curve" in kept["axes"]["gyro_z"]["fit_statement"]
+    assert f"gyro_z    WARNING: {kept['axes']['gyro_z']['fit_statement']}" in r.stdout
 
 
 def test_the_motion_check_cuts_nothing_from_static_noise():

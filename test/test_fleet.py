@@ -120,6 +120,19 @@ def test_an_outlier_needs_both_the_fleet_spread_and_its_own_interval():
     assert "| gone | — | not analysed |" in text
 
 
+def test_what_a_recordings_analysis_said_beside_its_values_is_in_the_fleet_summary():
+    # a model that does not describe its curve, and motion cut out, were only in each bag's
+    # own files: the fleet table showed their values like any other
+    bad = _result("b", [1.0])
+    bad.summary["axes"]["gyro_z"]["fit_statement"] = "no subset of the terms fits this curve: ..."
+    moved = _result("c", [1.0])
+    moved.summary["warnings"] = ["/imu: the gyro rate left its static level (motion, or spikes) — ..."]
+    text, doc = fleet_summary([_result("a", [1.0]), bad, moved])
+    assert [(w["recording"], w["axis"]) for w in doc["warnings"]] == [("b", "gyro_z"), ("c", None)]
+    assert "2 warning(s):" in text and "- b gyro_z: no subset of the terms fits this curve" in text
+    assert "- c: /imu: the gyro rate left its static level" in text
+
+
 def test_a_bug_on_one_bag_is_reported_and_the_others_are_kept(bags, tmp_path, monkeypatch):
     from gyro_allan import analysis, fleet
 
