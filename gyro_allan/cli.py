@@ -369,7 +369,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def cmd_simulate(args: argparse.Namespace) -> int:
     """gyro-allan simulate --model model.json --duration S --rate HZ --out FILE."""
     from gyro_allan.core.simulate import simulate
-    from gyro_allan.report import load_model_json, model_quantity
+    from gyro_allan.report import load_model_json, model_quantity, model_warning
 
     out = Path(args.out)
     if out.suffix not in (".npy", ".csv", ".txt"):
@@ -390,6 +390,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         raise InputError(f"{args.duration:g} s at {args.rate:g} Hz is over 5e8 samples — write shorter pieces")
     if args.duration * args.rate < 1:
         raise InputError(f"{args.duration:g} s at {args.rate:g} Hz is not one sample — simulate longer")
+    warning = model_warning(args.model, "the simulated noise")     # the input is good: say it, then simulate
+    if warning:
+        print(f"warning: {warning}", file=sys.stderr)
     t0 = time.monotonic()
     y = simulate(model, args.duration, args.rate, np.random.default_rng(args.seed),
                  bias_instability=args.bias_instability, rate_ramp=args.rate_ramp,
@@ -432,7 +435,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     """gyro-allan plan (--model M | --term NAME=VALUE UNIT ...) --target TERM:PCT ... [--rate HZ]."""
     from gyro_allan.core.model import NoiseModel, TERM_BY_NAME
     from gyro_allan.core.plan import CAP_S, EDGE_HALF_WIDTH, halfwidths, parse_target, parse_term, plan
-    from gyro_allan.report import load_model_json, model_quantity, term_names
+    from gyro_allan.report import load_model_json, model_quantity, model_warning, term_names
 
     if bool(args.model) == bool(args.term):
         raise InputError("no model, or two — give --model MODEL.json or --term NAME=VALUE UNIT (one per term)")
@@ -453,6 +456,9 @@ def cmd_plan(args: argparse.Namespace) -> int:
     targets = dict(parse_target(t) for t in args.target)
     out = _out_dir(args.out) if args.out else None
     p = plan(model, rate, targets)
+    warning = model_warning(args.model, "the plan") if args.model else None
+    if warning:
+        print(f"warning: {warning}", file=sys.stderr)
     names = term_names(quantity)
     label = {n: names[n][0] for n in names}
     doc = {"quantity": quantity, "sample_rate_hz": p.sample_rate_hz, "cap_s": CAP_S,

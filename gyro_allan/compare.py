@@ -23,6 +23,8 @@ from gyro_allan.core.model import TERM_BY_NAME
 from gyro_allan.core.simulate import simulate
 
 SOURCES = ("raw", "allan-model", "arma")
+#: the table's column of each source
+SOURCE_NAMES = {"raw": "raw data", "allan-model": "Allan model's simulation", "arma": "ARMA model's simulation"}
 
 
 @dataclass(frozen=True)
@@ -90,6 +92,9 @@ def comparison_dict(found: dict[str, Identified], arma: ArmaFit, label: str) -> 
         terms[name] = row
     return {"recording": label, "sample_rate_hz": found["raw"].allan.sample_rate_hz,
             "duration_s": found["raw"].allan.duration_s, "terms": terms,
+            # where a source's fitted model does not describe its curve (FitResult.adequacy_statement)
+            "fit_statements": {src: found[src].fit.adequacy_statement for src in SOURCES
+                               if found[src].fit.adequacy_statement},
             "timing_s": {src: {"model_fit": found[src].model_fit_time_s,
                                "simulation": found[src].simulation_time_s} for src in SOURCES},
             "arma": {"order_p_q": list(arma.order), "ar": list(arma.ar), "ma": list(arma.ma),
@@ -120,6 +125,8 @@ def comparison_markdown(doc: dict) -> str:
             if src != "raw":
                 cells.append(f"{100 * v['relative_error_to_raw']:+.1f} %")
         lines.append(f"| {name.replace('_', ' ')} | {row['display_unit']} | " + " | ".join(cells) + " |")
+    for src, statement in doc.get("fit_statements", {}).items():
+        lines += ["", f"WARNING ({SOURCE_NAMES.get(src, src)}): {statement}"]
     tm = doc["timing_s"]
     lines += ["", "| model | fit time | simulation time |", "|---|---|---|",
               f"| Allan model | {tm['allan-model']['model_fit']:.2f} s | {tm['allan-model']['simulation']:.2f} s |",

@@ -221,12 +221,25 @@ def write_model_json(path: Path, doc: dict) -> Path:
     return Path(path)
 
 
+def _accepted_doc(path: str | Path) -> dict:
+    """A model.json (or the directory holding it) that load_model_json has accepted."""
+    p = Path(path)
+    return json.loads((p / "model.json" if p.is_dir() else p).read_text())
+
+
 def model_quantity(path: str | Path) -> str:
     """gyro or accel: what a model.json (or the directory holding it) describes; call after
     load_model_json has accepted it."""
-    p = Path(path)
-    doc = json.loads((p / "model.json" if p.is_dir() else p).read_text())
-    return "accel" if doc.get("quantity") == "accel" else "gyro"
+    return "accel" if _accepted_doc(path).get("quantity") == "accel" else "gyro"
+
+
+def model_warning(path: str | Path, use: str) -> str | None:
+    """A warning when the model.json's own fit says it does not describe its recording's
+    curve (its fit_statement), for what ``use`` makes of it; None when it does."""
+    statement = _accepted_doc(path).get("fit_statement")
+    if not statement:
+        return None
+    return f"{path}: {statement} — {use} is of this model, not of the recording"
 
 
 def load_model_json(path: str | Path) -> NoiseModel:

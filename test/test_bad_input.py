@@ -304,6 +304,27 @@ def test_simulate_checks_its_output_before_simulating_and_takes_a_model_director
     assert "directory without model.json" in line
 
 
+def test_simulate_and_plan_say_when_their_model_does_not_describe_its_curve(white, tmp_path):
+    # the model's own fit said so in model.json; simulate and plan used it without a word
+    d, _, _ = white
+    good = d / "ref" / "model.json"
+    doc = json.loads(good.read_text())
+    assert not doc["fit_statement"]
+    doc["fit_statement"] = "no subset of the terms fits this curve: the best, N, has chi2/dof = 37"
+    bad = tmp_path / "model.json"
+    bad.write_text(json.dumps(doc))
+    for model, said in ((good, False), (bad, True)):
+        r = run("simulate", "--model", model, "--duration", 10, "--rate", 100, "--out", tmp_path / "s.npy")
+        assert r.returncode == 0, r.stderr
+        assert ("warning: " in r.stderr and "chi2/dof = 37 — the simulated noise is of this model, not of the "
+                "recording" in r.stderr) == said, r.stderr
+        r = run("plan", "--model", model, "--target", "angle_random_walk:5%")
+        assert r.returncode == 0, r.stderr
+        assert ("chi2/dof = 37 — the plan is of this model, not of the recording" in r.stderr) == said, r.stderr
+    # bad input stays one line
+    one_error_line(run("plan", "--model", bad, "--target", "B:10"))
+
+
 def test_the_plot_is_skipped_in_one_line_without_matplotlib(white, tmp_path):
     d, _, _ = white
     code = ("import sys; sys.modules['matplotlib'] = None; from gyro_allan.cli import main; "

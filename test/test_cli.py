@@ -113,6 +113,20 @@ def test_compare_writes_the_table_json_and_plot(tmp_path):
     md = (tmp_path / "cmp" / "compare.md").read_text()
     assert "| bias instability | deg/h |" in md and "block-averaging by 15" in md
     assert (tmp_path / "cmp" / "compare.png").stat().st_size > 10_000
+    assert "raw" not in doc["fit_statements"] and "WARNING (raw data)" not in md
+
+
+def test_compare_says_when_the_raw_datas_model_does_not_describe_its_curve(tmp_path):
+    # a 10 s turn in 15 min of white noise: the model misses the curve, and the table showed the values alone
+    y = np.random.default_rng(2).standard_normal(90_000) * 0.01
+    y[45_000:46_000] += 0.5
+    np.save(tmp_path / "rec.npy", y)
+    r = run("compare", tmp_path / "rec.npy", "--rate", 100, "--units", "rad/s", "--no-plot",
+            "--arma-max-samples", 6000, "--out", tmp_path / "cmp")
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((tmp_path / "cmp" / "compare.json").read_text())
+    assert "the model does not describe" in doc["fit_statements"]["raw"]
+    assert f"WARNING (raw data): {doc['fit_statements']['raw']}" in r.stdout
 
 
 def test_plan_prints_the_table_the_lengths_and_json(tmp_path, capsys):
