@@ -149,7 +149,10 @@ def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, 
                     label: str, taus: str | list[float], overlapping: bool, ci: float,
                     plotter: PlotProcess | None) -> dict:
     if series.sample_rate_hz <= 0:
-        raise InputError(f"{series.topic}: stamps do not advance — cannot estimate a sample rate")
+        other = "receive" if series.stamps == "header" else "header"
+        raise InputError(f"{series.topic}: its {series.stamps} stamps do not advance (all {series.timing.get('used', 0)} "
+                         f"equal), so they give no sample rate — use --stamps {other} "
+                         f"or stamp the messages in the driver")
     segs = series.timing["segments"]
     longest = series.timing["longest_segment_samples"]
     if longest < 100:

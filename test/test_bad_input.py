@@ -630,6 +630,16 @@ def test_the_motion_check_cuts_nothing_from_the_real_adis16405(adis_path):
     assert intervals == [] and max(peak.values()) < 8, peak
 
 
+def test_header_stamps_that_never_advance_point_to_the_receive_times(tmp_path):
+    # a driver that leaves header.stamp at 0: "stamps do not advance" named no way out
+    st, g, a = six_axis(5000)
+    write_imu_bag(tmp_path / "b", "/imu/data_raw", np.zeros_like(st), g, a, log_ns=st)
+    line = one_error_line(run("analyze", tmp_path / "b", "--out", tmp_path / "o"))
+    assert "its header stamps do not advance (all 5000 equal)" in line and "use --stamps receive" in line
+    r = run("analyze", tmp_path / "b", "--stamps", "receive", "--no-plot", "--axes", "z", "--out", tmp_path / "o")
+    assert r.returncode == 0 and "100 Hz (receive stamps)" in r.stdout, r.stdout + r.stderr
+
+
 def test_stamps_in_bursts_are_refused_as_arrival_times(tmp_path):
     # four messages 50 us apart every 10 ms (a USB driver stamping reads): the median step
     # (50 us) is no sample period, and "record longer without interruption" was no reason

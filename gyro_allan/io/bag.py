@@ -437,15 +437,17 @@ def _decode(payload, ros1: bool, deserialize, msgtype: str, out=None):
 
 def write_imu_bag(path: str | Path, topic: str, stamp_ns: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
                   frame_id: str = "imu_link", storage: str = "sqlite3", chunk: int = 100_000,
-                  compression: str = "") -> Path:
+                  compression: str = "", log_ns: np.ndarray | None = None) -> Path:
     """Write sensor_msgs/Imu messages as a rosbag2 (storage sqlite3 or mcap) or, for a
-    ``.bag`` path, a ROS 1 bag; log time = header stamp. For tests, benchmarks and demos.
+    ``.bag`` path, a ROS 1 bag; log time = log_ns (default: the header stamp). For tests,
+    benchmarks and demos.
 
     compression (rosbag2, zstd): ``file``, ``message`` or ``storage`` (MCAP's zstd chunks)."""
     from rosbags.typesys import Stores, get_typestore
 
     path = Path(path)
     n = int(stamp_ns.size)
+    log_ns = stamp_ns if log_ns is None else log_ns
     if path.suffix == ".bag":
         from rosbags.rosbag1 import Writer as Writer1
         store = get_typestore(Stores.ROS1_NOETIC)
@@ -455,7 +457,7 @@ def write_imu_bag(path: str | Path, topic: str, stamp_ns: np.ndarray, gyro: np.n
                 b = min(n, a + chunk)
                 raw = imu_cdr.encode_ros1(stamp_ns[a:b], gyro[a:b], accel[a:b], frame_id)
                 for i in range(b - a):
-                    w.write(conn, int(stamp_ns[a + i]), raw[i].tobytes())
+                    w.write(conn, int(log_ns[a + i]), raw[i].tobytes())
         return path
     from rosbags.rosbag2 import StoragePlugin, Writer
     plugin = {"sqlite3": StoragePlugin.SQLITE3, "mcap": StoragePlugin.MCAP}[storage]
@@ -470,5 +472,5 @@ def write_imu_bag(path: str | Path, topic: str, stamp_ns: np.ndarray, gyro: np.n
             b = min(n, a + chunk)
             cdr = imu_cdr.encode_cdr(stamp_ns[a:b], gyro[a:b], accel[a:b], frame_id)
             for i in range(b - a):
-                w.write(conn, int(stamp_ns[a + i]), cdr[i].data)
+                w.write(conn, int(log_ns[a + i]), cdr[i].data)
     return path
