@@ -414,10 +414,12 @@ class NoiseAnalysis(Node):
             self.destroy_client(client)
             return
         req = SetParameters.Request()
+        skipped = []
         for key, term, pname, unit in self.pmap:
             value = self._push_value(key, term, unit)
             if value is None:
-                continue   # an omitted term is not pushed
+                skipped.append(f"{pname} ({(key + '.') if key else ''}{term})")    # an omitted term is not pushed
+                continue
             req.parameters.append(Parameter(name=pname, value=ParameterValue(
                 type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))))
         future = client.call_async(req)
@@ -430,6 +432,11 @@ class NoiseAnalysis(Node):
             else:
                 self.get_logger().info(f"pushed {len(req.parameters)} noise parameters to {target}")
                 self._pending_pushes.pop(target, None)
+                if skipped:
+                    # never a silent gap: the target keeps its own value of these
+                    self.get_logger().warning(
+                        f"did not push {', '.join(skipped)} to {target}: the term is not in the model (left out, "
+                        f"see omitted_* on noise/parameters); {target} keeps its own value")
             self.destroy_client(client)
         future.add_done_callback(done)
 

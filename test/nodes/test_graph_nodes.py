@@ -82,7 +82,8 @@ def test_analysis_node_latches_parameters_pushes_them_and_simulates(spawn, liste
     ana = spawn_analysis(spawn, tmp_path / "static", tmp_path / "out", "dummy_ekf",
                          ["angle_random_walk:gyro_noise_density:rad/s/sqrt(Hz)",
                           "imu_variance:imu0_angular_velocity_variance:rad2/s2",
-                          "gyro_z.angle_random_walk:gyro_z_arw_deg_sqrt_h:deg/sqrt(h)"])
+                          "gyro_z.angle_random_walk:gyro_z_arw_deg_sqrt_h:deg/sqrt(h)",
+                          "rate_random_walk:gyro_random_walk:rad/s^2/sqrt(Hz)"])
     wait_for(ana, "fitted static", 90)
     # the EKF starts after the fit: the push must be retried until it is there
     ekf = spawn("ekf", "-c", DUMMY_EKF)
@@ -116,6 +117,8 @@ def test_analysis_node_latches_parameters_pushes_them_and_simulates(spawn, liste
     sent = float(ekf.text().split("SET gyro_noise_density=")[1].split()[0])
     assert abs(sent / n_fit - 1) < 1e-6
     assert "pushed 3 noise parameters to dummy_ekf" in ana.text()
+    # the CRM100 has no rate random walk: not pushed, and said (the EKF keeps its own value)
+    wait_for(ana, "did not push gyro_random_walk (rate_random_walk) to dummy_ekf", 10)
     # an axis-prefixed map entry, in the unit it asks for
     arw = float(ekf.text().split("SET gyro_z_arw_deg_sqrt_h=")[1].split()[0])
     assert abs(arw / (math.degrees(n_fit) * 60.0) - 1) < 1e-6
