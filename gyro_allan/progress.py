@@ -52,6 +52,8 @@ class LiveAxes:
     step_ns: float | None = None
     _stream: StampStream = field(default_factory=StampStream)
     _fitted_at_samples: int = 0
+    #: keys of the axes that have carried a sample other than 0 (analysis.unmeasured_axes)
+    _measured: set = field(default_factory=set)
 
     @staticmethod
     def key(quantity: str, axis: str) -> str:
@@ -81,6 +83,8 @@ class LiveAxes:
         for q, a in self.axes:
             live = self.curves[self.key(q, a)]
             col = (gyro if q == "gyro" else accel)[:, AXES[a]]
+            if self.key(q, a) not in self._measured and np.any(col):
+                self._measured.add(self.key(q, a))
             for s, e in zip(starts, ends):
                 if moving[s]:
                     live.break_segment()        # motion is cut out, as read_recording cuts it
@@ -99,11 +103,21 @@ class LiveAxes:
             return False
         return (self.n_samples - self._fitted_at_samples) * self.step_ns * 1e-9 >= self.fit_period_s
 
+    @property
+    def not_measured(self) -> list[str]:
+        """The axes 0 in every sample so far: a field the IMU does not fill (left out of the
+        live fits and the stop targets, as the analysis leaves them out; before, such an axis
+        failed every live fit, so stop_when was never reached)."""
+        return [k for k in self.curves if k not in self._measured]
+
     def snapshot(self) -> dict[str, AllanResult]:
-        """The curves now (immutable results: a worker thread can fit them while feeding goes on)."""
+        """The curves now (immutable results: a worker thread can fit them while feeding goes
+        on), of the measured axes."""
         self._fitted_at_samples = self.n_samples
         out = {}
         for k, c in self.curves.items():
+            if k not in self._measured:
+                continue
             r = c.result()
             if r is not None:
                 out[k] = r

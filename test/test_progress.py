@@ -149,3 +149,21 @@ def test_stamps_of_a_coarse_clock_give_the_live_curve_and_quality_count_the_anal
     k = min(r.tau_s.size, ref.tau_s.size)
     np.testing.assert_allclose(r.adev[:k], ref.adev[:k], rtol=0.02)
     assert r.tau_s[-1] == pytest.approx(ref.tau_s[-1], rel=1e-3)
+
+
+def test_an_axis_the_imu_does_not_fill_is_left_out_of_the_live_fits_and_the_targets():
+    # a gyro-only IMU recorded with axes all: the accelerometer's zeros failed every live fit
+    # ("the signal is constant"), so a stop_when target was never reached
+    from gyro_allan.core.model import NoiseModel
+
+    model = NoiseModel({"angle_random_walk": 1e-3})
+    y = simulate(model, 600.0, RATE, np.random.default_rng(12))
+    live = LiveAxes([("gyro", "z"), ("accel", "z"), ("accel", "x")], {"angle_random_walk": 0.5}, 60.0)
+    for st, g, a in batches(y):
+        a[:] = 0.0
+        live.feed(st, g, a, np.zeros(st.size, bool), 1e7)
+    assert live.not_measured == ["accel_z", "accel_x"]
+    snap = live.snapshot()
+    assert list(snap) == ["gyro_z"]
+    doc, _ = evaluate(snap, live.targets, 600.0, 3600.0)
+    assert doc["targets_reached"]

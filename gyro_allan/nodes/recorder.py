@@ -253,9 +253,11 @@ class ImuRecorder(Node):
         self._poll_fit()
 
     # --- live curve ---------------------------------------------------------------
-    def _evaluate(self, snap: dict, recorded_s: float) -> tuple[dict, dict, dict]:
+    def _evaluate(self, snap: dict, recorded_s: float, not_measured: list[str] | None = None
+                  ) -> tuple[dict, dict, dict]:
         """On the worker thread: fit the snapshot and plan the targets."""
         doc, fits = evaluate(snap, self.targets, recorded_s, float(self.p["target_duration_s"]))
+        doc["not_measured"] = list(not_measured or [])
         doc["curves"] = {k: {"tau_s": r.tau_s.tolist(), "adev": r.adev.tolist()} for k, r in snap.items()}
         return doc, snap, fits
 
@@ -279,7 +281,8 @@ class ImuRecorder(Node):
                 if self.p["live_plot"] and not self.finished and not busy:    # a plot still drawing: skip one
                     self._plot_job = self._plot_pool.submit(self._plot, snap, fits, doc["recorded_s"])
         if self._fit is None and self.recording and self.live.due():
-            self._fit = self._pool.submit(self._evaluate, self.live.snapshot(), self.quality.recorded_s)
+            self._fit = self._pool.submit(self._evaluate, self.live.snapshot(), self.quality.recorded_s,
+                                          self.live.not_measured)
 
     def _take_progress(self, doc: dict) -> None:
         self.progress = doc
@@ -314,7 +317,7 @@ class ImuRecorder(Node):
         if not snap:
             return
         try:
-            doc, snap, fits = self._evaluate(snap, self.quality.recorded_s)
+            doc, snap, fits = self._evaluate(snap, self.quality.recorded_s, self.live.not_measured)
             if self.p["live_plot"]:
                 self._plot(snap, fits, doc["recorded_s"])
         except Exception as exc:  # noqa: BLE001 - the recording is complete either way
