@@ -89,28 +89,22 @@ def test_accelerometer_axes_report_their_own_names_and_units():
     assert doc["targets_reached"] and acc["reached"] and gyro["reached"]
 
 
-def test_jittered_stamps_give_the_live_curve_and_quality_count_the_analysis_gives():
-    # a driver stamping on arrival (+-0.4 periods) at 400 Hz, 0.1 % lost, 1 s batches: the live
-    # curves split at every long step (about 1 in 10) and quality.json counted each as a gap
-    from gyro_allan.io.timing import check_timing
+def _live_and_quality(stamps: np.ndarray, y: np.ndarray, batch: int = 400):
+    """The recorder's two consumers of each flushed batch: its quality count and live curve."""
     from gyro_allan.recording import Quality
 
-    rng = np.random.default_rng(9)
-    n, step = 240_000, 2_500_000
-    stamps = 10**18 + step * np.arange(n, dtype=np.int64) + np.round(rng.uniform(-0.4, 0.4, n) * step).astype(np.int64)
-    kept = rng.random(n) >= 0.001
-    stamps, y = stamps[kept], rng.standard_normal(n)[kept] * 1e-3
     live = LiveAxes([("gyro", "z")], {}, 60.0, exact_m=2**16)
     q = Quality()
-    for a in range(0, y.size, 400):
-        st = stamps[a:a + 400]
+    for a in range(0, y.size, batch):
+        st = stamps[a:a + batch]
         g = np.zeros((st.size, 3))
-        g[:, 2] = y[a:a + 400]
+        g[:, 2] = y[a:a + batch]
         q.update(st, g, {})
         live.feed(st, g, np.zeros_like(g), np.zeros(st.size, bool), q.nominal_step_ns)
-    _, tm = check_timing(stamps)
-    assert q.stream.jittered and abs(q.nominal_step_ns / step - 1) < 5e-4
-    assert abs(q.gaps - tm["gaps"]) <= 0.05 * tm["gaps"] and q.out_of_order == 0
+    return live, q
+
+
+def _assert_the_live_curve_is_the_analysis(live: LiveAxes, y: np.ndarray, tm: dict) -> None:
     r = live.snapshot()["gyro_z"]
     assert abs(len(r.segment_samples) - len(tm["segments"])) <= 0.05 * len(tm["segments"])
     ref = allan_deviation(y, 1e9 / tm["nominal_step_ns"], "octave", segments=tm["segments"])
@@ -119,11 +113,27 @@ def test_jittered_stamps_give_the_live_curve_and_quality_count_the_analysis_give
     assert r.tau_s[-1] == pytest.approx(ref.tau_s[-1], rel=1e-3)      # its longest tau: whole segments, not bits
 
 
+def test_jittered_stamps_give_the_live_curve_and_quality_count_the_analysis_gives():
+    # a driver stamping on arrival (+-0.4 periods) at 400 Hz, 0.1 % lost, 1 s batches: the live
+    # curves split at every long step (about 1 in 10) and quality.json counted each as a gap
+    from gyro_allan.io.timing import check_timing
+
+    rng = np.random.default_rng(9)
+    n, step = 240_000, 2_500_000
+    stamps = 10**18 + step * np.arange(n, dtype=np.int64) + np.round(rng.uniform(-0.4, 0.4, n) * step).astype(np.int64)
+    kept = rng.random(n) >= 0.001
+    stamps, y = stamps[kept], rng.standard_normal(n)[kept] * 1e-3
+    live, q = _live_and_quality(stamps, y)
+    _, tm = check_timing(stamps)
+    assert q.stream.jittered and abs(q.nominal_step_ns / step - 1) < 5e-4
+    assert abs(q.gaps - tm["gaps"]) <= 0.05 * tm["gaps"] and q.out_of_order == 0
+    _assert_the_live_curve_is_the_analysis(live, y, tm)
+
+
 def test_stamps_of_a_coarse_clock_give_the_live_curve_and_quality_count_the_analysis_gives():
     # 2 kHz under a 1 ms stamp clock, 0.1 % lost, 0.2 s batches: quality.json counted every
     # repeated stamp as a duplicate (the analysis dropped them too, and halved the rate)
     from gyro_allan.io.timing import check_timing
-    from gyro_allan.recording import Quality
 
     rng = np.random.default_rng(11)
     n, rate = 240_000, 2000.0
@@ -131,24 +141,12 @@ def test_stamps_of_a_coarse_clock_give_the_live_curve_and_quality_count_the_anal
                        // 1_000_000 * 1_000_000)
     kept = rng.random(n) >= 0.001
     stamps, y = stamps[kept], rng.standard_normal(n)[kept] * 1e-3
-    live = LiveAxes([("gyro", "z")], {}, 60.0, exact_m=2**16)
-    q = Quality()
-    for a in range(0, y.size, 400):
-        st = stamps[a:a + 400]
-        g = np.zeros((st.size, 3))
-        g[:, 2] = y[a:a + 400]
-        q.update(st, g, {})
-        live.feed(st, g, np.zeros_like(g), np.zeros(st.size, bool), q.nominal_step_ns)
+    live, q = _live_and_quality(stamps, y)
     _, _, tm = check_timing(stamps, y)
     assert tm["used"] == y.size and tm["repeated_stamps"] == q.repeated_stamps > 0.4 * n and q.duplicates == 0
     assert q.stream.jittered and abs(q.nominal_step_ns * rate / 1e9 - 1) < 5e-4
     assert abs(q.gaps - tm["gaps"]) <= 0.05 * tm["gaps"]
-    r = live.snapshot()["gyro_z"]
-    assert abs(len(r.segment_samples) - len(tm["segments"])) <= 0.05 * len(tm["segments"])
-    ref = allan_deviation(y, 1e9 / tm["nominal_step_ns"], "octave", segments=tm["segments"])
-    k = min(r.tau_s.size, ref.tau_s.size)
-    np.testing.assert_allclose(r.adev[:k], ref.adev[:k], rtol=0.02)
-    assert r.tau_s[-1] == pytest.approx(ref.tau_s[-1], rel=1e-3)
+    _assert_the_live_curve_is_the_analysis(live, y, tm)
 
 
 def test_an_axis_the_imu_does_not_fill_is_left_out_of_the_live_fits_and_the_targets():
