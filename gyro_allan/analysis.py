@@ -277,7 +277,7 @@ def cut_motion(series: ImuSeries) -> ImuSeries:
     bag with a 10 s turn at 0.5 rad/s in 30 min of 200 Hz noise was fitted as a bias
     instability of 4247 deg/h with no angle random walk, without a word."""
     from gyro_allan.io.timing import check_timing
-    from gyro_allan.recording import find_motion
+    from gyro_allan.recording import MOTION_PAD_S, find_motion, in_motion
 
     if series.stamp_ns.size < 2 or series.sample_rate_hz <= 0:
         return series
@@ -285,9 +285,7 @@ def cut_motion(series: ImuSeries) -> ImuSeries:
     if not intervals:
         return series
     st = series.stamp_ns
-    keep = np.ones(st.size, bool)
-    for a, b in intervals:
-        keep[np.searchsorted(st, a):np.searchsorted(st, b)] = False
+    keep = ~in_motion(st, intervals)
     first = series.timing
     st, gyro, accel, tm = check_timing(st[keep], series.gyro_rad_s[keep], series.accel_m_s2[keep],
                                        source=f"{series.topic}: the stamps left after the motion cut")
@@ -295,7 +293,7 @@ def cut_motion(series: ImuSeries) -> ImuSeries:
     t0 = int(series.stamp_ns[0])
     tm["motion_samples_excluded"] = int((~keep).sum())
     tm["motion"] = {"intervals_s": [[(a - t0) * 1e-9, (b - a) * 1e-9] for a, b in intervals],
-                    "peak_sigma": peak, "threshold_sigma": 10.0}
+                    "peak_sigma": peak, "threshold_sigma": 10.0, "pad_s": MOTION_PAD_S}
     return dataclasses.replace(series, stamp_ns=st, gyro_rad_s=gyro, accel_m_s2=accel,
                                sample_rate_hz=1e9 / tm["nominal_step_ns"] if tm["nominal_step_ns"] else 0.0,
                                timing=tm)
@@ -310,12 +308,13 @@ def motion_warning(series: ImuSeries) -> str | None:
     total = sum(d for _, d in iv)
     start, longest = max(iv, key=lambda x: x[1])
     axis, sigma = max(m["peak_sigma"].items(), key=lambda x: x[1])
+    cut_s = series.timing["motion_samples_excluded"] / series.sample_rate_hz
     return (f"{series.topic}: the gyro rate left its static level (motion, or spikes) — {len(iv)} interval(s), "
-            f"{total:.3f} s in all "
-            f"({series.timing['motion_samples_excluded']} samples; the longest {longest:.3f} s from {start:.3f} s "
-            f"into the record, gyro_{axis} up to {sigma:.0f} sigma of its noise from the static reference), cut "
-            f"out as the recorder cuts motion (over {m['threshold_sigma']:g} sigma); the terms are of the static "
-            f"stretches — --keep-motion to analyse every sample")
+            f"{total:.3f} s in all (the longest {longest:.3f} s from {start:.3f} s into the record, gyro_{axis} "
+            f"up to {sigma:.0f} sigma of its noise from the static reference); "
+            f"{series.timing['motion_samples_excluded']} samples ({cut_s:.3f} s) cut out as the recorder cuts "
+            f"motion (over {m['threshold_sigma']:g} sigma, {m['pad_s']:g} s more on each side); the terms are of "
+            f"the static stretches — --keep-motion to analyse every sample")
 
 
 def used_summary(series: ImuSeries) -> dict:

@@ -91,9 +91,7 @@ def read_recording(output_dir: str | Path, topic: str | None, stamps: str = "hea
     offset = 0
     for chain in chains:
         st = np.concatenate([p.stamp_ns for p in chain])
-        keep = np.ones(st.size, bool)
-        for a, b in motion:
-            keep &= ~((st >= a) & (st < b))
+        keep = ~in_motion(st, motion)
         excluded += int((~keep).sum())
         st, g, a, tm = check_timing(st[keep], np.concatenate([p.gyro_rad_s for p in chain])[keep],
                                     np.concatenate([p.accel_m_s2 for p in chain])[keep],
@@ -323,6 +321,25 @@ class Quality:
                 self.motion_intervals_ns.append([self.motion_since_ns, int(stamps[i])])
                 self.motion_since_ns = None
         return onsets
+
+
+#: a motion interval is cut this much wider on each side (s): a turn's onset and end lie
+#: below the threshold (a 5 s pick-up ramp to 1 rad/s at 200 Hz: 0.7 s of it under 10 sigma,
+#: which left that axis' model outside its curve, chi2/dof 4.9)
+MOTION_PAD_S = 1.0
+
+
+def in_motion(stamp_ns: np.ndarray, intervals, pad_s: float = MOTION_PAD_S) -> np.ndarray:
+    """True for the stamps (ns, any order) inside a motion interval [start, stop) widened by
+    pad_s on each side; the one definition of the cut (read_recording, analysis.cut_motion)."""
+    iv = np.asarray(intervals, dtype=np.int64).reshape(-1, 2)
+    if not iv.shape[0]:
+        return np.zeros(stamp_ns.size, bool)
+    pad = int(round(pad_s * 1e9))
+    iv = iv[np.argsort(iv[:, 0])]
+    starts, stops = iv[:, 0] - pad, np.maximum.accumulate(iv[:, 1] + pad)    # stops: the furthest so far
+    i = np.searchsorted(starts, stamp_ns, side="right") - 1
+    return (i >= 0) & (stamp_ns < stops[np.maximum(i, 0)])
 
 
 def find_motion(stamp_ns: np.ndarray, gyro: np.ndarray, rate_hz: float, k_sigma: float = 10.0,

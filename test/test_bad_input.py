@@ -582,10 +582,12 @@ def test_a_bag_in_which_the_imu_turned_is_cut_where_it_moved_and_says_so(tmp_pat
     r = run("analyze", tmp_path / "b", "--no-plot", "--out", tmp_path / "o")
     assert r.returncode == 0, r.stderr
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
-    assert summary["used"]["motion_samples_excluded"] == 2000 and summary["used"]["segments"] == 2
+    # the 2000 flagged samples and 1 s (200) more on each side
+    assert summary["used"]["motion_samples_excluded"] == 2400 and summary["used"]["segments"] == 2
     (w,) = summary["warnings"]
     assert "the gyro rate left its static level (motion, or spikes) — 1 interval(s), 10.000 s in all" in w
     assert "from 900.000 s into the record, gyro_z up to" in w and f"warning: {w}" in r.stderr
+    assert "2400 samples (12.000 s) cut out as the recorder cuts motion (over 10 sigma, 1 s more on each side)" in w
     terms = summary["axes"]["gyro_z"]["terms"]
     assert list(terms) == ["angle_random_walk"]
     assert terms["angle_random_walk"]["value"] == pytest.approx(1e-3, rel=0.02)

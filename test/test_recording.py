@@ -107,9 +107,9 @@ def test_a_recorder_directory_is_one_recording_with_motion_and_gaps_cut(tmp_path
     write_quality(tmp_path, q, {})
     series, info = read_recording(tmp_path, "imu/data_raw")
     segs = series.timing["segments"]
-    # three files, one motion interval: five uniform segments, nothing stitched
-    assert [b - a for a, b in segs] == [3000, 800, 1800, 2850]
-    assert info["motion_samples_excluded"] == 200
+    # three files, one motion interval (cut 1 s wider on each side): nothing stitched
+    assert [b - a for a, b in segs] == [3000, 700, 1700, 2850]
+    assert info["motion_samples_excluded"] == 400
     assert series.sample_rate_hz == pytest.approx(100.0)
     for a, b in segs:
         assert np.all(np.diff(series.stamp_ns[a:b]) == STEP)
@@ -170,12 +170,12 @@ def test_cli_analyzes_a_recorder_directory_and_a_killed_segment(tmp_path, capsys
     text = capsys.readouterr().out
     summary = json.loads((tmp_path / "a" / "summary.json").read_text())
     used = summary["used"]
-    assert used["files"] == 3 and used["motion_samples_excluded"] == 200
-    assert used["samples"] == 60_000 - 250 - 200 and used["segments"] == 4
+    assert used["files"] == 3 and used["motion_samples_excluded"] == 400      # 200 flagged, 1 s more each side
+    assert used["samples"] == 60_000 - 250 - 400 and used["segments"] == 4
     assert summary["timing_check"]["messages"] == 60_000 - 250          # as read, before the motion cut
-    assert "used 59550 samples" in text and "200 motion samples" in text
+    assert "used 59350 samples" in text and "400 motion samples" in text
     model = json.loads((tmp_path / "a" / "gyro_z" / "model.json").read_text())
-    assert model["duration_s"] == pytest.approx(595.5)
+    assert model["duration_s"] == pytest.approx(593.5)
     lo, hi = model["terms"]["angle_random_walk"]["ci68"]
     assert lo * 0.98 <= 1e-3 <= hi * 1.02
     # one killed segment on its own is a bag (its .db3 without metadata.yaml)

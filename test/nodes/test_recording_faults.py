@@ -109,14 +109,15 @@ def test_recorder_killed_twice_during_a_motion_stream_loses_nothing_it_committed
     model, summary, text = _analyze(out, tmp_path / "an")
     used = summary["used"]
     assert "motion samples" in text and f"in {used['segments']} uniform segment(s)" in text
-    assert abs(used["motion_samples_excluded"] - 500) <= 10
+    # the 5 s burst and recording.MOTION_PAD_S (1 s) more on each side
+    assert abs(used["motion_samples_excluded"] - 700) <= 10
     # the analysis uses every recorded sample but the motion: >= 95 % of what is on disk
     assert model["duration_s"] * RATE_HZ >= 0.95 * disk, (model["duration_s"], disk)
     assert used["samples"] == disk - used["motion_samples_excluded"]
     assert abs(summary["sample_rate_hz"] - RATE_HZ) < 1e-3
     # the gap-free truth: everything the emulator sent, only the motion cut out
-    start = int(round(600 * RATE_HZ))
-    _within(model, _reference(sent, [(start, start + 500)]))
+    start = int(round(599 * RATE_HZ))
+    _within(model, _reference(sent, [(start, start + 700)]))
 
 
 def test_three_disconnects_at_10x_keep_the_sample_rate_and_the_noise(spawn, tmp_path):
