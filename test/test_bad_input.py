@@ -602,6 +602,26 @@ def test_a_bag_in_which_the_imu_turned_is_cut_where_it_moved_and_says_so(tmp_pat
     assert f"gyro_z    WARNING: {kept['axes']['gyro_z']['fit_statement']}" in r.stdout
 
 
+def test_a_pick_up_at_the_end_is_cut_with_its_onset(tmp_path):
+    # the last 5 s ramp to 1 rad/s on x (the IMU picked up): its first 0.7 s lie under 10 sigma;
+    # cut at the flags only, they left x's model outside its curve (chi2/dof 4.9, one seed)
+    n, rate = 240_000, 200.0
+    rng = np.random.default_rng(1)
+    st = 1_700_000_000_000_000_000 + np.arange(n, dtype=np.int64) * 5_000_000
+    g = rng.standard_normal((n, 3)) * 1e-3 * np.sqrt(rate)
+    g[:600, 2] += 0.3                                   # and handled for the first 3 s
+    g[-1000:, 0] += np.linspace(0.0, 1.0, 1000)
+    write_imu_bag(tmp_path / "b", "/imu/data_raw", st, g, g)
+    r = run("analyze", tmp_path / "b", "--no-plot", "--out", tmp_path / "o")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["used"]["segments"] == 1 and "WARNING" not in r.stdout
+    for axis in "xyz":
+        doc = summary["axes"][f"gyro_{axis}"]
+        assert list(doc["terms"]) == ["angle_random_walk"] and not doc["fit_statement"], axis
+        assert doc["terms"]["angle_random_walk"]["value"] == pytest.approx(1e-3, rel=0.02), axis
+
+
 def test_the_motion_check_cuts_nothing_from_static_noise():
     # false alarms: 3 h of the CRM100 model at 100 Hz, of white + rate random walk at 200 Hz
     # (the Kalibr-like case) and of a gyro quantised to a third of its noise, 3 seeds each
