@@ -159,7 +159,12 @@ def _phase_gaps(stamp_ns: np.ndarray, nominal: float, w: int = PHASE_WINDOW) -> 
     d = (c[hi] - c[split + 1]) / (hi - split - 1) - (c[split + 1] - c[lo]) / (split + 1 - lo)
     half = w // 2
     from scipy.ndimage import maximum_filter1d     # O(n) running max (a window view's max: O(n w))
-    peak = (d >= 0.5 * nominal) & (d >= maximum_filter1d(d, 2 * half + 1, mode="constant", cval=-np.inf))
+    # near the record's ends a side holds fewer than w stamps, and D scatters by
+    # sqrt(1/n_before + 1/n_after) instead of sqrt(2/w): the threshold grows with it (a
+    # stamp early by half a period was a gap after the first stamp, one realisation)
+    scatter = np.sqrt((1.0 / (hi - split - 1) + 1.0 / (split + 1 - lo)) * (w / 2.0))
+    peak = (d >= 0.5 * nominal * scatter) & (d >= maximum_filter1d(d, 2 * half + 1, mode="constant",
+                                                                    cval=-np.inf))
     at = np.flatnonzero(peak)
     if at.size > 1:                                  # a flat top: its first stamp
         at = at[np.concatenate(([True], np.diff(at) > half))]
