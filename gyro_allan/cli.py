@@ -656,12 +656,40 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
 
 
+class _PipeSafe:
+    """A text stream whose reader may go away (``gyro-allan analyze ... | head``): from the
+    first BrokenPipeError on, what is written is dropped, so the command still writes its
+    files (before, the traceback ended it inside its Outputs, which then wrote nothing)."""
+
+    def __init__(self, stream) -> None:
+        self._stream, self._gone = stream, False
+
+    def write(self, text: str) -> int:
+        if not self._gone:
+            try:
+                return self._stream.write(text)
+            except BrokenPipeError:
+                self._gone = True
+        return len(text)
+
+    def flush(self) -> None:
+        if not self._gone:
+            try:
+                self._stream.flush()
+            except BrokenPipeError:
+                self._gone = True
+
+    def __getattr__(self, name: str):
+        return getattr(self._stream, name)
+
+
 def run() -> None:
     """The ``gyro-allan`` console script: main(), then the process ends without the
     interpreter's teardown. Every output is closed by then (outputs.Outputs, the plot child
     waited for, a Dask cluster closed); the teardown of numba's and scipy's module graphs
     alone took 0.33 s of every run (start plus exit of a process that loads the analysis'
     modules and kernels: 0.38 s -> 0.05 s, measured by hand)."""
+    sys.stdout = _PipeSafe(sys.stdout)
     rc = main()
     sys.stdout.flush()
     sys.stderr.flush()

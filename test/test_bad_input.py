@@ -354,6 +354,31 @@ def test_a_plain_pip_install_without_ros_gives_the_cli_and_its_plot(tmp_path, wh
     assert probe.returncode != 0          # truly without the ROS wheels
 
 
+def test_output_piped_into_head_still_writes_every_file(white, tmp_path):
+    # `gyro-allan analyze ... | head -1`: once head had left, a print raised BrokenPipeError
+    # inside the outputs' staging, so the traceback ended the run and not one file was written.
+    # The reader that has left, for certain: a stdout whose every write raises it
+    d, _, _ = white
+    script = ("import sys\n"
+              "class Gone:\n"
+              "    def write(self, s): raise BrokenPipeError(32, 'Broken pipe')\n"
+              "    def flush(self): raise BrokenPipeError(32, 'Broken pipe')\n"
+              "sys.stdout = Gone()\n"
+              "from gyro_allan.cli import run\n"
+              f"sys.argv = ['gyro-allan', 'analyze', {str(d / 'y.npy')!r}, '--units', 'rad/s', '--rate', '100',"
+              f" '--no-plot', '--out', {str(tmp_path / 'o')!r}]\n"
+              "run()\n")
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+    assert {p.name for p in (tmp_path / "o").iterdir()} >= {"model.json", "allan.csv", "imu.yaml"}
+    # and through a real pipe into head
+    cmd = (f"{sys.executable} -m gyro_allan.cli analyze {d / 'y.npy'} --units rad/s --rate 100 --no-plot "
+           f"--out {tmp_path / 'p'} | head -1; exit ${{PIPESTATUS[0]}}")
+    r = subprocess.run(["bash", "-c", cmd], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "Traceback" not in r.stderr and len(r.stdout.splitlines()) == 1, r.stderr
+    assert (tmp_path / "p" / "model.json").exists()
+
+
 def test_version_and_one_line_argparse_errors():
     r = run("--version")
     assert r.returncode == 0 and r.stdout.startswith("gyro-allan ")
