@@ -45,6 +45,7 @@ noise_analysis:
     imu_topic: imu/data_raw             # topic inside the recording or bag, and the one republished as imu/data
     axes: z                             # axes to fit, the CLI syntax: gyro, accel, all, x,z or accel:z (a CRM100: z)
     exit_after_analysis: false          # offline scenes: exit after one analysis (0 published, 2 bad input, 1 failed)
+    imu_frame_id: ""                    # bag_path, recording_dir: only the messages of this header.frame_id ("" = the topic's only frame)
     keep_motion: false                  # bag_path: analyse every sample (default: motion over 10 sigma cut out, as the recorder cuts it, and said)
     republish_covariance: true          # publish imu/data = imu/data_raw with the fitted angular-velocity variance
     publish_simulated: true             # publish imu/simulated from the fitted model's kept terms

@@ -251,16 +251,17 @@ def summary_table(summary: dict) -> str:
 
 
 def read_source(path: str | Path, topic: str | None, stamps: str = "header", progress=None,
-                keep_motion: bool = False) -> ImuSeries:
+                keep_motion: bool = False, frame_id: str | None = None) -> ImuSeries:
     """A bag (io.bag) or a recorder output directory (recording.read_recording) as one
-    series; topic None: its only sensor_msgs/Imu topic (io.bag.imu_topic). A bag's motion
+    series; topic None: its only sensor_msgs/Imu topic (io.bag.imu_topic); frame_id: only
+    the messages of that header.frame_id (io.bag.read_imu). A bag's motion
     is cut out as the recorder cuts it (cut_motion) unless keep_motion; a recorder
     directory's was cut by its recorder (quality.json)."""
     from gyro_allan.recording import is_recording_dir, read_recording
 
     if is_recording_dir(path):
-        return read_recording(path, topic, stamps, progress=progress)[0]
-    series = read_imu(path, topic, stamps, progress=progress)
+        return read_recording(path, topic, stamps, progress=progress, frame_id=frame_id)[0]
+    series = read_imu(path, topic, stamps, progress=progress, frame_id=frame_id)
     return series if keep_motion else cut_motion(series)
 
 
@@ -344,7 +345,7 @@ def used_line(used: dict) -> str:
 
 def analyze_bag(path: str | Path, topic: str | None, axes: str, stamps: str, out: Path, plot: bool = True,
                 taus: str | list[float] = "log:10", overlapping: bool = True, ci: float = 0.68,
-                progress=None, keep_motion: bool = False) -> dict:
+                progress=None, keep_motion: bool = False, frame_id: str | None = None) -> dict:
     """read_source + analyze_series for one bag or recorder directory. The analysis modules
     (preload) and matplotlib (plot.PlotProcess' child) are imported while it is read."""
     from contextlib import nullcontext
@@ -355,7 +356,7 @@ def analyze_bag(path: str | Path, topic: str | None, axes: str, stamps: str, out
         loading = preload()
         # the stamps' work is done once their segments are known: the Allan passes' angle
         # record takes their memory instead of adding to it
-        series = read_source(path, topic, stamps, progress=progress, keep_motion=keep_motion)
+        series = read_source(path, topic, stamps, progress=progress, keep_motion=keep_motion, frame_id=frame_id)
         series = dataclasses.replace(series, stamp_ns=np.zeros(0, np.int64))
         loading.join()
         return analyze_series(series, parse_axes(axes), out, plot=plot, label=Path(path).name, taus=taus,

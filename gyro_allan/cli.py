@@ -244,6 +244,10 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     if args.workers is not None or args.scheduler is not None:
         raise InputError(f"--workers/--scheduler spread bags over a Dask cluster; {args.input} is a sample file — "
                          f"drop the option")
+    if args.frame_id is not None or args.keep_motion:
+        option = "--frame-id" if args.frame_id is not None else "--keep-motion"
+        raise InputError(f"{option} applies to bags (a sample file has no frames and no motion check); "
+                         f"{args.input} is a sample file — drop the option")
     if args.units is None:
         raise InputError(f"{args.input} is a sample file — say its unit with --units {'|'.join(UNITS)}")
     out = _out_dir(args.out)
@@ -282,7 +286,7 @@ def _analyze_bags(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         summary = analyze_bag(args.input[0], args.topic, args.axes, args.stamps, out, plot=not args.no_plot,
                               taus=_parse_taus(args.taus), overlapping=args.overlap, ci=args.ci,
-                              keep_motion=args.keep_motion, progress=Progress(f"reading {Path(args.input[0]).name}", unit="messages"))
+                              keep_motion=args.keep_motion, frame_id=args.frame_id, progress=Progress(f"reading {Path(args.input[0]).name}", unit="messages"))
         _print_bag(args.input[0], summary, time.perf_counter() - t0, args, out)
         return 0
     from gyro_allan import fleet
@@ -291,7 +295,7 @@ def _analyze_bags(args: argparse.Namespace) -> int:
     names = fleet.recording_names(args.input)
     jobs = [fleet.BagJob(str(path), str(out / sub), args.topic, args.axes,
                          args.stamps, not args.no_plot, tuple(taus) if isinstance(taus, list) else taus,
-                         args.overlap, args.ci, name, args.keep_motion)
+                         args.overlap, args.ci, name, args.keep_motion, args.frame_id)
             for path, name, sub in zip(args.input, names, fleet.recording_dirs(names))]
     t0 = time.perf_counter()
     results = []
@@ -582,6 +586,8 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--topic", help="bags: the sensor_msgs/Imu topic (default: the bag's only Imu topic)")
     a.add_argument("--axes", default="gyro", help="bags: gyro, accel, all or a list such as x,z or accel:z")
     a.add_argument("--stamps", default="header", choices=["header", "receive"], help="bags: which time stamps")
+    a.add_argument("--frame-id", default=None,
+                   help="bags: only the messages of this header.frame_id (a topic that carries several IMUs)")
     a.add_argument("--keep-motion", action="store_true",
                    help="bags: analyse every sample (motion is cut out by default, as the recorder cuts it)")
     a.add_argument("--taus", default="log:10", help="octave, decade, log:K or a comma list of seconds (default log:10)")

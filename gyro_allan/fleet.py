@@ -50,6 +50,8 @@ class BagJob:
     name: str = ""
     #: analyse every sample, motion too (analysis.cut_motion not applied)
     keep_motion: bool = False
+    #: only the messages of this header.frame_id (io.bag.read_imu)
+    frame_id: str | None = None
 
     @property
     def label(self) -> str:
@@ -121,7 +123,7 @@ def analyze_one(job: BagJob, progress=None) -> BagResult:
     try:
         summary = analyze_bag(job.path, job.topic, job.axes, job.stamps, Path(job.out), plot=job.plot,
                               taus=taus, overlapping=job.overlapping, ci=job.ci, progress=progress,
-                              keep_motion=job.keep_motion)
+                              keep_motion=job.keep_motion, frame_id=job.frame_id)
         return BagResult(job, summary, None, time.perf_counter() - t0, _where())
     except GyroAllanError as exc:
         return BagResult(job, None, str(exc), time.perf_counter() - t0, _where())

@@ -38,7 +38,8 @@ def is_recording_dir(path: str | Path) -> bool:
     return p.is_dir() and not (p / "metadata.yaml").exists() and bool(segments(p))
 
 
-def read_recording(output_dir: str | Path, topic: str | None, stamps: str = "header", progress=None):
+def read_recording(output_dir: str | Path, topic: str | None, stamps: str = "header", progress=None,
+                   frame_id: str | None = None):
     """Every segment of a recorder output directory, motion intervals (quality.json) cut out.
 
     Returns (io.bag.ImuSeries, info). Segment files are joined in order; where a file's
@@ -66,7 +67,7 @@ def read_recording(output_dir: str | Path, topic: str | None, stamps: str = "hea
     parts, used_files, empty = [], [], []
     for f in files:
         try:
-            parts.append(read_imu(f, topic, stamps, progress=progress))
+            parts.append(read_imu(f, topic, stamps, progress=progress, frame_id=frame_id))
             used_files.append(f)
         except NoMessagesError:
             empty.append(f.name)        # killed before its first commit: nothing to lose

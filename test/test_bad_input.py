@@ -647,6 +647,43 @@ def test_a_pick_up_at_the_end_is_cut_with_its_onset(tmp_path):
         assert doc["terms"]["angle_random_walk"]["value"] == pytest.approx(1e-3, rel=0.02), axis
 
 
+def test_a_topic_that_carries_two_imus_is_refused_and_one_is_picked_by_its_frame_id(tmp_path):
+    # two IMUs publishing on one topic (frame_ids of one length, so one message size): their
+    # messages interleaved into one record at 200 Hz, twice each IMU's rate, without a word
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from gyro_allan.io import imu_cdr
+
+    n = 20_000
+    st = 1_700_000_000_000_000_000 + np.arange(n, dtype=np.int64) * 10_000_000
+    rng = np.random.default_rng(6)
+    left, right = rng.standard_normal((n, 3)) * 0.01, rng.standard_normal((n, 3)) * 0.05
+    store = get_typestore(Stores.ROS2_KILTED)
+    with Writer(tmp_path / "b", version=9) as w:
+        conn = w.add_connection("/imu/data_raw", "sensor_msgs/msg/Imu", typestore=store)
+        a = imu_cdr.encode_cdr(st, left, left, "imu_left")
+        b = imu_cdr.encode_cdr(st + 5_000_000, right, right, "imu_rght")
+        for i in range(n):
+            w.write(conn, int(st[i]), a[i].data)
+            w.write(conn, int(st[i]) + 5_000_000, b[i].data)
+    line = one_error_line(run("analyze", tmp_path / "b", "--out", tmp_path / "o"))
+    assert "carries messages of 2 frames ('imu_left', 'imu_rght')" in line and "--frame-id NAME" in line
+    r = run("analyze", tmp_path / "b", "--frame-id", "imu_rght", "--axes", "z", "--no-plot", "--out", tmp_path / "o")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["sample_rate_hz"] == pytest.approx(100.0) and summary["used"]["samples"] == n
+    n_fit = summary["axes"]["gyro_z"]["terms"]["angle_random_walk"]["value"]
+    assert n_fit == pytest.approx(0.05 / np.sqrt(100.0), rel=0.03)
+    line = one_error_line(run("analyze", tmp_path / "b", "--frame-id", "imu", "--out", tmp_path / "p"))
+    assert "has frame_id 'imu'; its frames: 'imu_left', 'imu_rght'" in line
+    # a sample file has no frames
+    np.save(tmp_path / "y.npy", left[:, 2])
+    line = one_error_line(run("analyze", tmp_path / "y.npy", "--units", "rad/s", "--rate", 100, "--frame-id", "a",
+                              "--out", tmp_path / "q"))
+    assert "--frame-id applies to bags" in line
+
+
 def test_the_motion_check_cuts_nothing_from_static_noise():
     # false alarms: 3 h of the CRM100 model at 100 Hz, of white + rate random walk at 200 Hz
     # (the Kalibr-like case) and of a gyro quantised to a third of its noise, 3 seeds each

@@ -56,6 +56,8 @@ class ImuSeries:
     read_s: float = 0.0
     decoded_fast: int = 0
     decoded_slow: int = 0
+    #: every header.frame_id of the topic's messages, in order of appearance
+    frame_ids: tuple[str, ...] = ()
 
 
 def _open(path: Path):
@@ -102,9 +104,12 @@ def imu_topic(topics: dict, topic: str | None, path: Path) -> str:
                      f"pick one with --topic")
 
 
-def read_imu(path: str | Path, topic: str | None, stamps: str = "header", progress=None) -> ImuSeries:
+def read_imu(path: str | Path, topic: str | None, stamps: str = "header", progress=None,
+             frame_id: str | None = None) -> ImuSeries:
     """All sensor_msgs/Imu messages of ``topic`` in the bag at ``path`` (None: its only Imu
-    topic, imu_topic); ``progress(done, total)`` is called after every block of messages."""
+    topic, imu_topic), with frame_id only those of that header.frame_id (a topic whose
+    messages come from several frames is refused without it); ``progress(done, total)`` is
+    called after every block of messages."""
     import time
 
     if stamps not in ("header", "receive"):
@@ -132,9 +137,9 @@ def read_imu(path: str | Path, topic: str | None, stamps: str = "header", progre
         gyro = _sample_array((cap, 3), np.float64, "F")
         accel = _sample_array((cap, 3), np.float64, "F")
         prefault = _Prefault((receive, header_ns, gyro, accel), cap)
-        frame_id = ""
+        frames: dict[str, None] = {}
         n_fast = n_slow = 0
-        count = corrupt = 0
+        count = corrupt = seen = 0
         corrupt_at = None
         try:
             for log, payload in _blocks(path, topic, reader, conns, stamps == "receive"):
@@ -146,33 +151,43 @@ def read_imu(path: str | Path, topic: str | None, stamps: str = "header", progre
                     gyro, accel = _grown(gyro, count, cap), _grown(accel, count, cap)
                 rows = slice(count, count + m)
                 # decoded straight into the recording's rows
-                h, g, a, fid, nf, ns, bad = _decode(payload, ros1, deserialize, msgtype,
-                                                    (header_ns[rows], gyro[rows], accel[rows]))
+                h, g, a, fids, nf, ns, bad, dropped = _decode(payload, ros1, deserialize, msgtype,
+                                                             (header_ns[rows], gyro[rows], accel[rows]), frame_id)
                 if bad.size:
                     if not corrupt:
-                        corrupt_at = count + int(bad[0])      # message index in the topic
+                        corrupt_at = seen + int(bad[0])      # message index in the topic
                     corrupt += int(bad.size)
-                    if want_log:
-                        log = np.delete(log, bad)
+                if dropped.size and want_log:
+                    log = np.delete(log, dropped)
                 k = len(h)
                 if want_log:
                     receive[count:count + k] = log
-                if bad.size:                   # compacted copies: shift them into place
+                if dropped.size:               # compacted copies: shift them into place
                     header_ns[count:count + k] = h
                     gyro[count:count + k], accel[count:count + k] = g, a
-                frame_id = frame_id or fid
+                frames.update(fids)
                 n_fast += nf
                 n_slow += ns
                 count += k
+                seen += m
                 if progress is not None:
-                    progress(count + corrupt, max(expected, count + corrupt))
+                    progress(seen, max(expected, seen))
         except InputError:
             raise
         except Exception as exc:  # noqa: BLE001 - a truncated chunk surfaces as any error
             raise InputError(f"bag {path} is corrupt after {count} messages of {topic} "
                              f"({type(exc).__name__}: {exc}) — re-record or reindex it") from None
         if progress is not None and count:
-            progress(count + corrupt, count + corrupt)
+            progress(seen, seen)
+        listed = ", ".join(repr(f) for f in frames)
+        if frame_id is not None and frame_id not in frames:
+            raise InputError(f"no message of {topic} in {path} has frame_id {frame_id!r}; its frames: {listed} — "
+                             f"give one of them to --frame-id")
+        if frame_id is None and len(frames) > 1:
+            # two IMUs on one topic interleave into one record at the sum of their rates
+            raise InputError(f"{topic} in {path} carries messages of {len(frames)} frames ({listed}): more than "
+                             f"one IMU (or one renamed), which analysed as one record give a wrong sample rate "
+                             f"and noise — pick one with --frame-id NAME (the analysis node: imu_frame_id)")
         if not count:
             raise (InputError if corrupt else NoMessagesError)(
                 f"topic {topic} in {path} has no " + (f"readable messages ({corrupt} corrupt)"
@@ -191,8 +206,8 @@ def read_imu(path: str | Path, topic: str | None, stamps: str = "header", progre
     # corrupt messages are skipped: their stamps are missing, so they are gaps to the analysis
     timing["corrupt_messages"], timing["corrupt_at"] = corrupt, corrupt_at
     rate = 1e9 / timing["nominal_step_ns"] if timing["nominal_step_ns"] > 0 else 0.0
-    return ImuSeries(topic, frame_id, stamp, gyro, accel, rate, stamps, timing,
-                     time.perf_counter() - t0, n_fast, n_slow)
+    return ImuSeries(topic, next(iter(frames), ""), stamp, gyro, accel, rate, stamps, timing,
+                     time.perf_counter() - t0, n_fast, n_slow, tuple(frames))
 
 
 #: arrays from this size on are mapped by _sample_array (numpy madvises from 4 MiB on)
@@ -367,10 +382,12 @@ def _blocks(path: Path, topic: str, reader, conns, with_log: bool):
         yield np.array(logs, np.int64), raws
 
 
-def _decode(payload, ros1: bool, deserialize, msgtype: str, out=None):
+def _decode(payload, ros1: bool, deserialize, msgtype: str, out=None, frame_id: str | None = None):
     """Decode one block: an (n, size) uint8 array of equal-size messages, or a list of bytes;
     into ``out`` (stamps, gyro, accel of n rows) when given, and then the arrays returned are
-    those unless corrupt messages were left out."""
+    those unless messages were left out: corrupt ones, and with frame_id those of another
+    frame. Returns (stamps, gyro, accel, every frame_id seen, n fast, n slow, the corrupt
+    messages' indices, the indices of every message left out)."""
     if not isinstance(payload, np.ndarray) and payload:
         # the common case: every message the same size, one join and one view
         joined = b"".join(payload)
@@ -391,7 +408,8 @@ def _decode(payload, ros1: bool, deserialize, msgtype: str, out=None):
         first = {sz: payload[idx[0]] for sz, idx in rows.items()}
     header_ns, gyro, accel = out if out is not None else (np.empty(n, np.int64), np.empty((n, 3)), np.empty((n, 3)))
     valid = np.ones(n, bool)
-    frame_id = ""
+    frames: dict[str, None] = {}            # every frame_id seen, in order
+    corrupt_at: list[int] = []
     n_fast = n_slow = 0
     for size, idx in rows.items():
         head = first[size]
@@ -414,7 +432,18 @@ def _decode(payload, ros1: bool, deserialize, msgtype: str, out=None):
                 s, g, a = imu_cdr.decode_block(buf[ok], lay)
                 header_ns[idx[ok]], gyro[idx[ok]], accel[idx[ok]] = s, g, a
             n_fast += int(ok.sum())
-            frame_id = frame_id or bytes(head[16:16 + flen]).decode(errors="replace")
+            if ok.any():
+                # two IMUs on one topic share a size when their frame_ids are as long: compare the bytes
+                fb = buf[:, 16:16 + flen]
+                ref = fb[int(np.argmax(ok))]
+                same = np.all(fb == ref, axis=1)
+                found = [ref, *(np.unique(fb[ok & ~same], axis=0) if not same[ok].all() else ())]
+                names = [bytes(f).decode(errors="replace") for f in found]
+                frames.update(dict.fromkeys(names))
+                if frame_id is not None:
+                    want = np.frombuffer(frame_id.encode(), np.uint8)
+                    match = np.all(fb == want, axis=1) if want.size == flen else np.zeros(len(fb), bool)
+                    valid[idx[ok & ~match]] = False
             rest = idx[~ok]
         for i in rest:
             # fallback: a layout the fast path does not know (big-endian CDR, odd sizes)
@@ -423,16 +452,20 @@ def _decode(payload, ros1: bool, deserialize, msgtype: str, out=None):
                 msg = deserialize(raw, msgtype)
             except Exception:  # noqa: BLE001 - a corrupt message (any deserialiser error) is counted, not fatal
                 valid[i] = False
+                corrupt_at.append(int(i))
                 continue
             stamp = msg.header.stamp
             header_ns[i] = stamp.sec * 1_000_000_000 + getattr(stamp, "nanosec", getattr(stamp, "nsec", 0))
             gyro[i] = (msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z)
             accel[i] = (msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z)
-            frame_id = frame_id or msg.header.frame_id
+            frames[msg.header.frame_id] = None
             n_slow += 1
+            if frame_id is not None and msg.header.frame_id != frame_id:
+                valid[i] = False
+    corrupt = np.asarray(corrupt_at, np.int64)
     if not valid.all():
         header_ns, gyro, accel = header_ns[valid], gyro[valid], accel[valid]
-    return header_ns, gyro, accel, frame_id, n_fast, n_slow, np.flatnonzero(~valid)
+    return header_ns, gyro, accel, frames, n_fast, n_slow, corrupt, np.flatnonzero(~valid)
 
 
 def write_imu_bag(path: str | Path, topic: str, stamp_ns: np.ndarray, gyro: np.ndarray, accel: np.ndarray,

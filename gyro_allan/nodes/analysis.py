@@ -55,6 +55,7 @@ PARAMETERS = {
     "axes": "z",
     "exit_after_analysis": False,
     "keep_motion": False,
+    "imu_frame_id": "",
     "republish_covariance": True,
     "publish_simulated": True,
     "simulated_rate_hz": 0.0,
@@ -259,10 +260,11 @@ class NoiseAnalysis(Node):
             out = Path(self.p["output_dir"])
             if recording_dir or self.p["recording_dir"]:
                 from gyro_allan.recording import read_recording
-                series = read_recording(src, self.p["imu_topic"])[0]
+                series = read_recording(src, self.p["imu_topic"], frame_id=self.p["imu_frame_id"] or None)[0]
             else:
                 # a bag, or a recorder directory given as one, read as the CLI reads them
-                series = analysis.read_source(src, self.p["imu_topic"], keep_motion=bool(self.p["keep_motion"]))
+                series = analysis.read_source(src, self.p["imu_topic"], keep_motion=bool(self.p["keep_motion"]),
+                                              frame_id=self.p["imu_frame_id"] or None)
             label = Path(src).name
             summary = analysis.analyze_series(series, self.axes, out, label=label)
             for key, why in summary["errors"].items():

@@ -181,3 +181,12 @@ def test_cli_analyzes_every_axis_of_several_bags(tmp_path):
                 "accelerometer_random_walk"):
         assert f"\n{key}: " in yaml
     assert "| rec1.bag | accel_z | velocity_random_walk |" in (out / "fleet_summary.md").read_text()
+
+
+@pytest.mark.parametrize("name", ["b", "b.bag"])
+def test_a_frame_id_longer_than_16_bytes_is_read_whole(tmp_path, name):
+    # the fast path took the frame_id from the first 32 bytes of a block: 'base_link_front_'
+    st, g, a = data(1000)
+    write_imu_bag(tmp_path / name, "/imu", st, g, a, frame_id="base_link_front_imu_optical_frame")
+    s = read_imu(tmp_path / name, "/imu")
+    assert s.frame_id == "base_link_front_imu_optical_frame" and s.frame_ids == (s.frame_id,)
