@@ -278,7 +278,7 @@ def cut_motion(series: ImuSeries) -> ImuSeries:
     bag with a 10 s turn at 0.5 rad/s in 30 min of 200 Hz noise was fitted as a bias
     instability of 4247 deg/h with no angle random walk, without a word."""
     from gyro_allan.io.timing import check_timing
-    from gyro_allan.recording import MOTION_PAD_S, find_motion, in_motion
+    from gyro_allan.recording import MOTION_K_SIGMA, MOTION_PAD_S, find_motion, in_motion
 
     if series.stamp_ns.size < 2 or series.sample_rate_hz <= 0:
         return series
@@ -294,7 +294,7 @@ def cut_motion(series: ImuSeries) -> ImuSeries:
     t0 = int(series.stamp_ns[0])
     tm["motion_samples_excluded"] = int((~keep).sum())
     tm["motion"] = {"intervals_s": [[(a - t0) * 1e-9, (b - a) * 1e-9] for a, b in intervals],
-                    "peak_sigma": peak, "threshold_sigma": 10.0, "pad_s": MOTION_PAD_S}
+                    "peak_sigma": peak, "threshold_sigma": MOTION_K_SIGMA, "pad_s": MOTION_PAD_S}
     return dataclasses.replace(series, stamp_ns=st, gyro_rad_s=gyro, accel_m_s2=accel,
                                sample_rate_hz=1e9 / tm["nominal_step_ns"] if tm["nominal_step_ns"] else 0.0,
                                timing=tm)

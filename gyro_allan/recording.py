@@ -134,6 +134,10 @@ def read_recording(output_dir: str | Path, topic: str | None, stamps: str = "hea
     return series, info
 
 
+#: a gyro rate this many sigma of its noise from the static reference is motion (StaticCheck)
+MOTION_K_SIGMA = 10.0
+
+
 @dataclass
 class StaticCheck:
     """Flags samples whose rate departs from the static reference by more than k sigma.
@@ -143,7 +147,7 @@ class StaticCheck:
     followed with a time constant of ``follow_s`` (bias drift is not motion).
     """
 
-    k_sigma: float = 10.0
+    k_sigma: float = MOTION_K_SIGMA
     warmup: int = 500
     follow_s: float = 60.0
     sigma: float | None = None
@@ -233,7 +237,8 @@ class Quality:
     def to_dict(self) -> dict:
         return {"samples": self.samples, "gaps": self.gaps, "gap_s": self.gap_s,
                 "out_of_order": self.out_of_order, "duplicates": self.duplicates,
-                "repeated_stamps": self.repeated_stamps, "motion_intervals_ns": self.intervals(), "motion_samples": self.motion_samples,
+                "repeated_stamps": self.repeated_stamps, "motion_intervals_ns": self.intervals(),
+                "motion_samples": self.motion_samples,
                 "motion_since_ns": self.motion_since_ns,
                 "first_stamp_ns": self.first_ns, "last_stamp_ns": self.last_ns,
                 "nominal_step_ns": self.nominal_step_ns, "recorded_s": self.recorded_s,
@@ -343,7 +348,7 @@ def in_motion(stamp_ns: np.ndarray, intervals, pad_s: float = MOTION_PAD_S) -> n
     return (i >= 0) & (stamp_ns < stops[np.maximum(i, 0)])
 
 
-def find_motion(stamp_ns: np.ndarray, gyro: np.ndarray, rate_hz: float, k_sigma: float = 10.0,
+def find_motion(stamp_ns: np.ndarray, gyro: np.ndarray, rate_hz: float, k_sigma: float = MOTION_K_SIGMA,
                 batch_s: float = 10.0) -> tuple[list[list[int]], dict[str, float]]:
     """The recorder's static check over a whole record in stamp order (a bag analysed after
     the fact): StaticCheck per gyro axis on batches of batch_s, Quality's motion runs.

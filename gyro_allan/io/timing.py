@@ -199,10 +199,12 @@ class SegmentSlope:
     with an intercept per gap-free segment, pooled (sum S_xy / sum S_xx), fed stamp batches
     in order (check_timing's chunks, the recorder's messages). The mean step between gaps,
     span over steps, leans on each segment's two end stamps, and those are biased where
-    stamps repeat: the tick that holds the sample before a loss is more likely a long one
-    (2 kHz under 1 ms stamps, +-0.3 periods of jitter, 0.1 % lost: the rate 1.6e-4 high,
-    one realisation); the slope weighs a segment's ends by ~6/L of its span, so their bias
-    falls by ~L/6. x and y count from the segment's first stamp (float64 is exact there)."""
+    stamps repeat (the tick that holds the sample before a loss is more likely a long
+    one): between the same gaps, 0.1 % lost, it put the period up to 1.7e-3 short under a
+    4 ms clock at 1 kHz (+-0.2 periods of jitter), 1.1e-3 under 15.6 ms at 200 Hz, where the
+    slope is within 2.0e-5 (bench_timing's stamps, seeds 0-4, 10 min, by hand); the slope
+    weighs a segment's ends by ~6/L of its span. x and y count from the segment's first
+    stamp (float64 is exact there)."""
 
     def __init__(self) -> None:
         self._sxx = self._sxy = 0.0                 # the finished segments'
@@ -329,7 +331,8 @@ def _nominal_and_gaps(s: np.ndarray, median_step: float) -> tuple[float, np.ndar
 
 
 def _same_samples(channels: tuple[np.ndarray, ...] | list[np.ndarray], i: np.ndarray, j: np.ndarray) -> np.ndarray:
-    """True where message i carries the same values as message j in every channel."""
+    """True where message i carries the same values as message j in every channel (with no
+    channels, stamps alone, always: a repeated stamp is then a duplicate)."""
     same = np.ones(i.size, bool)
     for c in channels:
         eq = c[i] == c[j]
