@@ -150,9 +150,9 @@ def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, 
                     plotter: PlotProcess | None) -> dict:
     if series.sample_rate_hz <= 0:
         other = "receive" if series.stamps == "header" else "header"
-        raise InputError(f"{series.topic}: its {series.stamps} stamps do not advance (all {series.timing.get('used', 0)} "
-                         f"equal), so they give no sample rate — use --stamps {other} "
-                         f"or stamp the messages in the driver")
+        raise InputError(f"{series.topic}: its {series.stamps} stamps do not advance (all "
+                         f"{series.timing.get('used', 0)} equal), so they give no sample rate — use "
+                         f"--stamps {other} or stamp the messages in the driver")
     segs = series.timing["segments"]
     longest = series.timing["longest_segment_samples"]
     if longest < 100:

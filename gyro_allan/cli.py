@@ -286,7 +286,8 @@ def _analyze_bags(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         summary = analyze_bag(args.input[0], args.topic, args.axes, args.stamps, out, plot=not args.no_plot,
                               taus=_parse_taus(args.taus), overlapping=args.overlap, ci=args.ci,
-                              keep_motion=args.keep_motion, frame_id=args.frame_id, progress=Progress(f"reading {Path(args.input[0]).name}", unit="messages"))
+                              keep_motion=args.keep_motion, frame_id=args.frame_id,
+                              progress=Progress(f"reading {Path(args.input[0]).name}", unit="messages"))
         _print_bag(args.input[0], summary, time.perf_counter() - t0, args, out)
         return 0
     from gyro_allan import fleet
