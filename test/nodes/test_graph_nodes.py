@@ -278,7 +278,8 @@ def test_a_motion_burst_is_flagged_and_excluded(spawn, listener, tmp_path):
     assert abs((a - q["first_stamp_ns"]) * 1e-9 - 20.0) < 0.05
     assert "motion at stamp" in rec.text()
     series, info = read_recording(out, "imu/data_raw")
-    assert abs(info["motion_samples_excluded"] - 300) <= 2
+    # the 3 s burst at 100 Hz and recording.MOTION_PAD_S (1 s) more on each side
+    assert abs(info["motion_samples_excluded"] - 500) <= 2
     assert series.timing["gaps"] >= 1        # the excluded interval is a gap, not stitched over
     # memory stays one flush of messages plus the live curves (the design point is hours;
     # bounded by construction: core.live keeps (2 exact_m + 1) floats per level). The live
