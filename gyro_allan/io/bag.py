@@ -206,7 +206,8 @@ def read_imu(path: str | Path, topic: str | None, stamps: str = "header", progre
     # corrupt messages are skipped: their stamps are missing, so they are gaps to the analysis
     timing["corrupt_messages"], timing["corrupt_at"] = corrupt, corrupt_at
     rate = 1e9 / timing["nominal_step_ns"] if timing["nominal_step_ns"] > 0 else 0.0
-    return ImuSeries(topic, next(iter(frames), ""), stamp, gyro, accel, rate, stamps, timing,
+    return ImuSeries(topic, frame_id if frame_id is not None else next(iter(frames), ""), stamp, gyro, accel,
+                     rate, stamps, timing,
                      time.perf_counter() - t0, n_fast, n_slow, tuple(frames))
 
 
@@ -404,7 +405,9 @@ def _decode(payload, ros1: bool, deserialize, msgtype: str, out=None, frame_id: 
     else:
         n = len(payload)
         sizes = np.fromiter((len(r) for r in payload), dtype=np.int64, count=n)
-        rows = {int(sz): np.flatnonzero(sizes == sz) for sz in np.unique(sizes)}
+        # in order of each size's first message, so frame_ids are met in the order they appear
+        rows = dict(sorted(((int(sz), np.flatnonzero(sizes == sz)) for sz in np.unique(sizes)),
+                           key=lambda kv: kv[1][0]))
         first = {sz: payload[idx[0]] for sz, idx in rows.items()}
     header_ns, gyro, accel = out if out is not None else (np.empty(n, np.int64), np.empty((n, 3)), np.empty((n, 3)))
     valid = np.ones(n, bool)

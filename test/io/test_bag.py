@@ -104,10 +104,16 @@ def test_single_mcap_file_and_frame_id_that_changes_within_the_topic(tmp_path):
         for i in range(N):
             fid = "imu" if i % 3 else "imu_link_long_name"
             w.write(c, int(st[i]), imu_cdr.encode_cdr(st[i:i + 1], g[i:i + 1], a[i:i + 1], fid)[0].tobytes())
-    s = read_imu(next(d.glob("*.mcap")), "/imu")
-    np.testing.assert_array_equal(s.gyro_rad_s, g)
+    f = next(d.glob("*.mcap"))
+    # two frames on one topic are two IMUs, or one renamed: refused, each read by its frame_id
+    with pytest.raises(InputError, match=r"carries messages of 2 frames \('imu_link_long_name', 'imu'\)"):
+        read_imu(f, "/imu")
     ref = rosbags_reference(d, "/imu")
-    np.testing.assert_array_equal(s.stamp_ns, ref[0])
+    for fid, rows in (("imu", np.arange(N) % 3 != 0), ("imu_link_long_name", np.arange(N) % 3 == 0)):
+        s = read_imu(f, "/imu", frame_id=fid)
+        np.testing.assert_array_equal(s.gyro_rad_s, g[rows])
+        np.testing.assert_array_equal(s.stamp_ns, ref[0][rows])
+        assert s.frame_id == fid and s.frame_ids == ("imu_link_long_name", "imu")
 
 
 def test_disorder_duplicates_and_gaps_are_reported_with_positions(tmp_path):
