@@ -25,6 +25,7 @@ import numpy as np
 from gyro_allan.axes import AXES, parse_axes
 from gyro_allan.errors import GyroAllanError, InputError
 from gyro_allan.io.bag import ImuSeries, read_imu
+from gyro_allan.io.timing import held_text
 from gyro_allan.outputs import Outputs
 
 if TYPE_CHECKING:
@@ -167,7 +168,7 @@ def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, 
         raise InputError(f"{series.topic}: the longest gap-free stretch has only {longest} samples "
                          f"({len(segs)} segments between gaps) — record longer without interruption")
     n_used = sum(b - a for a, b in segs)
-    warnings = [w for w in [motion_warning(series)] if w]
+    warnings = [w for w in [held_text(series.timing, series.topic), motion_warning(series)] if w]
     warnings += [w for w in [gravity_warning(series)] if w] if any(q == "accel" for q, _ in axes) else []
     t0 = time.perf_counter()
     # One axis' Allan passes at a time, on every core (the kernel releases the GIL), so one
@@ -268,7 +269,7 @@ def read_source(path: str | Path, topic: str | None, stamps: str = "header", pro
 #: the timing report's counts of what the first check found, kept when motion is cut
 _FIRST_CHECK = ("messages", "out_of_order", "out_of_order_at", "duplicates_dropped", "duplicates_at",
                 "jittered_back", "jittered_back_at", "repeated_stamps", "repeated_stamps_at",
-                "corrupt_messages", "corrupt_at")
+                "corrupt_messages", "corrupt_at", "held", "held_dropped")
 
 
 def cut_motion(series: ImuSeries) -> ImuSeries:
@@ -327,7 +328,8 @@ def used_summary(series: ImuSeries) -> dict:
     return {"segments": len(segs), "samples": n_used, "duration_s": n_used / rate,
             "longest_segment_s": tm["longest_segment_samples"] / rate, "gaps": tm["gaps"],
             "gap_s": tm["gap_seconds"], "messages": tm["messages"],
-            "duplicates_dropped": tm["duplicates_dropped"], "corrupt_messages": tm.get("corrupt_messages", 0),
+            "duplicates_dropped": tm["duplicates_dropped"], "held_dropped": tm.get("held_dropped", 0),
+            "corrupt_messages": tm.get("corrupt_messages", 0),
             "motion_samples_excluded": tm.get("motion_samples_excluded", 0), "files": tm.get("files", 1),
             "empty_files": tm.get("empty_files", 0)}
 
@@ -340,7 +342,8 @@ def used_line(used: dict) -> str:
             + (f" (and {used['empty_files']} empty, killed before their first commit)" if used["empty_files"] else "")
             + f"; longest segment {used['longest_segment_s']:.1f} s; excluded: "
             f"{used['motion_samples_excluded']} motion samples, {used['duplicates_dropped']} duplicates, "
-            f"{used['corrupt_messages']} corrupt messages")
+            + (f"{used['held_dropped']} held repeats, " if used.get("held_dropped") else "")
+            + f"{used['corrupt_messages']} corrupt messages")
 
 
 def analyze_bag(path: str | Path, topic: str | None, axes: str, stamps: str, out: Path, plot: bool = True,

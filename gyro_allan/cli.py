@@ -154,6 +154,8 @@ def timing_line(tm: dict) -> str:
                      f"{where('repeated_stamps_at')} ("
                      + ("a stamp clock coarser than the period: " if jittered else "") + "kept in recorded order)")
     parts.append(f"{tm['duplicates_dropped']} duplicate messages dropped{where('duplicates_at')}")
+    if tm.get("held_dropped"):
+        parts.append(f"{tm['held_dropped']} held repeats dropped (each sample published {tm['held']['repeats']} times)")
     parts.append(f"{tm['gaps']} gaps ({tm['gap_seconds']:.3f} s"
                  + (f", first at {tm['gaps_at']}" if tm["gaps_at"] else "") + ")")
     if tm.get("corrupt_messages"):
@@ -175,6 +177,7 @@ def _load_rate(args: argparse.Namespace) -> tuple[np.ndarray, float, str, dict |
     fs_hz, or a text file's time column (its nominal step, io.timing, which also sorts the
     samples, drops duplicate stamps and finds the gaps)."""
     from gyro_allan.io.series import load_series
+    from gyro_allan.io.timing import check_timing, drop_held, held_text
     from gyro_allan.units import sample_unit
 
     if args.units == "counts":
@@ -193,9 +196,8 @@ def _load_rate(args: argparse.Namespace) -> tuple[np.ndarray, float, str, dict |
         check_sample_rate(args.rate)        # itself, before it is compared with the file's
     values = np.asarray(series.values)      # real numbers: load_series refuses the rest
     timing = None
+    given = args.rate
     if series.stamp_ns is not None:
-        from gyro_allan.io.timing import check_timing
-
         where = f"{series.source}: the time column {series.time_column}"
         _, values, timing = check_timing(series.stamp_ns, values, source=where)
         step = timing["nominal_step_ns"]
@@ -203,15 +205,27 @@ def _load_rate(args: argparse.Namespace) -> tuple[np.ndarray, float, str, dict |
             raise InputError(f"{where} does not advance — fix the column, or rename it and pass --rate HZ")
         stated, what = 1e9 / step, f"{where} steps {step * 1e-6:.6g} ms"
         timing["column"] = series.time_column
+        held = timing.get("held")
+        if held and given is not None and abs(given * held["published_step_ns"] * 1e-9 - 1) <= RATE_TOLERANCE:
+            given = stated                  # --rate named the rate the samples are published at
     else:
         stated, what = series.sample_rate_hz, f"{series.source} states fs_hz"
-    if args.rate is not None and stated is not None and abs(args.rate / stated - 1) > RATE_TOLERANCE:
-        raise InputError(f"--rate {args.rate:g} Hz disagrees with the file: {what}, {stated:.6g} Hz — drop --rate "
+    if given is not None and stated is not None and abs(given / stated - 1) > RATE_TOLERANCE:
+        raise InputError(f"--rate {given:g} Hz disagrees with the file: {what}, {stated:.6g} Hz — drop --rate "
                          f"(the file gives the rate), or fix the file"
                          + (" (a time column's unit goes in its header: time_ms, stamp_ns)" if timing else ""))
-    rate = stated if stated is not None else args.rate
+    rate = stated if stated is not None else given
     if rate is None:
         raise InputError(f"{args.input} does not state its sample rate — pass --rate HZ")
+    if timing is None:
+        # no time column: the samples' index is their stamp (held samples are found the same way)
+        _, (values,), step, held = drop_held(np.arange(values.shape[0]), [values], 1.0)
+        if held:
+            held["published_step_ns"] = 1e9 / rate
+            rate /= step
+    notice = held_text({"held": held, "nominal_step_ns": 1e9 / rate} if held else {}, Path(series.source).name)
+    if notice:
+        print(f"warning: {notice}", file=sys.stderr)
     if timing is not None and not 1.0 <= rate <= 1e6:
         print(f"warning: {where} gives {rate:.4g} Hz — if its unit is not "
               f"{series.time_column.rsplit('(', 1)[-1].rstrip(')')}, name it in the header (time_ms, stamp_ns)",

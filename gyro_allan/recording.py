@@ -122,6 +122,10 @@ def read_recording(output_dir: str | Path, topic: str | None, stamps: str = "hea
     timing["longest_segment_samples"] = max(b - a for a, b in segs)
     timing["corrupt_messages"] = sum(p.timing.get("corrupt_messages", 0) for p in parts)
     timing["corrupt_at"] = next((p.timing["corrupt_at"] for p in parts if p.timing.get("corrupt_messages")), None)
+    held = [p.timing["held"] for p in parts if p.timing.get("held")]
+    if held:    # each file's held samples were dropped as it was read (io.timing.check_timing)
+        timing["held"] = {**held[0], "dropped": sum(h["dropped"] for h in held), "kept": sum(h["kept"] for h in held)}
+    timing["held_dropped"] = sum(p.timing.get("held_dropped", 0) for p in parts)
     timing["motion_samples_excluded"] = excluded
     timing["files"] = len(files)
     timing["empty_files"] = len(empty)

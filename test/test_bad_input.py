@@ -762,3 +762,46 @@ def test_bag_reading_reports_progress_to_the_end(tmp_path):
     calls = []
     read_imu(tmp_path / "b", "/imu/data_raw", progress=lambda done, total: calls.append((done, total)))
     assert calls and calls[-1] == (5000, 5000) and all(d <= t for d, t in calls)
+
+
+def test_samples_published_twice_are_analysed_at_the_sensors_rate_and_said(tmp_path):
+    # a driver that publishes each 100 Hz sample twice at 200 Hz: fitted at 200 Hz, a
+    # CRM100-like gyro's N came out 15 % low (30 % at 4 times) with only a "no subset fits"
+    from gyro_allan.core.simulate import simulate
+    from gyro_allan.crm100 import crm100_truth
+
+    truth = crm100_truth()
+    y = simulate(truth, 1800.0, 100.0, np.random.default_rng(11))
+    n = 2 * y.size
+    st = 1_700_000_000_000_000_000 + np.arange(n, dtype=np.int64) * 5_000_000
+    rng = np.random.default_rng(12)
+    g = np.repeat(np.c_[rng.standard_normal((y.size, 2)) * 1e-3, y], 2, axis=0)
+    a = np.repeat(rng.standard_normal((y.size, 3)) * 0.01 + [0, 0, 9.81], 2, axis=0)
+    write_imu_bag(tmp_path / "b", "/imu/data_raw", st, g, a)
+    r = run("analyze", tmp_path / "b", "--no-plot", "--axes", "z", "--out", tmp_path / "o")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["sample_rate_hz"] == pytest.approx(100.0, rel=1e-9)
+    assert summary["used"]["samples"] == y.size and summary["used"]["held_dropped"] == y.size
+    (w,) = summary["warnings"]
+    assert "every sample repeats in every channel for 2 messages in a row" in w and f"warning: {w}" in r.stderr
+    assert "analysed at 100 Hz, the sensor's rate, instead of the 200 Hz the messages come at" in w
+    assert f"{y.size} held repeats dropped (each sample published 2 times)" in r.stdout
+    terms = summary["axes"]["gyro_z"]["terms"]
+    assert terms["angle_random_walk"]["value"] == pytest.approx(truth.coefficients["angle_random_walk"], rel=0.03)
+    assert terms["bias_instability"]["value"] == pytest.approx(truth.coefficients["bias_instability"], rel=0.1)
+    # a sample file: with its time column (a --rate of the messages' rate is accepted), and
+    # with --rate alone, four times over
+    p = tmp_path / "held.csv"
+    np.savetxt(p, np.c_[(st - st[0]) * 1e-9, g[:, 2]], delimiter=",", header="time,gyro", comments="", fmt="%.6f,%.12e")
+    for extra in ((), ("--rate", 200)):
+        r = run("analyze", p, "--units", "rad/s", "--column", "gyro", *extra, "--out", tmp_path / "c", "--no-plot")
+        assert r.returncode == 0, r.stderr
+        assert "warning: held.csv: every sample repeats in every channel for 2 messages in a row" in r.stderr
+        assert "at 100 Hz (from its time column" in r.stdout
+        assert n_of(tmp_path / "c") == pytest.approx(terms["angle_random_walk"]["value"], rel=1e-9)
+    np.save(tmp_path / "held4.npy", np.repeat(y, 4))
+    r = run("analyze", tmp_path / "held4.npy", "--units", "rad/s", "--rate", 400, "--out", tmp_path / "n", "--no-plot")
+    assert r.returncode == 0, r.stderr
+    assert "for 4 messages in a row" in r.stderr and "analysed at 100 Hz" in r.stderr
+    assert n_of(tmp_path / "n") == pytest.approx(truth.coefficients["angle_random_walk"], rel=0.03)

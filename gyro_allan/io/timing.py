@@ -340,6 +340,65 @@ def _same_samples(channels: tuple[np.ndarray, ...] | list[np.ndarray], i: np.nda
     return same
 
 
+#: runs of equal samples of one length in at least this share of a record's runs: held samples
+HELD_REGULAR = 0.9
+
+
+def held_samples(channels: tuple[np.ndarray, ...] | list[np.ndarray]) -> tuple[np.ndarray, int] | None:
+    """(index of each new sample, p) when the record repeats every sample in every channel
+    for p >= 2 messages in a row, in at least HELD_REGULAR of its runs of equal samples (a
+    driver that publishes each of the sensor's samples p times, or faster than the sensor
+    samples); None otherwise. Repeats a quantised signal makes by chance come in runs of
+    geometric length, whose most common length is 1; a channel that never changes (a field
+    the IMU does not fill) decides nothing."""
+    cols = [c.reshape(c.shape[0], -1) for c in channels]
+    n = cols[0].shape[0] if cols else 0
+    if n < 8:
+        return None
+    same = None
+    for c in cols:
+        for j in range(c.shape[1]):
+            eq = c[1:, j] == c[:-1, j]
+            same = eq if same is None else same & eq
+            # p >= 2 in HELD_REGULAR of the runs repeats at least HELD_REGULAR / 2 of the samples
+            if np.count_nonzero(same) < HELD_REGULAR / 2 * (n - 1):
+                return None
+    starts = np.flatnonzero(np.r_[True, ~same])
+    if starts.size < 8:
+        return None                       # a constant record: no sample to hold
+    lengths = np.diff(np.r_[starts, n])
+    p = int(np.bincount(lengths).argmax())
+    if p < 2 or np.count_nonzero(lengths == p) < HELD_REGULAR * lengths.size:
+        return None
+    return starts, p
+
+
+def held_text(report: dict, source: str) -> str | None:
+    """One line on the held samples check_timing dropped (report["held"]), or None."""
+    h = report.get("held")
+    if not h:
+        return None
+    return (f"{source}: every sample repeats in every channel for {h['repeats']} messages in a row "
+            f"({h['runs_regular']:.1%} of the runs; the driver publishes each sensor sample {h['repeats']} "
+            f"times): {h['dropped']} repeats dropped, the {h['kept']} distinct samples analysed at "
+            f"{1e9 / report['nominal_step_ns']:.6g} Hz, the sensor's rate, instead of the "
+            f"{1e9 / h['published_step_ns']:.6g} Hz the messages come at — publish each sample once")
+
+
+def drop_held(s: np.ndarray, chans: list[np.ndarray], nominal: float) -> tuple[np.ndarray, list[np.ndarray], float, dict | None]:
+    """check_timing's held-sample step: the first message of each run of a held sample, and the
+    median step of those (held_samples)."""
+    held = held_samples(chans) if chans else None
+    if held is None:
+        return s, chans, nominal, None
+    starts, p = held
+    lengths = np.diff(np.r_[starts, s.size])
+    info = {"repeats": p, "dropped": int(s.size - starts.size), "kept": int(starts.size),
+            "runs_regular": float(np.mean(lengths == p)), "published_step_ns": nominal}
+    s = s[starts]
+    return s, [c[starts] for c in chans], nominal_step(s), info
+
+
 def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, source: str = "the stamps"):
     """Sort by stamp, drop duplicate messages, find the gaps and the uniform segments.
 
@@ -349,6 +408,10 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
     15.6 ms one at 200 Hz): it is kept, in recorded order, and such stamps are jittered
     stamps (jittered_nominal). Before, each was dropped as a duplicate: 2 kHz under 1 ms
     stamps lost every other sample and was analysed as 1000 Hz, so N came out sqrt(2) high.
+    Held samples (held_samples: each sample repeated in every channel for p messages) are
+    the sensor's samples published p times: the first message of each is kept, so the rate
+    is the sensor's (report["held"], held_text). Before, a CRM100-like gyro at 100 Hz
+    published twice at 200 Hz was fitted at 200 Hz with N 15 % low (30 % at 4 times).
 
     Returns (stamp_ns, *channels, report): report holds counts and the first ``show``
     positions (indices into the record as stored) of each finding, and ``segments``, the
@@ -371,6 +434,8 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
         # in order and unique (the usual case): no copies of big arrays, steps in chunks
         s, chans = stamp_ns, list(channels)
         back = order = dup = np.zeros(0, np.int64)
+        s, chans, nominal, held = drop_held(s, chans, nominal)
+        median_step = nominal
         nominal, gaps, gap_s, jitter = _nominal_and_gaps(s, nominal)
     else:
         step = np.diff(stamp_ns)
@@ -398,6 +463,7 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
                 f"already covered ({interleaved} samples would interleave, halving the period): a clock "
                 f"restarted, and no sample rate can be inferred — re-stamp the recording (e.g. --stamps "
                 f"receive) or analyse the stretches before and after message {i + 1} separately")
+        s, chans, nominal, held = drop_held(s, chans, nominal)
         median_step = nominal
         nominal, gaps, gap_s, jitter = _nominal_and_gaps(s, nominal)
     segs = _between(gaps, s.size)
@@ -413,7 +479,10 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
         "gaps": int(gaps.size), "gaps_at": gaps[:show].tolist(),
         "gap_seconds": gap_s, "step_jitter_relative": jitter, "non_uniform": bool(jitter > 0.05),
         "segments": segs, "longest_segment_samples": max(lengths) if lengths else 0,
+        "held_dropped": held["dropped"] if held else 0,
     }
+    if held:
+        report["held"] = held
     return (s, *chans, report)
 
 

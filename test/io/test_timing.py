@@ -182,3 +182,31 @@ def test_the_segment_slope_in_batches_is_the_per_segment_least_squares_fit():
         new = np.isin(np.arange(a, b), gaps + 1)
         fit.add(s[a:b], new)
     assert fit.period_ns == pytest.approx(ref, rel=1e-12)
+
+
+def test_held_samples_are_runs_of_one_length_and_chance_repeats_are_not():
+    from gyro_allan.io.timing import held_samples
+
+    rng = np.random.default_rng(3)
+    y = rng.standard_normal(10_000)
+    for p in (2, 3, 5):
+        starts, found = held_samples([np.repeat(y, p)])
+        assert found == p and np.array_equal(starts, np.arange(0, p * y.size, p))
+    # a field the IMU does not fill (0 throughout) decides nothing; both channels must hold
+    zeros = np.zeros((2 * y.size, 3))
+    assert held_samples([np.repeat(y, 2)[:, None] * [1, 1, 1], zeros])[1] == 2
+    assert held_samples([np.repeat(y, 2), rng.standard_normal(2 * y.size)]) is None
+    # a signal quantised to 2 sigma repeats 52 % of its samples, in runs of geometric length
+    coarse = np.round(rng.standard_normal(20_000) / 2.0)
+    assert np.mean(coarse[1:] == coarse[:-1]) > 0.45
+    assert held_samples([coarse]) is None
+    assert held_samples([np.zeros(100)]) is None and held_samples([np.repeat(y[:3], 2)]) is None
+    # one run in twenty of another length is still a held record
+    lengths = np.where(rng.random(5000) < 0.05, 3, 2)
+    held = np.repeat(rng.standard_normal(5000), lengths)
+    assert held_samples([held])[1] == 2
+    # check_timing keeps the first message of each run: the sensor's rate
+    st = np.arange(2 * y.size, dtype=np.int64) * 5_000_000
+    s, v, report = check_timing(st, np.repeat(y, 2))
+    assert report["nominal_step_ns"] == 10_000_000 and np.array_equal(v, y) and report["held_dropped"] == y.size
+    assert report["held"]["repeats"] == 2 and report["held"]["published_step_ns"] == 5_000_000
