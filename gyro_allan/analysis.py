@@ -25,7 +25,7 @@ import numpy as np
 from gyro_allan.axes import AXES, parse_axes
 from gyro_allan.errors import GyroAllanError, InputError
 from gyro_allan.io.bag import ImuSeries, read_imu
-from gyro_allan.io.timing import held_text
+from gyro_allan.io.timing import held_text, period_text, usable_samples
 from gyro_allan.outputs import Outputs
 
 if TYPE_CHECKING:
@@ -167,8 +167,9 @@ def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, 
                              f"stamp the messages with the sensor's clock in the driver")
         raise InputError(f"{series.topic}: the longest gap-free stretch has only {longest} samples "
                          f"({len(segs)} segments between gaps) — record longer without interruption")
-    n_used = sum(b - a for a, b in segs)
-    warnings = [w for w in [held_text(series.timing, series.topic), motion_warning(series)] if w]
+    n_used = usable_samples(segs)
+    warnings = [w for w in [held_text(series.timing, series.topic), period_text(series.timing, series.topic),
+                            motion_warning(series)] if w]
     warnings += [w for w in [gravity_warning(series)] if w] if any(q == "accel" for q, _ in axes) else []
     t0 = time.perf_counter()
     # One axis' Allan passes at a time, on every core (the kernel releases the GIL), so one
@@ -323,13 +324,14 @@ def used_summary(series: ImuSeries) -> dict:
     """What the analysis used of a series: segments, samples, seconds, and what it left out."""
     tm = series.timing
     segs = tm["segments"]
-    n_used = sum(b - a for a, b in segs)
+    n_used = usable_samples(segs)
     rate = series.sample_rate_hz
     return {"segments": len(segs), "samples": n_used, "duration_s": n_used / rate,
             "longest_segment_s": tm["longest_segment_samples"] / rate, "gaps": tm["gaps"],
             "gap_s": tm["gap_seconds"], "messages": tm["messages"],
             "duplicates_dropped": tm["duplicates_dropped"], "held_dropped": tm.get("held_dropped", 0),
             "corrupt_messages": tm.get("corrupt_messages", 0),
+            "lone_samples": sum(b - a for a, b in segs) - n_used,
             "motion_samples_excluded": tm.get("motion_samples_excluded", 0), "files": tm.get("files", 1),
             "empty_files": tm.get("empty_files", 0)}
 
@@ -343,6 +345,7 @@ def used_line(used: dict) -> str:
             + f"; longest segment {used['longest_segment_s']:.1f} s; excluded: "
             f"{used['motion_samples_excluded']} motion samples, {used['duplicates_dropped']} duplicates, "
             + (f"{used['held_dropped']} held repeats, " if used.get("held_dropped") else "")
+            + (f"{used['lone_samples']} lone samples between two gaps, " if used.get("lone_samples") else "")
             + f"{used['corrupt_messages']} corrupt messages")
 
 

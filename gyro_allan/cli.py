@@ -177,7 +177,7 @@ def _load_rate(args: argparse.Namespace) -> tuple[np.ndarray, float, str, dict |
     fs_hz, or a text file's time column (its nominal step, io.timing, which also sorts the
     samples, drops duplicate stamps and finds the gaps)."""
     from gyro_allan.io.series import load_series
-    from gyro_allan.io.timing import check_timing, drop_held, held_text
+    from gyro_allan.io.timing import check_timing, drop_held, held_text, period_text
     from gyro_allan.units import sample_unit
 
     if args.units == "counts":
@@ -223,9 +223,11 @@ def _load_rate(args: argparse.Namespace) -> tuple[np.ndarray, float, str, dict |
         if held:
             held["published_step_ns"] = 1e9 / rate
             rate /= step
-    notice = held_text({"held": held, "nominal_step_ns": 1e9 / rate} if held else {}, Path(series.source).name)
-    if notice:
-        print(f"warning: {notice}", file=sys.stderr)
+    name = Path(series.source).name
+    for notice in (held_text({"held": held, "nominal_step_ns": 1e9 / rate} if held else {}, name),
+                   period_text(timing, name) if timing is not None else None):
+        if notice:
+            print(f"warning: {notice}", file=sys.stderr)
     if timing is not None and not 1.0 <= rate <= 1e6:
         print(f"warning: {where} gives {rate:.4g} Hz — if its unit is not "
               f"{series.time_column.rsplit('(', 1)[-1].rstrip(')')}, name it in the header (time_ms, stamp_ns)",

@@ -805,3 +805,40 @@ def test_samples_published_twice_are_analysed_at_the_sensors_rate_and_said(tmp_p
     assert r.returncode == 0, r.stderr
     assert "for 4 messages in a row" in r.stderr and "analysed at 100 Hz" in r.stderr
     assert n_of(tmp_path / "n") == pytest.approx(truth.coefficients["angle_random_walk"], rel=0.03)
+
+
+def test_a_bag_whose_rate_changes_midway_says_so_and_counts_only_what_it_used(tmp_path):
+    # 15 min at 200 Hz, then 15 min at 100 Hz (the driver reconfigured): every 10 ms step is
+    # a gap on the 5 ms grid, so the 100 Hz half added nothing, and the used line said all
+    # 270000 samples were used, without a word. 100 Hz then 200 Hz: the stamps were taken as
+    # jittered 200 Hz ones and the 100 Hz samples as 200 Hz samples (N 8 % low).
+    rng = np.random.default_rng(2)
+    t0 = 1_700_000_000_000_000_000
+    fast = np.arange(180_000, dtype=np.int64) * 5_000_000
+    slow = np.arange(90_000, dtype=np.int64) * 10_000_000
+    g = np.r_[rng.standard_normal((180_000, 3)) * 1e-3 * np.sqrt(200), rng.standard_normal((90_000, 3)) * 1e-3 * 10]
+    a = rng.standard_normal((270_000, 3)) * 0.01 + [0, 0, 9.81]
+    write_imu_bag(tmp_path / "b", "/imu/data_raw", t0 + np.r_[fast, fast[-1] + 5_000_000 + slow], g, a)
+    r = run("analyze", tmp_path / "b", "--no-plot", "--axes", "z", "--out", tmp_path / "o")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["used"]["samples"] == 180_001 and summary["used"]["lone_samples"] == 89_999
+    assert "used 180001 samples (900.0 s)" in r.stdout and "89999 lone samples between two gaps" in r.stdout
+    (w,) = summary["warnings"]
+    assert "step at another period than the record's 5 ms" in w and "at 10 ms): a sample rate changed" in w
+    assert f"warning: {w}" in r.stderr
+    (st,) = summary["timing_check"]["other_periods"]
+    assert st["period_ns"] == 10_000_000 and 86_000 <= st["messages"] <= 90_000
+    assert 900.0 <= st["from_s"] <= 900.0 + 4096 * 0.01
+    write_imu_bag(tmp_path / "b2", "/imu/data_raw", t0 + np.r_[slow, slow[-1] + 10_000_000 + fast][:270_000], g, a)
+    r = run("analyze", tmp_path / "b2", "--no-plot", "--axes", "z", "--out", tmp_path / "o2")
+    assert r.returncode == 0, r.stderr
+    w = json.loads((tmp_path / "o2" / "summary.json").read_text())["warnings"]
+    assert len(w) == 1 and "at 10 ms): a sample rate changed mid-recording" in w[0]
+    # one rate throughout, with 1 % of the messages lost and stamp jitter: no such warning
+    keep = rng.random(270_000) >= 0.01
+    jit = t0 + np.arange(270_000, dtype=np.int64) * 5_000_000 + rng.integers(-1_500_000, 1_500_000, 270_000)
+    write_imu_bag(tmp_path / "b3", "/imu/data_raw", jit[keep], g[keep], a[keep])
+    r = run("analyze", tmp_path / "b3", "--no-plot", "--axes", "z", "--out", tmp_path / "o3")
+    assert r.returncode == 0, r.stderr
+    assert json.loads((tmp_path / "o3" / "summary.json").read_text())["warnings"] == []

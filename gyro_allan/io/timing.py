@@ -385,7 +385,8 @@ def held_text(report: dict, source: str) -> str | None:
             f"{1e9 / h['published_step_ns']:.6g} Hz the messages come at — publish each sample once")
 
 
-def drop_held(s: np.ndarray, chans: list[np.ndarray], nominal: float) -> tuple[np.ndarray, list[np.ndarray], float, dict | None]:
+def drop_held(s: np.ndarray, chans: list[np.ndarray], nominal: float
+              ) -> tuple[np.ndarray, list[np.ndarray], float, dict | None]:
     """check_timing's held-sample step: the first message of each run of a held sample, and the
     median step of those (held_samples)."""
     held = held_samples(chans) if chans else None
@@ -397,6 +398,68 @@ def drop_held(s: np.ndarray, chans: list[np.ndarray], nominal: float) -> tuple[n
             "runs_regular": float(np.mean(lengths == p)), "published_step_ns": nominal}
     s = s[starts]
     return s, [c[starts] for c in chans], nominal_step(s), info
+
+
+#: stamps per block of other_periods, and how far a block's period may lie from the record's
+PERIOD_BLOCK = 4096
+PERIOD_TOLERANCE = 0.25
+
+
+def other_periods(s: np.ndarray, nominal: float) -> list[dict]:
+    """Stretches of ordered stamps whose period is not the record's ``nominal`` (a driver
+    reconfigured mid-recording, or a stretch that lost many of its messages): blocks of
+    PERIOD_BLOCK stamps whose mean step, steps over 10 periods (gaps) left out, lies more than
+    PERIOD_TOLERANCE from nominal, or, when most of a block's steps are such gaps, whose median
+    step does; consecutive such blocks are one stretch, at their median period. The mean, not
+    the median, so a clock coarser than the period (steps of 0 and one tick, 3 periods for
+    200 Hz under a 15.6 ms clock) gives its mean rate, and losses of a few messages move it
+    by their share. Read in chunks, as check_timing's passes are."""
+    n_blocks = (s.size - 1) // PERIOD_BLOCK
+    if n_blocks < 2 or not nominal > 0:
+        return []
+    period = np.zeros(n_blocks)
+    per_chunk = max(1, _CHUNK // PERIOD_BLOCK)
+    for b0 in range(0, n_blocks, per_chunk):
+        b1 = min(b0 + per_chunk, n_blocks)
+        d = np.diff(s[b0 * PERIOD_BLOCK:b1 * PERIOD_BLOCK + 1]).reshape(b1 - b0, PERIOD_BLOCK)
+        small = d <= 10.0 * nominal
+        count = small.sum(axis=1)
+        mean = np.where(small, d, 0).sum(axis=1) / np.maximum(count, 1)
+        period[b0:b1] = np.where(count >= PERIOD_BLOCK // 2, mean, np.median(d, axis=1))
+    off = np.abs(period / nominal - 1.0) > PERIOD_TOLERANCE
+    out: list[dict] = []
+    for b in np.flatnonzero(off):
+        last = out[-1] if out else None
+        if last and last["_stop"] == b:
+            last["_stop"] = b + 1
+            continue
+        out.append({"_start": int(b), "_stop": int(b) + 1})
+    t0 = int(s[0])
+    return [{"first_message": r["_start"] * PERIOD_BLOCK, "messages": int(r["_stop"] - r["_start"]) * PERIOD_BLOCK,
+             "from_s": (int(s[r["_start"] * PERIOD_BLOCK]) - t0) * 1e-9,
+             "duration_s": (int(s[r["_stop"] * PERIOD_BLOCK]) - int(s[r["_start"] * PERIOD_BLOCK])) * 1e-9,
+             "period_ns": float(np.median(period[r["_start"]:r["_stop"]]))} for r in out]
+
+
+def period_text(report: dict, source: str) -> str | None:
+    """One line on the stretches other_periods found (report["other_periods"]), or None."""
+    st = report.get("other_periods")
+    if not st:
+        return None
+    total = sum(r["messages"] for r in st)
+    first = st[0]
+    return (f"{source}: {len(st)} stretch(es), {total} messages in all, step at another period than the "
+            f"record's {report['nominal_step_ns'] * 1e-6:.6g} ms (the first {first['duration_s']:.1f} s from "
+            f"{first['from_s']:.1f} s into the record, at {first['period_ns'] * 1e-6:.6g} ms): a sample rate "
+            f"changed mid-recording, or many messages there were lost; analysed at "
+            f"{1e9 / report['nominal_step_ns']:.6g} Hz, such a stretch is gaps or mis-timed samples — split the "
+            f"recording where the rate changes and analyse each part")
+
+
+def usable_samples(segments: list[tuple[int, int]]) -> int:
+    """Samples of the segments that give the Allan variance at least one term: two or more
+    (a lone sample between two gaps has no second difference)."""
+    return sum(b - a for a, b in segments if b - a >= 2)
 
 
 def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, source: str = "the stamps"):
@@ -480,6 +543,7 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
         "gap_seconds": gap_s, "step_jitter_relative": jitter, "non_uniform": bool(jitter > 0.05),
         "segments": segs, "longest_segment_samples": max(lengths) if lengths else 0,
         "held_dropped": held["dropped"] if held else 0,
+        "other_periods": other_periods(s, nominal),
     }
     if held:
         report["held"] = held

@@ -210,3 +210,18 @@ def test_held_samples_are_runs_of_one_length_and_chance_repeats_are_not():
     s, v, report = check_timing(st, np.repeat(y, 2))
     assert report["nominal_step_ns"] == 10_000_000 and np.array_equal(v, y) and report["held_dropped"] == y.size
     assert report["held"]["repeats"] == 2 and report["held"]["published_step_ns"] == 5_000_000
+
+
+@pytest.mark.parametrize("rate_hz, tick_ns, jitter", [(2000, 1_000_000, 0.3), (200, 15_625_000, 0.3),
+                                                      (1000, 4_000_000, 0.2)])
+def test_one_rate_under_coarse_clocks_jitter_and_losses_is_no_other_period(rate_hz, tick_ns, jitter):
+    from gyro_allan.io.timing import other_periods
+
+    stamp, _, _ = coarse(8, rate_hz, tick_ns, jitter, loss=0.01)
+    assert check_timing(stamp)[-1]["other_periods"] == []
+    # a quarter of it at half the rate is one stretch, at twice the period
+    half = stamp[::2][: stamp.size // 4]
+    both = np.r_[stamp, stamp[-1] + (half - half[0]) + int(2e9 / rate_hz)]
+    (st,) = other_periods(both, 1e9 / rate_hz)
+    assert st["period_ns"] == pytest.approx(2e9 / rate_hz, rel=0.05)
+    assert abs(st["first_message"] - stamp.size) <= 4096 and st["messages"] >= half.size - 2 * 4096
