@@ -47,7 +47,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from gyro_allan.core.allan import allan_deviation
-from gyro_allan.core.fit import closed_loop_fraction, fit_noise_model, gls_fit, readoff, select_model
+from gyro_allan.core.fit import closed_loop_fraction, fit_noise_model, gls_fit, readoff, select_model, term_interval
 from gyro_allan.core.model import ALL_TERM_NAMES, TERM_NAMES, NoiseModel, avar_basis
 from gyro_allan.core.simulate import simulate
 from gyro_allan.crm100 import crm100_truth
@@ -136,7 +136,7 @@ def one_run(task: tuple[str, float, int]) -> dict:
     out["methods"]["allan-wls-indep"] = {
         "time_s": time.perf_counter() - t0,
         "values": {n: math.sqrt(v) for n, v in zip(truth.names, c2)},
-        "ci68": {n: [math.sqrt(max(v - s, 0.0)), math.sqrt(v + s)] for n, v, s in zip(truth.names, c2, se)}}
+        "ci68": {n: list(term_interval(float(v), float(s) ** 2)) for n, v, s in zip(truth.names, c2, se)}}
     t0 = time.perf_counter()
     ro, _ = readoff(res)
     out["methods"]["readoff"] = {"time_s": time.perf_counter() - t0,

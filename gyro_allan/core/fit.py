@@ -71,6 +71,26 @@ _START_ITERATIONS = 6
 _STEPS = np.append(2.0 ** -np.arange(10), 0.0)
 
 
+#: the widest 68 % interval term_interval gives: a factor exp(50) each way (finite in JSON)
+_MAX_LOG_HALF = 50.0
+
+
+def term_interval(c2: float, var_c2: float) -> tuple[float, float]:
+    """68 % interval of a coefficient sqrt(c2) whose squared value has variance var_c2: the Wald
+    interval in ln c2 (delta method, sd(ln c2) = sd(c2) / c2; Cox & Hinkley 1974, sec. 9.3),
+    ln K = ln(c2) / 2 +- sd(c2) / (2 c2), at most _MAX_LOG_HALF each way.
+
+    The log because the AVAR covariance scales with the model: a K fitted low gets a small sd
+    too, so the Wald interval in c2, sqrt(c2 -+ sd), missed the truth above it twice as often
+    as below and covered K in N+K 64.7 % of 200 one-hour and 3-h recordings each (tuning
+    seeds 0..199); in ln c2 69.0 % and 68.9 %. Where sd << c2 the two agree."""
+    if not c2 > 0:
+        return 0.0, math.sqrt(max(var_c2, 0.0))
+    k = math.sqrt(c2)
+    half = min(math.sqrt(max(var_c2, 0.0)) / (2.0 * c2), _MAX_LOG_HALF)
+    return k * math.exp(-half), k * math.exp(half)
+
+
 @dataclass(frozen=True)
 class TermEstimate:
     """A kept coefficient with its 68 % interval, SI units."""
@@ -1040,13 +1060,10 @@ def _fit_unit_scale(res: AllanResult, candidates: tuple[str, ...], parametric: b
             if trimmed.fits:
                 res, sel, range_reason = res.subset(slice(k, None)), trimmed, why
     names, c2, cov = sel.chosen.names, sel.chosen.gls.c2, sel.chosen.gls.cov
-    se = np.sqrt(np.maximum(np.diag(cov), 0.0))
     estimates = {}
-    for n, v2, s in zip(names, c2, se):
-        lo = math.sqrt(max(v2 - s, 0.0))
-        hi = math.sqrt(v2 + s)
-        estimates[n] = TermEstimate(math.sqrt(v2), (lo, hi), sel.chosen.params.get(n),
-                                    sel.chosen.param_ci68.get(n))
+    for i, (n, v2) in enumerate(zip(names, c2)):
+        estimates[n] = TermEstimate(math.sqrt(v2), term_interval(float(v2), float(cov[i, i])),
+                                    sel.chosen.params.get(n), sel.chosen.param_ci68.get(n))
     i_min = int(np.argmin(res.adev))
     model = NoiseModel({n: e.value for n, e in estimates.items()},
                        bias_instability_tau_s=float(res.tau_s[i_min]),

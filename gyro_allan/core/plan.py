@@ -6,9 +6,9 @@ N/2; the model's exact AVAR on it) and takes the covariance the fit would report
 fit.coefficient_covariance: the EDF per tau of the model's mixture of power laws
 (edf.edf_mixture_table, the Greenhall-Riley EDF with its cross terms), the correlations
 between taus (spectral, times edf.finite_record_factor at the last taus), and the GLS
-covariance (G^T C^-1 G)^-1 of the squared coefficients. The half-width is the one the fit reports
-for a term c with squared-coefficient standard error s (fit._fit_unit_scale):
-(sqrt(c^2 + s) - sqrt(max(c^2 - s, 0))) / 2, relative to c.
+covariance (G^T C^-1 G)^-1 of the squared coefficients. The half-width is that of the interval
+the fit reports (fit.term_interval, Wald in ln c^2): half its width relative to c, sinh(s / (2 c^2))
+for a squared-coefficient standard error s.
 
 The planner is calibrated against Monte Carlo in bench/bench_plan.py (README, "How long
 to record").
@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gyro_allan.core.allan import AllanResult
-from gyro_allan.core.fit import coefficient_covariance, power_of_two_scale
+from gyro_allan.core.fit import coefficient_covariance, power_of_two_scale, term_interval
 from gyro_allan.core.model import NoiseModel, avar_basis
 from gyro_allan.errors import InputError
 
@@ -60,12 +60,11 @@ def halfwidths(model: NoiseModel, duration_s: float, sample_rate_hz: float) -> d
     cov, _, _ = coefficient_covariance(res, names, c2, g @ c2, params=model.parameters, design=g)
     out = {}
     for i, name in enumerate(names):
-        s = math.sqrt(max(cov[i, i], 0.0))
-        v = c2[i]
-        if v <= 0:
+        if not c2[i] > 0:
             out[name] = math.inf
             continue
-        out[name] = (math.sqrt(v + s) - math.sqrt(max(v - s, 0.0))) / 2.0 / math.sqrt(v)
+        lo, hi = term_interval(float(c2[i]), float(cov[i, i]))
+        out[name] = (hi - lo) / 2.0 / math.sqrt(c2[i])
     return out
 
 

@@ -127,6 +127,31 @@ class TestIntervals:
         assert 0.8 < np.std(z_gls) < 1.25
         assert np.std(z_ind) > 1.3
 
+    def test_a_term_interval_is_wald_in_log_c2(self):
+        from gyro_allan.core.fit import term_interval
+        lo, hi = term_interval(4.0, 0.64)              # K = 2, sd(K^2) = 0.8: ln K +- 0.8 / 8
+        assert lo == pytest.approx(2.0 * math.exp(-0.1), rel=1e-15)
+        assert hi == pytest.approx(2.0 * math.exp(0.1), rel=1e-15)
+        assert lo * hi == pytest.approx(4.0, rel=1e-15)
+        lo, hi = term_interval(1e-30, 1e40)            # any scale: finite, never below 0
+        assert 0.0 < lo < 1e-15 < hi < math.inf
+        assert term_interval(0.0, 4.0) == (0.0, 2.0)
+
+    def test_rate_random_walk_interval_covers_68_percent(self):
+        # N + K at 200 Hz, 1 h, 120 recordings (seeds 7000..): the shipped path's K interval.
+        # The Wald interval in K^2 missed the truth above it twice as often as below and
+        # covered 64.7 % of 187 kept K (tuning seeds 0..199, bench_fit_accuracy's seeding);
+        # in ln K^2 69.0 %. sd of a coverage from 120 runs: 4.3 points.
+        inside = []
+        for seed in range(7000, 7120):
+            y = simulate(KALIBR, 3600.0, 200.0, np.random.default_rng([seed, 3600, 41]))
+            fit = fit_noise_model(allan_deviation(y, 200.0, "log:10", with_octaves=True).octave())
+            e = fit.estimates.get("rate_random_walk")
+            if e is not None:
+                inside.append(e.ci68[0] <= 2e-5 <= e.ci68[1])
+        assert len(inside) >= 100
+        assert 0.60 <= np.mean(inside) <= 0.78
+
 
 KALIBR = NoiseModel({"angle_random_walk": 1e-3, "rate_random_walk": 2e-5})
 
