@@ -425,7 +425,10 @@ def other_periods(s: np.ndarray, nominal: float) -> list[dict]:
         small = d <= 10.0 * nominal
         count = small.sum(axis=1)
         mean = np.where(small, d, 0).sum(axis=1) / np.maximum(count, 1)
-        period[b0:b1] = np.where(count >= PERIOD_BLOCK // 2, mean, np.median(d, axis=1))
+        sparse = count < PERIOD_BLOCK // 2            # mostly gaps: their median step
+        if sparse.any():
+            mean[sparse] = np.median(d[sparse], axis=1)
+        period[b0:b1] = mean
     off = np.abs(period / nominal - 1.0) > PERIOD_TOLERANCE
     out: list[dict] = []
     for b in np.flatnonzero(off):
