@@ -116,7 +116,10 @@ def read_recording(output_dir: str | Path, topic: str | None, stamps: str = "hea
         **{k: timings[0][k] for k in ("out_of_order_at", "duplicates_at", "gaps_at", "jittered_back_at",
                                       "repeated_stamps_at")},
         "step_jitter_relative": max(t["step_jitter_relative"] for t in timings),
-        "non_uniform": any(t["non_uniform"] for t in timings)}
+        "non_uniform": any(t["non_uniform"] for t in timings),
+        # each chain's stretches at another period, from the first chain's first stamp
+        "other_periods": [{**r, "from_s": r["from_s"] + (int(st[0]) - int(stamp_l[0][0])) * 1e-9}
+                          for t, st in zip(timings, stamp_l) for r in t["other_periods"]]}
     timing["messages"] = sum(p.timing["messages"] for p in parts)      # as read, before the motion cut
     timing["segments"] = segs
     timing["longest_segment_samples"] = max(b - a for a, b in segs)
