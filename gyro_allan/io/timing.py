@@ -351,10 +351,10 @@ def held_samples(channels: tuple[np.ndarray, ...] | list[np.ndarray]) -> tuple[n
     samples); None otherwise. Repeats a quantised signal makes by chance come in runs of
     geometric length, whose most common length is 1; a channel that never changes (a field
     the IMU does not fill) decides nothing."""
-    cols = [c.reshape(c.shape[0], -1) for c in channels]
-    n = cols[0].shape[0] if cols else 0
+    n = channels[0].shape[0] if len(channels) and channels[0].ndim else 0
     if n < 8:
-        return None
+        return None                       # also an empty record (no shape to reshape to)
+    cols = [c.reshape(n, -1) for c in channels]
     same = None
     for c in cols:
         for j in range(c.shape[1]):

@@ -201,6 +201,7 @@ def test_held_samples_are_runs_of_one_length_and_chance_repeats_are_not():
     assert np.mean(coarse[1:] == coarse[:-1]) > 0.45
     assert held_samples([coarse]) is None
     assert held_samples([np.zeros(100)]) is None and held_samples([np.repeat(y[:3], 2)]) is None
+    assert held_samples([np.zeros(0)]) is None          # an empty record (the contract test found it)
     # one run in twenty of another length is still a held record
     lengths = np.where(rng.random(5000) < 0.05, 3, 2)
     held = np.repeat(rng.standard_normal(5000), lengths)
