@@ -421,14 +421,19 @@ def other_periods(s: np.ndarray, nominal: float) -> list[dict]:
     per_chunk = max(1, _CHUNK // PERIOD_BLOCK)
     for b0 in range(0, n_blocks, per_chunk):
         b1 = min(b0 + per_chunk, n_blocks)
+        edges = s[b0 * PERIOD_BLOCK:b1 * PERIOD_BLOCK + 1:PERIOD_BLOCK]
+        period[b0:b1] = np.diff(edges) / PERIOD_BLOCK        # a block without gaps: its span
         d = np.diff(s[b0 * PERIOD_BLOCK:b1 * PERIOD_BLOCK + 1]).reshape(b1 - b0, PERIOD_BLOCK)
-        small = d <= 10.0 * nominal
-        count = small.sum(axis=1)
-        mean = np.where(small, d, 0).sum(axis=1) / np.maximum(count, 1)
-        sparse = count < PERIOD_BLOCK // 2            # mostly gaps: their median step
-        if sparse.any():
-            mean[sparse] = np.median(d[sparse], axis=1)
-        period[b0:b1] = mean
+        gappy = np.flatnonzero((d > 10.0 * nominal).any(axis=1))
+        if gappy.size:                                 # the few blocks with gaps: the steps between
+            dg = d[gappy]
+            small = dg <= 10.0 * nominal
+            count = small.sum(axis=1)
+            mean = np.where(small, dg, 0).sum(axis=1) / np.maximum(count, 1)
+            sparse = count < PERIOD_BLOCK // 2        # mostly gaps: their median step
+            if sparse.any():
+                mean[sparse] = np.median(dg[sparse], axis=1)
+            period[b0 + gappy] = mean
     off = np.abs(period / nominal - 1.0) > PERIOD_TOLERANCE
     out: list[dict] = []
     for b in np.flatnonzero(off):
