@@ -83,8 +83,8 @@ def term_interval(c2: float, var_c2: float) -> tuple[float, float]:
     The log because the AVAR covariance scales with the model: a K fitted low gets a small sd
     too, so the Wald interval in c2, sqrt(c2 -+ sd), missed the truth above it twice as often
     as below and covered K in N+K in 64.7 % and 64.8 % of 200 one-hour and 200 3-h recordings
-    (tuning seeds 0..199, bench/results/interval_tuning); in ln c2 69.0 % and 68.9 %. On the bench's report seeds the two
-    cover alike (README, Coverage). Where sd << c2 they agree."""
+    (tuning seeds 0..199, bench/results/interval_tuning); in ln c2 69.0 % and 68.9 %. On the
+    bench's report seeds the two cover alike (README, Coverage). Where sd << c2 they agree."""
     if not c2 > 0:
         return 0.0, math.sqrt(max(var_c2, 0.0))
     k = math.sqrt(c2)
