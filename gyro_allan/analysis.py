@@ -330,6 +330,7 @@ def used_summary(series: ImuSeries) -> dict:
             "longest_segment_s": tm["longest_segment_samples"] / rate, "gaps": tm["gaps"],
             "gap_s": tm["gap_seconds"], "messages": tm["messages"],
             "duplicates_dropped": tm["duplicates_dropped"], "held_dropped": tm.get("held_dropped", 0),
+            "other_rate_dropped": tm.get("other_rate_dropped", 0),
             "corrupt_messages": tm.get("corrupt_messages", 0),
             "lone_samples": sum(b - a for a, b in segs) - n_used,
             "motion_samples_excluded": tm.get("motion_samples_excluded", 0), "files": tm.get("files", 1),
@@ -345,6 +346,7 @@ def used_line(used: dict) -> str:
             + f"; longest segment {used['longest_segment_s']:.1f} s; excluded: "
             f"{used['motion_samples_excluded']} motion samples, {used['duplicates_dropped']} duplicates, "
             + (f"{used['held_dropped']} held repeats, " if used.get("held_dropped") else "")
+            + (f"{used['other_rate_dropped']} messages at another sample rate, " if used.get("other_rate_dropped") else "")
             + (f"{used['lone_samples']} lone samples between two gaps, " if used.get("lone_samples") else "")
             + f"{used['corrupt_messages']} corrupt messages")
 

@@ -156,6 +156,8 @@ def timing_line(tm: dict) -> str:
     parts.append(f"{tm['duplicates_dropped']} duplicate messages dropped{where('duplicates_at')}")
     if tm.get("held_dropped"):
         parts.append(f"{tm['held_dropped']} held repeats dropped (each sample published {tm['held']['repeats']} times)")
+    if tm.get("other_rate_dropped"):
+        parts.append(f"{tm['other_rate_dropped']} messages at another sample rate left out")
     parts.append(f"{tm['gaps']} gaps ({tm['gap_seconds']:.3f} s"
                  + (f", first at {tm['gaps_at']}" if tm["gaps_at"] else "") + ")")
     if tm.get("corrupt_messages"):

@@ -112,7 +112,7 @@ def read_recording(output_dir: str | Path, topic: str | None, stamps: str = "hea
         "median_step_ns": timings[0]["median_step_ns"], "nominal_step_ns": float(steps[0]),
         "nominal_from": timings[0]["nominal_from"], "span_ns": sum(t["span_ns"] for t in timings),
         **{k: sum(t[k] for t in timings) for k in ("out_of_order", "duplicates_dropped", "gaps", "gap_seconds",
-                                                   "jittered_back", "repeated_stamps")},
+                                                   "jittered_back", "repeated_stamps", "other_rate_dropped")},
         **{k: timings[0][k] for k in ("out_of_order_at", "duplicates_at", "gaps_at", "jittered_back_at",
                                       "repeated_stamps_at")},
         "step_jitter_relative": max(t["step_jitter_relative"] for t in timings),

@@ -807,38 +807,63 @@ def test_samples_published_twice_are_analysed_at_the_sensors_rate_and_said(tmp_p
     assert n_of(tmp_path / "n") == pytest.approx(truth.coefficients["angle_random_walk"], rel=0.03)
 
 
-def test_a_bag_whose_rate_changes_midway_says_so_and_counts_only_what_it_used(tmp_path):
-    # 15 min at 200 Hz, then 15 min at 100 Hz (the driver reconfigured): every 10 ms step is
+def test_a_bag_whose_rate_changes_midway_leaves_that_stretch_out_and_says_so(tmp_path):
+    # 15 min at 200 Hz, then 15 min at 100 Hz (the driver reconfigured): every 10 ms step was
     # a gap on the 5 ms grid, so the 100 Hz half added nothing, and the used line said all
-    # 270000 samples were used, without a word. 100 Hz then 200 Hz: the stamps were taken as
-    # jittered 200 Hz ones and the 100 Hz samples as 200 Hz samples (N 8 % low).
+    # 270000 samples were used, without a word. With stamps that jitter (a driver stamping on
+    # arrival), the 100 Hz samples were taken as 200 Hz ones, either way round: N 8 % low.
+    # Now the stretch at the other rate is left out, from the step where the rate changes,
+    # and said.
     rng = np.random.default_rng(2)
     t0 = 1_700_000_000_000_000_000
     fast = np.arange(180_000, dtype=np.int64) * 5_000_000
     slow = np.arange(90_000, dtype=np.int64) * 10_000_000
-    g = np.r_[rng.standard_normal((180_000, 3)) * 1e-3 * np.sqrt(200), rng.standard_normal((90_000, 3)) * 1e-3 * 10]
+    n_true = 1e-3                                   # rad/s/sqrt(Hz) at both rates
+    gf = rng.standard_normal((180_000, 3)) * n_true * np.sqrt(200)
+    gs = rng.standard_normal((90_000, 3)) * n_true * np.sqrt(100)
     a = rng.standard_normal((270_000, 3)) * 0.01 + [0, 0, 9.81]
-    write_imu_bag(tmp_path / "b", "/imu/data_raw", t0 + np.r_[fast, fast[-1] + 5_000_000 + slow], g, a)
-    r = run("analyze", tmp_path / "b", "--no-plot", "--axes", "z", "--out", tmp_path / "o")
-    assert r.returncode == 0, r.stderr
-    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
-    assert summary["used"]["samples"] == 180_001 and summary["used"]["lone_samples"] == 89_999
-    assert "used 180001 samples (900.0 s)" in r.stdout and "89999 lone samples between two gaps" in r.stdout
-    (w,) = summary["warnings"]
-    assert "step at another period than the record's 5 ms" in w and "at 10 ms): a sample rate changed" in w
-    assert f"warning: {w}" in r.stderr
-    (st,) = summary["timing_check"]["other_periods"]
-    assert st["period_ns"] == 10_000_000 and 86_000 <= st["messages"] <= 90_000
-    assert 900.0 <= st["from_s"] <= 900.0 + 4096 * 0.01
-    write_imu_bag(tmp_path / "b2", "/imu/data_raw", t0 + np.r_[slow, slow[-1] + 10_000_000 + fast][:270_000], g, a)
-    r = run("analyze", tmp_path / "b2", "--no-plot", "--axes", "z", "--out", tmp_path / "o2")
-    assert r.returncode == 0, r.stderr
-    w = json.loads((tmp_path / "o2" / "summary.json").read_text())["warnings"]
-    assert len(w) == 1 and "at 10 ms): a sample rate changed mid-recording" in w[0]
+    jitter = rng.integers(-1_500_000, 1_500_000, 270_000)
+    cases = {"200 Hz first": (np.r_[fast, fast[-1] + 5_000_000 + slow], np.r_[gf, gs], 180_001, 900.0),
+             "100 Hz first": (np.r_[slow, slow[-1] + 10_000_000 + fast], np.r_[gs, gf], 0, 0.0)}
+    for name, (st, g, first, from_s) in cases.items():
+        for jittered in ((False, True) if name == "200 Hz first" else (True,)):
+            k = len(list(tmp_path.iterdir()))
+            out = tmp_path / f"o{k}"
+            write_imu_bag(tmp_path / f"b{k}", "/imu/data_raw", t0 + st + (jitter if jittered else 0), g, a)
+            r = run("analyze", tmp_path / f"b{k}", "--no-plot", "--axes", "z", "--out", out)
+            assert r.returncode == 0, r.stderr
+            summary = json.loads((out / "summary.json").read_text())
+            assert summary["sample_rate_hz"] == pytest.approx(200.0, rel=1e-4), (name, jittered)
+            used = summary["used"]
+            # the 100 Hz messages, less the one whose step in is the 200 Hz period
+            assert 89_990 <= used["other_rate_dropped"] <= 90_000 and used["lone_samples"] == 0, (name, jittered)
+            assert used["samples"] == 270_000 - used["other_rate_dropped"] and used["gaps"] == 0
+            assert f"{used['other_rate_dropped']} messages at another sample rate" in r.stdout
+            (w,) = summary["warnings"]
+            assert "step at another period than the record's 5 ms" in w, w
+            assert "at 10 ms): the sample rate changed mid-recording; those messages are left out" in w
+            assert f"warning: {w}" in r.stderr
+            (sp,) = summary["timing_check"]["other_periods"]
+            assert sp["kind"] == "rate" and sp["period_ns"] == pytest.approx(10_000_000, rel=1e-3)
+            assert abs(sp["first_message"] - first) <= 5 and sp["from_s"] == pytest.approx(from_s, abs=0.05)
+            arw = summary["axes"]["gyro_z"]["terms"]["angle_random_walk"]
+            assert arw["value"] == pytest.approx(n_true, rel=0.04), (name, jittered, arw["value"])
     # one rate throughout, with 1 % of the messages lost and stamp jitter: no such warning
     keep = rng.random(270_000) >= 0.01
     jit = t0 + np.arange(270_000, dtype=np.int64) * 5_000_000 + rng.integers(-1_500_000, 1_500_000, 270_000)
-    write_imu_bag(tmp_path / "b3", "/imu/data_raw", jit[keep], g[keep], a[keep])
-    r = run("analyze", tmp_path / "b3", "--no-plot", "--axes", "z", "--out", tmp_path / "o3")
+    write_imu_bag(tmp_path / "one_rate", "/imu/data_raw", jit[keep], g[keep], a[keep])
+    r = run("analyze", tmp_path / "one_rate", "--no-plot", "--axes", "z", "--out", tmp_path / "o_one")
     assert r.returncode == 0, r.stderr
-    assert json.loads((tmp_path / "o3" / "summary.json").read_text())["warnings"] == []
+    assert json.loads((tmp_path / "o_one" / "summary.json").read_text())["warnings"] == []
+    # a stretch that lost 40 % of its messages is not another rate: said, and its segments used
+    grid = t0 + np.arange(270_000, dtype=np.int64) * 5_000_000
+    keep = (np.arange(270_000) < 100_000) | (np.arange(270_000) >= 190_000) | (rng.random(270_000) >= 0.4)
+    write_imu_bag(tmp_path / "lost", "/imu/data_raw", grid[keep], g[keep], a[keep])
+    r = run("analyze", tmp_path / "lost", "--no-plot", "--axes", "z", "--out", tmp_path / "o_lost")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "o_lost" / "summary.json").read_text())
+    (sp,) = summary["timing_check"]["other_periods"]
+    assert sp["kind"] == "lost" and summary["used"]["other_rate_dropped"] == 0
+    (w,) = summary["warnings"]
+    assert "where most steps are the record's 5 ms but the mean step is" in w and "many messages there were lost" in w
+    assert summary["used"]["samples"] + summary["used"]["lone_samples"] == keep.sum()

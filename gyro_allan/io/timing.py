@@ -307,12 +307,15 @@ def _gaps_and_jitter(stamp_ns: np.ndarray, nominal: float, jittered: bool = Fals
     return gap_at, gap_ns * 1e-9, float(np.sqrt(ss / count) / nominal), mean
 
 
-def _nominal_and_gaps(s: np.ndarray, median_step: float) -> tuple[float, np.ndarray, float, float]:
+def _nominal_and_gaps(s: np.ndarray, median_step: float, windowed: float | None | bool = False
+                      ) -> tuple[float, np.ndarray, float, float]:
     """(nominal period ns, gaps, gap seconds, relative step jitter) of ordered stamps: the
     median step on a clock's grid; for jittered stamps (jittered_nominal) the gaps found
     with the windows' period, then the period is the slope of the stamps between them
-    (SegmentSlope: jitter enters divided by a segment's length to the power 1.5)."""
-    windowed = jittered_nominal(s, median_step)
+    (SegmentSlope: jitter enters divided by a segment's length to the power 1.5). windowed:
+    jittered_nominal's answer when the caller has it."""
+    if windowed is False:
+        windowed = jittered_nominal(s, median_step)
     if windowed is None:
         gaps, gap_s, jitter, _ = _gaps_and_jitter(s, median_step)
         return median_step, gaps, gap_s, jitter
@@ -413,11 +416,20 @@ def other_periods(s: np.ndarray, nominal: float) -> list[dict]:
     step does; consecutive such blocks are one stretch, at their median period. The mean, not
     the median, so a clock coarser than the period (steps of 0 and one tick, 3 periods for
     200 Hz under a 15.6 ms clock) gives its mean rate, and losses of a few messages move it
-    by their share. Read in chunks, as check_timing's passes are."""
+    by their share. Read in chunks, as check_timing's passes are.
+
+    A stretch's ``kind`` is "lost" when its mean step is long and its median step (over half
+    its steps) is nominal: many messages lost, between which its segments are sound; else
+    "rate", another sample rate (losses make no step shorter, and a clock coarser than the
+    period, whose steps are 0 or a tick, cannot tell the two apart: such a stretch is
+    taken as another rate). A "rate" stretch's first and last
+    messages at the other period, ``cut`` = [first, stop), are placed at the step where the
+    steps change from one period to the other (_change_point), not at its blocks' edges."""
     n_blocks = (s.size - 1) // PERIOD_BLOCK
     if n_blocks < 2 or not nominal > 0:
         return []
     period = np.zeros(n_blocks)
+    median = np.zeros(n_blocks)
     per_chunk = max(1, _CHUNK // PERIOD_BLOCK)
     for b0 in range(0, n_blocks, per_chunk):
         b1 = min(b0 + per_chunk, n_blocks)
@@ -434,6 +446,9 @@ def other_periods(s: np.ndarray, nominal: float) -> list[dict]:
             if sparse.any():
                 mean[sparse] = np.median(dg[sparse], axis=1)
             period[b0 + gappy] = mean
+        off = np.flatnonzero(np.abs(period[b0:b1] / nominal - 1.0) > PERIOD_TOLERANCE)
+        if off.size:                                   # the few blocks off: their median step too
+            median[b0 + off] = np.median(d[off], axis=1)
     off = np.abs(period / nominal - 1.0) > PERIOD_TOLERANCE
     out: list[dict] = []
     for b in np.flatnonzero(off):
@@ -443,31 +458,106 @@ def other_periods(s: np.ndarray, nominal: float) -> list[dict]:
             continue
         out.append({"_start": int(b), "_stop": int(b) + 1})
     t0 = int(s[0])
-    return [{"first_message": r["_start"] * PERIOD_BLOCK, "messages": int(r["_stop"] - r["_start"]) * PERIOD_BLOCK,
-             "from_s": (int(s[r["_start"] * PERIOD_BLOCK]) - t0) * 1e-9,
-             "duration_s": (int(s[r["_stop"] * PERIOD_BLOCK]) - int(s[r["_start"] * PERIOD_BLOCK])) * 1e-9,
-             "period_ns": float(np.median(period[r["_start"]:r["_stop"]]))} for r in out]
+    found = []
+    for r in out:
+        a, b = int(r["_start"]), int(r["_stop"])
+        p = float(np.median(period[a:b]))
+        med = float(np.median(median[a:b]))
+        rate = not (p > nominal and abs(med / nominal - 1.0) <= PERIOD_TOLERANCE)
+        st = {"first_message": a * PERIOD_BLOCK, "messages": (b - a) * PERIOD_BLOCK,
+              "from_s": (int(s[a * PERIOD_BLOCK]) - t0) * 1e-9,
+              "duration_s": (int(s[b * PERIOD_BLOCK]) - int(s[a * PERIOD_BLOCK])) * 1e-9,
+              "period_ns": p, "kind": "rate" if rate else "lost"}
+        if rate:
+            first = 0 if a == 0 else _change_point(s, (a - 1) * PERIOD_BLOCK, (a + 1) * PERIOD_BLOCK, nominal, p) + 1
+            stop = _change_point(s, (b - 1) * PERIOD_BLOCK, min((b + 1) * PERIOD_BLOCK, s.size - 1), p, nominal)
+            if stop == s.size - 1:                     # the other period runs to the record's end
+                stop = s.size
+            first = min(first, b * PERIOD_BLOCK)
+            stop = max(stop, first)
+            st.update(first_message=first, messages=stop - first, cut=[first, stop],
+                      from_s=(int(s[first]) - t0) * 1e-9, duration_s=(int(s[max(stop - 1, first)]) - int(s[first])) * 1e-9)
+        found.append(st)
+    return found
+
+
+def _change_point(s: np.ndarray, lo: int, hi: int, before_ns: float, after_ns: float) -> int:
+    """The step i in [lo, hi] (steps s[i+1] - s[i]) from which the steps are at after_ns
+    rather than before_ns: the least-squares split, argmin over k of
+    sum_{i<k} (d_i - before)^2 + sum_{i>=k} (d_i - after)^2 (Hinkley 1970, with both means
+    known). It is (after - before) (2 (s[lo + k] - s[lo]) - k (after + before)) up to a
+    constant, so it reads only the stamps, which a clock coarser than the period rounds by one
+    tick at most (its steps, 0 or a tick, say nothing one by one); steps are clipped at 10
+    periods (or ticks, the median forward step, when the clock is coarser), so a gap moves it
+    little."""
+    d = np.diff(s[lo:hi + 1]).astype(np.float64)
+    np.minimum(d, 10.0 * max(before_ns, after_ns, nominal_step(s[lo:hi + 1])), out=d)
+    k = np.arange(d.size + 1)
+    cost = (after_ns - before_ns) * (2.0 * np.concatenate(([0.0], np.cumsum(d))) - k * (after_ns + before_ns))
+    return lo + int(np.argmin(cost))
 
 
 def period_text(report: dict, source: str) -> str | None:
-    """One line on the stretches other_periods found (report["other_periods"]), or None."""
+    """One line on the stretches other_periods found (report["other_periods"]), or None:
+    what was left out at another rate, and the stretches that lost many messages."""
     st = report.get("other_periods")
     if not st:
         return None
-    total = sum(r["messages"] for r in st)
-    first = st[0]
-    return (f"{source}: {len(st)} stretch(es), {total} messages in all, step at another period than the "
-            f"record's {report['nominal_step_ns'] * 1e-6:.6g} ms (the first {first['duration_s']:.1f} s from "
-            f"{first['from_s']:.1f} s into the record, at {first['period_ns'] * 1e-6:.6g} ms): a sample rate "
-            f"changed mid-recording, or many messages there were lost; analysed at "
-            f"{1e9 / report['nominal_step_ns']:.6g} Hz, such a stretch is gaps or mis-timed samples — split the "
-            f"recording where the rate changes and analyse each part")
+    nom = report["nominal_step_ns"]
+    parts = []
+    rate = [r for r in st if r.get("kind") == "rate"]
+    lost = [r for r in st if r.get("kind") != "rate"]
+    if rate:
+        first = rate[0]
+        parts.append(
+            f"{len(rate)} stretch(es), {sum(r['messages'] for r in rate)} messages in all, step at another period "
+            f"than the record's {nom * 1e-6:.6g} ms (the first {first['duration_s']:.1f} s from "
+            f"{first['from_s']:.1f} s into the record, at {first['period_ns'] * 1e-6:.4g} ms): the sample rate "
+            f"changed mid-recording; those messages are left out, and the rest is analysed at {1e9 / nom:.6g} Hz "
+            f"— analyse the stretch at the other rate on its own (a recording of just those messages)")
+    if lost:
+        first = lost[0]
+        parts.append(
+            f"{len(lost)} stretch(es), {sum(r['messages'] for r in lost)} messages in all, where most steps are the "
+            f"record's {nom * 1e-6:.6g} ms but the mean step is {first['period_ns'] * 1e-6:.4g} ms (the first "
+            f"{first['duration_s']:.1f} s from {first['from_s']:.1f} s into the record): many messages there were "
+            f"lost; their gaps are cut out and the samples between them used — check the link or the driver's queue")
+    return f"{source}: " + "; and ".join(parts)
 
 
 def usable_samples(segments: list[tuple[int, int]]) -> int:
     """Samples of the segments that give the Allan variance at least one term: two or more
     (a lone sample between two gaps has no second difference)."""
     return sum(b - a for a, b in segments if b - a >= 2)
+
+
+def _rate_and_gaps(s: np.ndarray, chans: list[np.ndarray], nominal: float):
+    """check_timing's steps on ordered stamps: held samples dropped (drop_held), stretches at
+    another period found (other_periods, against the median step or, for stamps that jitter,
+    the windows' period) and those at another sample rate dropped, then the period and the
+    gaps of what is left (_nominal_and_gaps). The drop comes before the period: a stretch at
+    twice the rate had no gap in its phase (it only falls), so its one long segment
+    outweighed the record's in the slope (SegmentSlope weighs a segment by its length
+    cubed): 2 min's worth at twice the rate in 12 min at 200 Hz, 1 % lost, put the record at
+    306-396 Hz (jittered stamps or a 15.6 ms clock, seeds 0-2).
+    Returns (s, chans, median step, nominal, gaps, gap seconds, jitter, held, stretches,
+    messages dropped at another rate)."""
+    s, chans, nominal, held = drop_held(s, chans, nominal)
+    windowed = jittered_nominal(s, nominal)
+    periods = other_periods(s, windowed or nominal)
+    cuts = [r["cut"] for r in periods if r["kind"] == "rate"]
+    dropped = 0
+    if cuts:
+        windowed = False                 # of what is left: _nominal_and_gaps finds it
+        keep = np.ones(s.size, bool)
+        for c0, c1 in cuts:
+            keep[c0:c1] = False
+        dropped = int(s.size - np.count_nonzero(keep))
+        s, chans = s[keep], [c[keep] for c in chans]
+        nominal = nominal_step(s)
+    median_step = nominal
+    nominal, gaps, gap_s, jitter = _nominal_and_gaps(s, nominal, windowed)
+    return s, chans, median_step, nominal, gaps, gap_s, jitter, held, periods, dropped
 
 
 def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, source: str = "the stamps"):
@@ -505,9 +595,7 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
         # in order and unique (the usual case): no copies of big arrays, steps in chunks
         s, chans = stamp_ns, list(channels)
         back = order = dup = np.zeros(0, np.int64)
-        s, chans, nominal, held = drop_held(s, chans, nominal)
-        median_step = nominal
-        nominal, gaps, gap_s, jitter = _nominal_and_gaps(s, nominal)
+        s, chans, median_step, nominal, gaps, gap_s, jitter, held, periods, other_rate = _rate_and_gaps(s, chans, nominal)
     else:
         step = np.diff(stamp_ns)
         back = np.flatnonzero(step < 0)
@@ -534,9 +622,7 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
                 f"already covered ({interleaved} samples would interleave, halving the period): a clock "
                 f"restarted, and no sample rate can be inferred — re-stamp the recording (e.g. --stamps "
                 f"receive) or analyse the stretches before and after message {i + 1} separately")
-        s, chans, nominal, held = drop_held(s, chans, nominal)
-        median_step = nominal
-        nominal, gaps, gap_s, jitter = _nominal_and_gaps(s, nominal)
+        s, chans, median_step, nominal, gaps, gap_s, jitter, held, periods, other_rate = _rate_and_gaps(s, chans, nominal)
     segs = _between(gaps, s.size)
     lengths = [b - a for a, b in segs]
     report = {
@@ -551,7 +637,7 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
         "gap_seconds": gap_s, "step_jitter_relative": jitter, "non_uniform": bool(jitter > 0.05),
         "segments": segs, "longest_segment_samples": max(lengths) if lengths else 0,
         "held_dropped": held["dropped"] if held else 0,
-        "other_periods": other_periods(s, nominal),
+        "other_periods": periods, "other_rate_dropped": other_rate,
     }
     if held:
         report["held"] = held

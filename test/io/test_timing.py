@@ -226,3 +226,31 @@ def test_one_rate_under_coarse_clocks_jitter_and_losses_is_no_other_period(rate_
     (st,) = other_periods(both, 1e9 / rate_hz)
     assert st["period_ns"] == pytest.approx(2e9 / rate_hz, rel=0.05)
     assert abs(st["first_message"] - stamp.size) <= 4096 and st["messages"] >= half.size - 2 * 4096
+
+
+# chosen on seeds 0-2 (at most 7 messages of the other rate kept, none of the record's lost,
+# over these four clocks and 2 kHz under 1 ms at 0 jitter); the test runs fresh seeds
+@pytest.mark.parametrize("seed", [3, 4])
+@pytest.mark.parametrize("factor", [2.0, 0.5, 1.4])
+@pytest.mark.parametrize("rate_hz, tick_ns, jitter", [(2000, 1_000_000, 0.3), (200, 15_625_000, 0.3),
+                                                      (1000, 4_000_000, 0.2), (200, 1, 0.3)])
+def test_a_stretch_at_another_rate_is_dropped_from_where_the_rate_changes(seed, factor, rate_hz, tick_ns, jitter):
+    # 6 min at the record's rate, 2 min's worth of samples at rate / factor, 6 min at the
+    # record's rate again, 1 % lost throughout. Before, the stretch was analysed as samples
+    # at the record's rate, and a faster one (no gap in its phase, which only falls) was one
+    # long segment that outweighed the record's in the slope: 200 Hz came out as 306-396 Hz.
+    a, ia, _ = coarse(seed, rate_hz, tick_ns, jitter, loss=0.01, minutes=6)
+    b, ib, _ = coarse(seed + 100, rate_hz / factor, tick_ns, jitter, loss=0.01, minutes=2 * factor)
+    c, ic, _ = coarse(seed + 200, rate_hz, tick_ns, jitter, loss=0.01, minutes=6)
+    b = b - b[0] + a[-1] + int(1e9 / rate_hz)
+    c = c - c[0] + b[-1] + int(1e9 * factor / rate_hz)
+    s, tag, tm = check_timing(np.r_[a, b, c], np.r_[ia, ib + 1e8, ic + 2e8])
+    other = (tag >= 1e8) & (tag < 2e8)
+    assert np.count_nonzero(other) <= 10 and np.count_nonzero(~other) >= a.size + c.size - 10
+    assert tm["other_rate_dropped"] == a.size + b.size + c.size - s.size
+    (st,) = tm["other_periods"]
+    assert st["kind"] == "rate" and st["period_ns"] == pytest.approx(factor * 1e9 / rate_hz, rel=0.03)
+    assert abs(st["cut"][0] - a.size) <= 10 and abs(st["cut"][1] - (a.size + b.size)) <= 10
+    # the rate is the record's, as it is without the stretch (1 % lost biases both alike)
+    alone = check_timing(np.r_[a, c - (c[0] - a[-1]) + int(1e9 / rate_hz)], np.r_[ia, ic + 2e8])[-1]["nominal_step_ns"]
+    assert tm["nominal_step_ns"] == pytest.approx(alone, rel=2e-3)
