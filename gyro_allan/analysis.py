@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import json
+import math
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -117,7 +118,7 @@ def gravity_warning(series: ImuSeries) -> str | None:
     if a.size == 0:
         return None
     g = float(np.linalg.norm(a.mean(axis=0)))
-    if g < 0.5:
+    if g < 0.5 or not math.isfinite(g):       # gravity removed, or a field the IMU fills with NaN
         return None
     if abs(g / G_M_S2 - 1) <= GRAVITY_TOLERANCE:
         return None
@@ -132,7 +133,7 @@ def gravity_warning(series: ImuSeries) -> str | None:
 
 
 def unmeasured_axes(series: ImuSeries, axes: list[tuple[str, str]]) -> dict[str, str]:
-    """The axes that are 0 in every message, each with why it is left out: an Imu field the
+    """The axes that are 0 (or NaN) in every message, each with why it is left out: an Imu field the
     IMU does not fill (a single-axis gyro's other two axes, an IMU without accelerometer:
     sensor_msgs/Imu has no "absent" value but covariance -1, and drivers publish 0). Such an
     axis has no curve to fit; it is named, not reported as a failed fit. A constant that is
@@ -140,9 +141,13 @@ def unmeasured_axes(series: ImuSeries, axes: list[tuple[str, str]]) -> dict[str,
     out = {}
     for q, a in axes:
         data = series.gyro_rad_s if q == "gyro" else series.accel_m_s2
-        if data.shape[0] and not np.any(data[:, AXES[a]]):
+        col = data[:, AXES[a]]
+        if data.shape[0] and not np.any(col):
             out[f"{q}_{a}"] = (f"0 in every one of {data.shape[0]} messages: a field this IMU does not fill "
                                f"(or a signal that never moved by one step); left out")
+        elif data.shape[0] and not np.any(np.isfinite(col)):
+            out[f"{q}_{a}"] = (f"not a finite number in any of {data.shape[0]} messages: a field this IMU "
+                               f"does not fill (NaN); left out")
     return out
 
 
@@ -270,7 +275,9 @@ def read_source(path: str | Path, topic: str | None, stamps: str = "header", pro
 #: the timing report's counts of what the first check found, kept when motion is cut
 _FIRST_CHECK = ("messages", "out_of_order", "out_of_order_at", "duplicates_dropped", "duplicates_at",
                 "jittered_back", "jittered_back_at", "repeated_stamps", "repeated_stamps_at",
-                "corrupt_messages", "corrupt_at", "held", "held_dropped")
+                "corrupt_messages", "corrupt_at", "held", "held_dropped", "non_finite_dropped", "non_finite_at")
+#: ... and what it found that the re-check adds to (its stretches at another period were cut)
+_FIRST_FOUND = ("other_periods", "other_rate_dropped")
 
 
 def cut_motion(series: ImuSeries) -> ImuSeries:
@@ -293,6 +300,7 @@ def cut_motion(series: ImuSeries) -> ImuSeries:
     st, gyro, accel, tm = check_timing(st[keep], series.gyro_rad_s[keep], series.accel_m_s2[keep],
                                        source=f"{series.topic}: the stamps left after the motion cut")
     tm.update({k: first[k] for k in _FIRST_CHECK if k in first})
+    tm.update({k: first[k] + tm[k] for k in _FIRST_FOUND if k in first})
     t0 = int(series.stamp_ns[0])
     tm["motion_samples_excluded"] = int((~keep).sum())
     tm["motion"] = {"intervals_s": [[(a - t0) * 1e-9, (b - a) * 1e-9] for a, b in intervals],
@@ -330,7 +338,7 @@ def used_summary(series: ImuSeries) -> dict:
             "longest_segment_s": tm["longest_segment_samples"] / rate, "gaps": tm["gaps"],
             "gap_s": tm["gap_seconds"], "messages": tm["messages"],
             "duplicates_dropped": tm["duplicates_dropped"], "held_dropped": tm.get("held_dropped", 0),
-            "other_rate_dropped": tm.get("other_rate_dropped", 0),
+            "other_rate_dropped": tm.get("other_rate_dropped", 0), "non_finite_dropped": tm.get("non_finite_dropped", 0),
             "corrupt_messages": tm.get("corrupt_messages", 0),
             "lone_samples": sum(b - a for a, b in segs) - n_used,
             "motion_samples_excluded": tm.get("motion_samples_excluded", 0), "files": tm.get("files", 1),
@@ -347,6 +355,7 @@ def used_line(used: dict) -> str:
             f"{used['motion_samples_excluded']} motion samples, {used['duplicates_dropped']} duplicates, "
             + (f"{used['held_dropped']} held repeats, " if used.get("held_dropped") else "")
             + (f"{used['other_rate_dropped']} messages at another sample rate, " if used.get("other_rate_dropped") else "")
+            + (f"{used['non_finite_dropped']} messages with non-finite values, " if used.get("non_finite_dropped") else "")
             + (f"{used['lone_samples']} lone samples between two gaps, " if used.get("lone_samples") else "")
             + f"{used['corrupt_messages']} corrupt messages")
 

@@ -99,8 +99,9 @@ def analyze_samples(samples_si: np.ndarray, sample_rate_hz: float, out: Path, *,
     fit = fit_noise_model(res.octave())
     t_fit = time.perf_counter() - t1
     extra = {"timing_s": {"allan": t_allan, "fit": t_fit}}
-    if timing is not None:
-        extra["time_column"] = {k: v for k, v in timing.items() if k != "segments"} | {"segments": len(timing["segments"])}
+    if timing is not None:      # a time column's check, or the rows' (non-finite samples as gaps)
+        extra["time_column" if timing["column"] else "row_timing"] = (
+            {k: v for k, v in timing.items() if k != "segments"} | {"segments": len(timing["segments"])})
     doc = report.model_dict(fit, axis, extra, quantity=quantity)
     with Outputs(out) as o:
         report.write_allan_csv(o.path("allan.csv"), display, quantity)
@@ -117,7 +118,7 @@ def analyze_samples(samples_si: np.ndarray, sample_rate_hz: float, out: Path, *,
                 written.append("allan.png")
     if not quiet:
         print(f"{label}: {res.n_samples} samples, {res.duration_s:.1f} s at {sample_rate_hz:.6g} Hz"
-              + (f" (from its time column {timing['column']})" if timing is not None else "")
+              + (f" (from its time column {timing['column']})" if timing is not None and timing["column"] else "")
               + f"; Allan {t_allan:.2f} s, fit {t_fit:.2f} s")
         if timing is not None:
             print(timing_line(timing) + f"; {len(timing['segments'])} gap-free segment(s) analysed")
@@ -156,6 +157,8 @@ def timing_line(tm: dict) -> str:
     parts.append(f"{tm['duplicates_dropped']} duplicate messages dropped{where('duplicates_at')}")
     if tm.get("held_dropped"):
         parts.append(f"{tm['held_dropped']} held repeats dropped (each sample published {tm['held']['repeats']} times)")
+    if tm.get("non_finite_dropped"):
+        parts.append(f"{tm['non_finite_dropped']} messages with non-finite values dropped as gaps{where('non_finite_at')}")
     if tm.get("other_rate_dropped"):
         parts.append(f"{tm['other_rate_dropped']} messages at another sample rate left out")
     parts.append(f"{tm['gaps']} gaps ({tm['gap_seconds']:.3f} s"
@@ -179,7 +182,7 @@ def _load_rate(args: argparse.Namespace) -> tuple[np.ndarray, float, str, dict |
     fs_hz, or a text file's time column (its nominal step, io.timing, which also sorts the
     samples, drops duplicate stamps and finds the gaps)."""
     from gyro_allan.io.series import load_series
-    from gyro_allan.io.timing import check_timing, drop_held, held_text, period_text
+    from gyro_allan.io.timing import check_timing, drop_held, finite_messages, held_text, period_text
     from gyro_allan.units import sample_unit
 
     if args.units == "counts":
@@ -219,7 +222,19 @@ def _load_rate(args: argparse.Namespace) -> tuple[np.ndarray, float, str, dict |
     rate = stated if stated is not None else given
     if rate is None:
         raise InputError(f"{args.input} does not state its sample rate — pass --rate HZ")
-    if timing is None:
+    if timing is None and finite_messages([values]) is not None:
+        # no time column, and samples that are not numbers: the row is the clock, so each is a
+        # gap at its row (check_timing on row numbers, its times then scaled to the rate)
+        _, values, timing = check_timing(np.arange(values.shape[0], dtype=np.int64), values,
+                                         source=f"{series.source}: its rows")
+        held = timing.get("held")
+        step = timing["nominal_step_ns"]          # rows
+        if held:
+            held["published_step_ns"] = 1e9 / rate
+            rate /= step
+        timing.update(column=None, gap_seconds=timing["gap_seconds"] * 1e9 / (rate * step),
+                      nominal_step_ns=1e9 / rate, median_step_ns=1e9 / rate, span_ns=timing["span_ns"] * 1e9 / rate)
+    elif timing is None:
         # no time column: the samples' index is their stamp (held samples are found the same way)
         _, (values,), step, held = drop_held(np.arange(values.shape[0]), [values], 1.0)
         if held:
@@ -376,7 +391,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
         raise InputError(f"compare models a gyro's rate; --units {args.units} is an accelerometer's — "
                          f"analyze it instead (gyro-allan analyze {args.input} --units {args.units})")
     if timing is not None and len(timing["segments"]) > 1:
-        raise InputError(f"{args.input}: its time column shows {timing['gaps']} gap(s), and the ARMA fit needs "
+        shows = (f"its time column shows {timing['gaps']} gap(s)" if timing["column"] else
+                 f"its {timing['non_finite_dropped']} non-finite sample(s) leave {timing['gaps']} gap(s)")
+        raise InputError(f"{args.input}: {shows}, and the ARMA fit needs "
                          f"gap-free samples — compare a gap-free stretch, or use analyze (it pools the segments)")
     out = _out_dir(args.out)
     found, arma = compare_models(y, rate, np.random.default_rng(args.seed),

@@ -67,7 +67,7 @@ def read_recording(output_dir: str | Path, topic: str | None, stamps: str = "hea
     parts, used_files, empty = [], [], []
     for f in files:
         try:
-            parts.append(read_imu(f, topic, stamps, progress=progress, frame_id=frame_id))
+            parts.append(read_imu(f, topic, stamps, progress=progress, frame_id=frame_id, other_rates=False))
             used_files.append(f)
         except NoMessagesError:
             empty.append(f.name)        # killed before its first commit: nothing to lose
@@ -117,9 +117,7 @@ def read_recording(output_dir: str | Path, topic: str | None, stamps: str = "hea
                                       "repeated_stamps_at")},
         "step_jitter_relative": max(t["step_jitter_relative"] for t in timings),
         "non_uniform": any(t["non_uniform"] for t in timings),
-        # each chain's stretches at another period, from the first chain's first stamp
-        "other_periods": [{**r, "from_s": r["from_s"] + (int(st[0]) - int(stamp_l[0][0])) * 1e-9}
-                          for t, st in zip(timings, stamp_l) for r in t["other_periods"]]}
+        "other_periods": [r for t in timings for r in t["other_periods"]]}
     timing["messages"] = sum(p.timing["messages"] for p in parts)      # as read, before the motion cut
     timing["segments"] = segs
     timing["longest_segment_samples"] = max(b - a for a, b in segs)
@@ -129,6 +127,13 @@ def read_recording(output_dir: str | Path, topic: str | None, stamps: str = "hea
     if held:    # each file's held samples were dropped as it was read (io.timing.check_timing)
         timing["held"] = {**held[0], "dropped": sum(h["dropped"] for h in held), "kept": sum(h["kept"] for h in held)}
     timing["held_dropped"] = sum(p.timing.get("held_dropped", 0) for p in parts)
+    # the stretches at another period are the chains' (a file's own check leaves them to the
+    # record: a file half at each rate cannot tell which is the record's), each placed from
+    # the record's first stamp; the non-finite messages each file dropped as it was read
+    t0 = min([int(p.stamp_ns[0]) for p in parts] + [r["from_ns"] for r in timing["other_periods"]])
+    timing["other_periods"] = [{**r, "from_s": (r["from_ns"] - t0) * 1e-9} for r in timing["other_periods"]]
+    timing["non_finite_dropped"] = sum(p.timing.get("non_finite_dropped", 0) for p in parts)
+    timing["non_finite_at"] = next((p.timing["non_finite_at"] for p in parts if p.timing.get("non_finite_dropped")), [])
     timing["motion_samples_excluded"] = excluded
     timing["files"] = len(files)
     timing["empty_files"] = len(empty)

@@ -867,3 +867,54 @@ def test_a_bag_whose_rate_changes_midway_leaves_that_stretch_out_and_says_so(tmp
     (w,) = summary["warnings"]
     assert "where most steps are the record's 5 ms but the mean step is" in w and "many messages there were lost" in w
     assert summary["used"]["samples"] + summary["used"]["lone_samples"] == keep.sum()
+
+
+def test_samples_that_are_not_numbers_are_gaps_where_they_are_and_said(tmp_path):
+    # one NaN in a bag's gyro_y refused that axis with "remove or interpolate them before the
+    # analysis", which a bag's user cannot do; a field the IMU fills with NaN gave "the
+    # accelerometer's mean |a| is nan m/s^2". Now such a message is a gap, counted and said,
+    # and a column NaN throughout is an axis not measured. The same for sample files: with a
+    # time column, and without one (the row is the clock).
+    rng = np.random.default_rng(21)
+    n = 120_000
+    st = 1_700_000_000_000_000_000 + np.arange(n, dtype=np.int64) * 5_000_000
+    g = rng.standard_normal((n, 3)) * 1e-3 * np.sqrt(200)
+    a = rng.standard_normal((n, 3)) * 0.01 + [0, 0, 9.81]
+    bad = rng.choice(n, 40, replace=False)
+    g[bad, 1] = np.nan
+    g[bad[:3], 2] = np.inf
+    a[:, 0] = np.nan                                 # the IMU fills accel_x with NaN
+    write_imu_bag(tmp_path / "b", "/imu/data_raw", st, g, a)
+    r = run("analyze", tmp_path / "b", "--no-plot", "--axes", "all", "--out", tmp_path / "o")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    used = summary["used"]
+    assert used["non_finite_dropped"] == 40 and used["samples"] + used["lone_samples"] == n - 40
+    assert summary["timing_check"]["non_finite_at"] == sorted(bad)[:5]
+    assert "40 messages with non-finite values dropped as gaps" in r.stdout
+    assert "40 messages with non-finite values" in r.stdout.split("excluded:")[1]
+    assert set(summary["axes"]) == {"gyro_x", "gyro_y", "gyro_z", "accel_y", "accel_z"}
+    assert "accel_x" in r.stdout and "not a finite number in any of" in r.stdout
+    assert not any("mean |a|" in w for w in summary["warnings"])
+    for axis in ("gyro_x", "gyro_y", "gyro_z"):
+        arw = summary["axes"][axis]["terms"]["angle_random_walk"]["value"]
+        assert arw == pytest.approx(1e-3, rel=0.03), axis
+    # a text file with a time column, and an .npy without one: each NaN a gap at its row
+    y = g[:, 1]
+    p = tmp_path / "nan.csv"
+    np.savetxt(p, np.c_[(st - st[0]) * 1e-9, y], delimiter=",", header="time,gyro", comments="", fmt="%.6f,%.12e")
+    r = run("analyze", p, "--units", "rad/s", "--column", "gyro", "--no-plot", "--out", tmp_path / "c")
+    assert r.returncode == 0, r.stderr
+    assert "40 messages with non-finite values dropped as gaps" in r.stdout and "at 200 Hz (from its time column" in r.stdout
+    doc = json.loads((tmp_path / "c" / "model.json").read_text())
+    assert doc["time_column"]["non_finite_dropped"] == 40
+    np.save(tmp_path / "nan.npy", y)
+    r = run("analyze", tmp_path / "nan.npy", "--units", "rad/s", "--rate", 200, "--no-plot", "--out", tmp_path / "n")
+    assert r.returncode == 0, r.stderr
+    row = json.loads((tmp_path / "n" / "model.json").read_text())
+    assert row["row_timing"]["non_finite_dropped"] == 40 and row["row_timing"]["gap_seconds"] == pytest.approx(40 / 200)
+    assert row["sample_rate_hz"] == 200 and n_of(tmp_path / "n") == pytest.approx(n_of(tmp_path / "c"), rel=1e-9)
+    # compare's ARMA needs gap-free samples: one line that says why
+    r = run("compare", tmp_path / "nan.npy", "--units", "rad/s", "--rate", 200, "--no-plot", "--out", tmp_path / "k")
+    assert r.returncode == 2 and r.stderr.strip().startswith("error: ") and "\n" not in r.stderr.strip()
+    assert "non-finite sample(s) leave" in r.stderr and not (tmp_path / "k").exists()

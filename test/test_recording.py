@@ -196,3 +196,30 @@ def test_a_segment_killed_before_its_first_commit_is_skipped_and_said(tmp_path):
     assert len(info["empty_files"]) == 1 and series.stamp_ns.size == 2900
     line = used_line(used_summary(series))
     assert "from 2 file(s) (and 1 empty, killed before their first commit)" in line
+
+
+def test_a_recorder_directory_says_what_its_files_and_its_chains_dropped(tmp_path):
+    # 300 s at 100 Hz, then 400 s at 50 Hz (the driver reconfigured halfway through the
+    # second file), with NaN readings in the third file. A file's own check dropped the
+    # stretch at what it took for another rate: the second file, half at each, dropped its
+    # 100 Hz half. Now the files drop only their non-finite messages, and the record, whose
+    # rate is the one most messages have, drops its stretch at another rate.
+    rng = np.random.default_rng(8)
+    fast = 1_000_000_000_000 + STEP * np.arange(30_000, dtype=np.int64)
+    slow = fast[-1] + 2 * STEP * np.arange(1, 20_001, dtype=np.int64)
+    st = np.r_[fast, slow]
+    g = 1e-3 * rng.standard_normal((st.size, 3))
+    bad = np.arange(42_000, 50_000, 400)
+    g[bad, 0] = np.nan
+    _write_segment(tmp_path, st[:20_000], g[:20_000])
+    _write_segment(tmp_path, st[20_000:40_000], g[20_000:40_000])
+    _write_segment(tmp_path, st[40_000:], g[40_000:])
+    series, _ = read_recording(tmp_path, "imu/data_raw")
+    tm = series.timing
+    assert series.sample_rate_hz == pytest.approx(100.0)
+    assert tm["non_finite_dropped"] == bad.size
+    assert 20_000 - bad.size - 10 <= tm["other_rate_dropped"] <= 20_000 - bad.size
+    assert [r["kind"] for r in tm["other_periods"]] == ["rate"]
+    assert tm["other_periods"][0]["from_s"] == pytest.approx(300.0, abs=0.1)
+    assert series.stamp_ns.size == 30_000 + 20_000 - bad.size - tm["other_rate_dropped"]
+    assert np.all(np.diff(series.stamp_ns) == STEP)

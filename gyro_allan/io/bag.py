@@ -105,11 +105,12 @@ def imu_topic(topics: dict, topic: str | None, path: Path) -> str:
 
 
 def read_imu(path: str | Path, topic: str | None, stamps: str = "header", progress=None,
-             frame_id: str | None = None) -> ImuSeries:
+             frame_id: str | None = None, other_rates: bool = True) -> ImuSeries:
     """All sensor_msgs/Imu messages of ``topic`` in the bag at ``path`` (None: its only Imu
     topic, imu_topic), with frame_id only those of that header.frame_id (a topic whose
     messages come from several frames is refused without it); ``progress(done, total)`` is
-    called after every block of messages."""
+    called after every block of messages. other_rates False: a part of a recording, whose
+    stretches at another rate only the whole record can judge (check_timing)."""
     import time
 
     if stamps not in ("header", "receive"):
@@ -202,7 +203,8 @@ def read_imu(path: str | Path, topic: str | None, stamps: str = "header", progre
         raise InputError(f"{path}: the storage gave no receive times — use --stamps header")
     stamp = header_ns if stamps == "header" else receive
     del receive, header_ns
-    stamp, gyro, accel, timing = check_timing(stamp, gyro, accel, source=f"{path}: the {stamps} stamps of {topic}")
+    stamp, gyro, accel, timing = check_timing(stamp, gyro, accel, source=f"{path}: the {stamps} stamps of {topic}",
+                                              other_rates=other_rates)
     # corrupt messages are skipped: their stamps are missing, so they are gaps to the analysis
     timing["corrupt_messages"], timing["corrupt_at"] = corrupt, corrupt_at
     rate = 1e9 / timing["nominal_step_ns"] if timing["nominal_step_ns"] > 0 else 0.0

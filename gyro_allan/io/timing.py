@@ -465,7 +465,7 @@ def other_periods(s: np.ndarray, nominal: float) -> list[dict]:
         med = float(np.median(median[a:b]))
         rate = not (p > nominal and abs(med / nominal - 1.0) <= PERIOD_TOLERANCE)
         st = {"first_message": a * PERIOD_BLOCK, "messages": (b - a) * PERIOD_BLOCK,
-              "from_s": (int(s[a * PERIOD_BLOCK]) - t0) * 1e-9,
+              "from_ns": int(s[a * PERIOD_BLOCK]), "from_s": (int(s[a * PERIOD_BLOCK]) - t0) * 1e-9,
               "duration_s": (int(s[b * PERIOD_BLOCK]) - int(s[a * PERIOD_BLOCK])) * 1e-9,
               "period_ns": p, "kind": "rate" if rate else "lost"}
         if rate:
@@ -475,7 +475,7 @@ def other_periods(s: np.ndarray, nominal: float) -> list[dict]:
                 stop = s.size
             first = min(first, b * PERIOD_BLOCK)
             stop = max(stop, first)
-            st.update(first_message=first, messages=stop - first, cut=[first, stop],
+            st.update(first_message=first, messages=stop - first, cut=[first, stop], from_ns=int(s[first]),
                       from_s=(int(s[first]) - t0) * 1e-9, duration_s=(int(s[max(stop - 1, first)]) - int(s[first])) * 1e-9)
         found.append(st)
     return found
@@ -531,7 +531,7 @@ def usable_samples(segments: list[tuple[int, int]]) -> int:
     return sum(b - a for a, b in segments if b - a >= 2)
 
 
-def _rate_and_gaps(s: np.ndarray, chans: list[np.ndarray], nominal: float):
+def _rate_and_gaps(s: np.ndarray, chans: list[np.ndarray], nominal: float, other_rates: bool = True):
     """check_timing's steps on ordered stamps: held samples dropped (drop_held), stretches at
     another period found (other_periods, against the median step or, for stamps that jitter,
     the windows' period) and those at another sample rate dropped, then the period and the
@@ -544,7 +544,7 @@ def _rate_and_gaps(s: np.ndarray, chans: list[np.ndarray], nominal: float):
     messages dropped at another rate)."""
     s, chans, nominal, held = drop_held(s, chans, nominal)
     windowed = jittered_nominal(s, nominal)
-    periods = other_periods(s, windowed or nominal)
+    periods = other_periods(s, windowed or nominal) if other_rates else []
     cuts = [r["cut"] for r in periods if r["kind"] == "rate"]
     dropped = 0
     if cuts:
@@ -560,7 +560,30 @@ def _rate_and_gaps(s: np.ndarray, chans: list[np.ndarray], nominal: float):
     return s, chans, median_step, nominal, gaps, gap_s, jitter, held, periods, dropped
 
 
-def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, source: str = "the stamps"):
+def finite_messages(channels: tuple[np.ndarray, ...] | list[np.ndarray]) -> np.ndarray | None:
+    """True for each message whose every value is finite, or None when all are (the usual
+    case: one sum per channel column decides it). A column that is non-finite in every
+    message (a field the IMU fills with NaN) decides nothing: it has no sample to lose."""
+    n = channels[0].shape[0] if len(channels) and channels[0].ndim else 0
+    mask = None
+    if n == 0:
+        return None                       # an empty record (no shape to reshape to)
+    for c in channels:
+        c2 = c.reshape(n, -1)
+        if not np.issubdtype(c2.dtype, np.floating):
+            continue
+        with np.errstate(invalid="ignore", over="ignore"):      # inf - inf, or a sum past 1e308
+            if np.all(np.isfinite(np.sum(c2, axis=0))):
+                continue
+        for j in range(c2.shape[1]):
+            fin = np.isfinite(c2[:, j])
+            if fin.any() and not fin.all():
+                mask = fin if mask is None else mask & fin
+    return mask
+
+
+def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, source: str = "the stamps",
+                 other_rates: bool = True):
     """Sort by stamp, drop duplicate messages, find the gaps and the uniform segments.
 
     A duplicate is a message stored twice: its stamp and its values repeat the one before.
@@ -574,10 +597,23 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
     is the sensor's (report["held"], held_text). Before, a CRM100-like gyro at 100 Hz
     published twice at 200 Hz was fitted at 200 Hz with N 15 % low (30 % at 4 times).
 
+    other_rates False: no stretch at another period is looked for (a file of a recording,
+    which only the whole record can judge).
+
+    A message with a value that is not finite (NaN, inf: a driver's "no reading") is dropped,
+    so it is a gap (finite_messages); before, one NaN in a 3 h bag refused that axis with
+    "remove or interpolate them", which a bag's user cannot do.
+
     Returns (stamp_ns, *channels, report): report holds counts and the first ``show``
     positions (indices into the record as stored) of each finding, and ``segments``, the
     gap-free [start, stop) index pairs of the returned arrays.
     """
+    n_in = stamp_ns.size
+    finite = finite_messages(channels)
+    non_finite = np.zeros(0, np.int64)
+    if finite is not None:          # a sample that is not a number is a sample missing: a gap
+        non_finite = np.flatnonzero(~finite)
+        stamp_ns, channels = stamp_ns[finite], tuple(c[finite] for c in channels)
     n = stamp_ns.size
     ordered, nominal = _ordered_steps(stamp_ns)
     back_kept = repeated = repeated_at = np.zeros(0, np.int64)    # repeated: kept samples, stored positions
@@ -595,7 +631,7 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
         # in order and unique (the usual case): no copies of big arrays, steps in chunks
         s, chans = stamp_ns, list(channels)
         back = order = dup = np.zeros(0, np.int64)
-        s, chans, median_step, nominal, gaps, gap_s, jitter, held, periods, other_rate = _rate_and_gaps(s, chans, nominal)
+        s, chans, median_step, nominal, gaps, gap_s, jitter, held, periods, other_rate = _rate_and_gaps(s, chans, nominal, other_rates)
     else:
         step = np.diff(stamp_ns)
         back = np.flatnonzero(step < 0)
@@ -622,11 +658,11 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
                 f"already covered ({interleaved} samples would interleave, halving the period): a clock "
                 f"restarted, and no sample rate can be inferred — re-stamp the recording (e.g. --stamps "
                 f"receive) or analyse the stretches before and after message {i + 1} separately")
-        s, chans, median_step, nominal, gaps, gap_s, jitter, held, periods, other_rate = _rate_and_gaps(s, chans, nominal)
+        s, chans, median_step, nominal, gaps, gap_s, jitter, held, periods, other_rate = _rate_and_gaps(s, chans, nominal, other_rates)
     segs = _between(gaps, s.size)
     lengths = [b - a for a, b in segs]
     report = {
-        "messages": int(n), "used": int(s.size), "median_step_ns": median_step, "nominal_step_ns": nominal,
+        "messages": int(n_in), "used": int(s.size), "median_step_ns": median_step, "nominal_step_ns": nominal,
         "span_ns": int(s[-1] - s[0]) if s.size else 0,
         "nominal_from": "median step" if nominal == median_step else "slope of the stamps between gaps (the steps jitter)",
         "out_of_order": int(back.size), "out_of_order_at": (back + 1)[:show].tolist(),
@@ -638,6 +674,7 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
         "segments": segs, "longest_segment_samples": max(lengths) if lengths else 0,
         "held_dropped": held["dropped"] if held else 0,
         "other_periods": periods, "other_rate_dropped": other_rate,
+        "non_finite_dropped": int(non_finite.size), "non_finite_at": non_finite[:show].tolist(),
     }
     if held:
         report["held"] = held

@@ -185,7 +185,7 @@ def test_the_segment_slope_in_batches_is_the_per_segment_least_squares_fit():
 
 
 def test_held_samples_are_runs_of_one_length_and_chance_repeats_are_not():
-    from gyro_allan.io.timing import held_samples
+    from gyro_allan.io.timing import finite_messages, held_samples
 
     rng = np.random.default_rng(3)
     y = rng.standard_normal(10_000)
@@ -202,6 +202,7 @@ def test_held_samples_are_runs_of_one_length_and_chance_repeats_are_not():
     assert held_samples([coarse]) is None
     assert held_samples([np.zeros(100)]) is None and held_samples([np.repeat(y[:3], 2)]) is None
     assert held_samples([np.zeros(0)]) is None          # an empty record (the contract test found it)
+    assert finite_messages([np.zeros(0)]) is None and finite_messages([np.zeros((0, 3))]) is None
     # one run in twenty of another length is still a held record
     lengths = np.where(rng.random(5000) < 0.05, 3, 2)
     held = np.repeat(rng.standard_normal(5000), lengths)
