@@ -24,7 +24,7 @@ from gyro_allan.core.allan import AllanResult
 from gyro_allan.core.live import EXACT_M, LiveAllan
 from gyro_allan.core.plan import parse_target, required_duration
 from gyro_allan.errors import GyroAllanError, InputError
-from gyro_allan.io.timing import StampStream
+from gyro_allan.io.timing import StampStream, finite_messages
 
 
 def parse_stop_when(items: list[str]) -> dict[str, float]:
@@ -75,6 +75,9 @@ class LiveAxes:
             for c in self.curves.values():
                 c.sample_rate_hz = 1e9 / self.step_ns
         moving = np.asarray(moving, bool)
+        finite = finite_messages([gyro, accel])
+        if finite is not None:          # a message that is not a number is cut out, as check_timing drops it
+            moving = moving | ~finite
         edge = brk.copy()
         edge[0] = True
         edge[1:] |= moving[1:] != moving[:-1]
@@ -83,11 +86,14 @@ class LiveAxes:
         for q, a in self.axes:
             live = self.curves[self.key(q, a)]
             col = (gyro if q == "gyro" else accel)[:, AXES[a]]
-            if self.key(q, a) not in self._measured and np.any(col):
+            if self.key(q, a) not in self._measured and np.any(np.isfinite(col) & (col != 0)):
                 self._measured.add(self.key(q, a))
             for s, e in zip(starts, ends):
                 if moving[s]:
                     live.break_segment()        # motion is cut out, as read_recording cuts it
+                    continue
+                if not np.all(np.isfinite(col[s:e])):
+                    live.break_segment()        # a column NaN throughout this batch: not measured
                     continue
                 if brk[s]:
                     live.break_segment()

@@ -42,6 +42,31 @@ def test_the_live_curve_with_a_gap_and_motion_is_the_batch_curve_of_what_is_kept
     np.testing.assert_allclose(r.adev, ref.adev, rtol=1e-9)
 
 
+def test_a_message_that_is_not_a_number_is_cut_out_of_the_live_curve_as_the_analysis_cuts_it():
+    # one NaN reading summed into the live curve's running angle made every later point NaN,
+    # and each live fit failed for the rest of the recording (stop_when never reached); a
+    # column NaN throughout (an accelerometer the IMU does not fill) counted as measured
+    from gyro_allan.io.timing import check_timing
+
+    rng = np.random.default_rng(6)
+    y = simulate(crm100_truth(), 600.0, RATE, rng)
+    stamps = 10**18 + 10**7 * np.arange(y.size, dtype=np.int64)
+    g = np.zeros((y.size, 3))
+    g[:, 2] = y
+    g[[1000, 30_000, 30_001], 2] = np.nan
+    a = np.full((y.size, 3), np.nan)
+    live = LiveAxes([("gyro", "z"), ("accel", "x")], {}, 60.0, exact_m=2**16)
+    for k in range(0, y.size, 100):
+        live.feed(stamps[k:k + 100], g[k:k + 100], a[k:k + 100], np.zeros(min(100, y.size - k), bool), 1e7)
+    r = live.snapshot()["gyro_z"]
+    _, kept, tm = check_timing(stamps, g[:, 2])
+    assert tm["non_finite_dropped"] == 3
+    ref = allan_deviation(kept, RATE, "octave", segments=tm["segments"])
+    assert r.segment_samples == ref.segment_samples
+    np.testing.assert_allclose(r.adev, ref.adev, rtol=1e-9)
+    assert live.not_measured == ["accel_x"]
+
+
 def test_targets_are_reached_near_the_planned_length():
     truth = crm100_truth()
     planned = required_duration(truth, RATE, "bias_instability", 0.05)

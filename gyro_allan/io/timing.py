@@ -562,7 +562,7 @@ def _rate_and_gaps(s: np.ndarray, chans: list[np.ndarray], nominal: float, other
 
 def finite_messages(channels: tuple[np.ndarray, ...] | list[np.ndarray]) -> np.ndarray | None:
     """True for each message whose every value is finite, or None when all are (the usual
-    case: one sum per channel column decides it). A column that is non-finite in every
+    case: one sum per channel decides it). A column that is non-finite in every
     message (a field the IMU fills with NaN) decides nothing: it has no sample to lose."""
     n = channels[0].shape[0] if len(channels) and channels[0].ndim else 0
     mask = None
@@ -572,8 +572,9 @@ def finite_messages(channels: tuple[np.ndarray, ...] | list[np.ndarray]) -> np.n
         c2 = c.reshape(n, -1)
         if not np.issubdtype(c2.dtype, np.floating):
             continue
+        # one flat sum (a sum along axis 0 of an (n, 3) array took 10x longer: 0.6 s on 36 M rows)
         with np.errstate(invalid="ignore", over="ignore"):      # inf - inf, or a sum past 1e308
-            if np.all(np.isfinite(np.sum(c2, axis=0))):
+            if np.isfinite(np.add.reduce(c2.ravel())):
                 continue
         for j in range(c2.shape[1]):
             fin = np.isfinite(c2[:, j])
