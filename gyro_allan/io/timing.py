@@ -476,7 +476,8 @@ def other_periods(s: np.ndarray, nominal: float) -> list[dict]:
             first = min(first, b * PERIOD_BLOCK)
             stop = max(stop, first)
             st.update(first_message=first, messages=stop - first, cut=[first, stop], from_ns=int(s[first]),
-                      from_s=(int(s[first]) - t0) * 1e-9, duration_s=(int(s[max(stop - 1, first)]) - int(s[first])) * 1e-9)
+                      from_s=(int(s[first]) - t0) * 1e-9,
+                      duration_s=(int(s[max(stop - 1, first)]) - int(s[first])) * 1e-9)
         found.append(st)
     return found
 
@@ -632,7 +633,8 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
         # in order and unique (the usual case): no copies of big arrays, steps in chunks
         s, chans = stamp_ns, list(channels)
         back = order = dup = np.zeros(0, np.int64)
-        s, chans, median_step, nominal, gaps, gap_s, jitter, held, periods, other_rate = _rate_and_gaps(s, chans, nominal, other_rates)
+        (s, chans, median_step, nominal, gaps, gap_s, jitter, held, periods,
+         other_rate) = _rate_and_gaps(s, chans, nominal, other_rates)
     else:
         step = np.diff(stamp_ns)
         back = np.flatnonzero(step < 0)
@@ -659,7 +661,8 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
                 f"already covered ({interleaved} samples would interleave, halving the period): a clock "
                 f"restarted, and no sample rate can be inferred — re-stamp the recording (e.g. --stamps "
                 f"receive) or analyse the stretches before and after message {i + 1} separately")
-        s, chans, median_step, nominal, gaps, gap_s, jitter, held, periods, other_rate = _rate_and_gaps(s, chans, nominal, other_rates)
+        (s, chans, median_step, nominal, gaps, gap_s, jitter, held, periods,
+         other_rate) = _rate_and_gaps(s, chans, nominal, other_rates)
     segs = _between(gaps, s.size)
     lengths = [b - a for a, b in segs]
     report = {

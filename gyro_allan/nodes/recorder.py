@@ -231,7 +231,7 @@ class ImuRecorder(Node):
                 k = max(0, room)
                 self.get_logger().info(f"target {self.p['target_duration_s']:g} s reached within this flush: "
                                        f"{len(raws) - k} later message(s) not recorded")
-                raws, stamps, gyro = raws[:k], stamps[:k], gyro[:k]
+                raws, stamps, gyro, accel = raws[:k], stamps[:k], gyro[:k], accel[:k]
         if not raws:
             self._stop(done=True, reason="cap")
             return
