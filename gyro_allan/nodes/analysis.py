@@ -11,8 +11,10 @@ analysis (0 when published, 2 on bad input, 1 on a failure): the offline scenes 
 Publishes
 - noise/parameters (diagnostic_msgs/DiagnosticStatus, transient local, so a late EKF gets
   it): common KeyValues, then ``<quantity>_<axis>.<field>`` per axis, units in the key
-  (README, "Analysis"); a failed analysis is level ERROR, naming the previous model still
-  in force;
+  (README, "Analysis"); WARN with each statement in its message and a ``warning_<i>``
+  value when a fit does not describe its curve, an axis failed, or the recording needed a
+  warning (held samples, a rate change, motion); a failed analysis is level ERROR, naming
+  the previous model still in force;
 - imu/data: imu/data_raw with the fitted per-sample variance on the covariance diagonal of
   every analysed axis (from the first fit on; nothing before, so the node adds no load
   while the recording runs);
@@ -271,8 +273,6 @@ class NoiseAnalysis(Node):
                 self.get_logger().error(f"{key}: the fit failed ({why})")
             for key, why in summary["not_measured"].items():
                 self.get_logger().info(f"{key}: not measured — {why}")
-            for w in summary.get("warnings", []):
-                self.get_logger().warning(w)
             if not summary["axes"]:
                 raise GyroAllanError("no axis could be fitted: " + "; ".join(summary["errors"].values()))
             docs = {}
@@ -288,7 +288,7 @@ class NoiseAnalysis(Node):
                       "analysed_segments": str(summary["used"]["segments"]),
                       "analysed_samples": str(summary["used"]["samples"]),
                       **{f"{k}.not_measured": why for k, why in summary["not_measured"].items()}}
-            self._set_models(docs, common, summary["errors"])
+            self._set_models(docs, common, summary["errors"], summary.get("warnings", []))
             self.get_logger().info(f"wrote {out / 'imu.yaml'}, {out / 'allan.png'} and one model.json per axis "
                                    f"({', '.join(docs)}); {analysis.used_line(summary['used'])}")
         except GyroAllanError as exc:
@@ -337,7 +337,13 @@ class NoiseAnalysis(Node):
         self._set_models(docs, {"model_path": str(p.resolve())}, {})
         self._finish(0)
 
-    def _set_models(self, docs: dict[str, dict], common: dict[str, str], errors: dict[str, str]) -> None:
+    def _set_models(self, docs: dict[str, dict], common: dict[str, str], errors: dict[str, str],
+                    warnings: list[str] | None = None) -> None:
+        """Load and publish the models: noise/parameters is WARN, with each statement in its
+        message, when a fit does not describe its curve, an axis failed, or the recording
+        needed a warning (held samples, a stretch at another rate, motion, gravity's scale:
+        analysis.analyze_series' warnings, once only logged, so an EKF watching the status
+        took part of a recording, or a rate the driver doubled, for the answer)."""
         from gyro_allan.report import load_model_json
         self.models = {k: load_model_json(d["path"]) for k, d in docs.items()}
         self.docs = docs
@@ -346,6 +352,7 @@ class NoiseAnalysis(Node):
                      for k, d in docs.items()]
         statements = [f"{k}: {d['fit_statement']}" for k, d in docs.items() if d.get("fit_statement")]
         statements += [f"{k}: the fit failed ({why})" for k, why in errors.items()]
+        statements += list(warnings or [])
         msg = DiagnosticStatus(name="gyro_allan: noise model", hardware_id=self.p["simulated_frame_id"],
                                level=DiagnosticStatus.WARN if statements else DiagnosticStatus.OK,
                                message="; ".join(statements) or
@@ -354,6 +361,7 @@ class NoiseAnalysis(Node):
             self.get_logger().warning(line)
         fields = all_parameter_fields(docs, {"axes": ",".join(docs), **common})
         fields.update({f"{k}.error": why for k, why in errors.items()})
+        fields.update({f"warning_{i}": w for i, w in enumerate(warnings or [], 1)})
         msg.values = [KeyValue(key=k, value=v) for k, v in fields.items()]
         self._fields = fields
         self.pub_params.publish(msg)

@@ -416,3 +416,34 @@ def test_a_new_recording_replaces_the_model_everywhere_and_a_failed_one_says_so(
     assert p["failed_source"] == str(tmp_path / "missing") and p["analysis_failed"]
     assert p["gyro_z.angle_random_walk_rad_per_s_per_sqrtHz"] == second["gyro_z.angle_random_walk_rad_per_s_per_sqrtHz"]
     assert ana.alive()
+
+
+def test_a_recordings_warnings_reach_the_parameters_status(spawn, listener, tmp_path):
+    """A bag whose driver publishes each 100 Hz sample twice: the analysis drops the repeats
+    and warns; the warning was only logged, and noise/parameters said OK. Now it is WARN with
+    the warning in its message and a warning_1 value."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+
+    from gyro_allan.core.model import NoiseModel
+
+    y = simulate(NoiseModel({"angle_random_walk": 1e-3}), 300.0, 100.0, np.random.default_rng(31))
+    n = 2 * y.size
+    st = 1_700_000_000_000_000_000 + np.arange(n, dtype=np.int64) * 5_000_000
+    g = np.zeros((n, 3))
+    g[:, 2] = np.repeat(y, 2)
+    write_imu_bag(tmp_path / "held", "/imu/data_raw", st, g, np.zeros((n, 3)))
+    spawn("analysis", "gyro_allan.nodes.analysis", "--ros-args", "-p", f"bag_path:={tmp_path / 'held'}",
+          "-p", f"output_dir:={tmp_path / 'out'}", "-p", "publish_simulated:=false")
+    got: dict = {"params": None}
+    latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
+    listener.create_subscription(DiagnosticStatus, "noise/parameters",
+                                 lambda m: got.update(params={kv.key: kv.value for kv in m.values}, level=m.level,
+                                                      message=m.message), latched)
+    listener.spin_for(90.0, until=lambda: got["params"] is not None)
+    p = got["params"]
+    assert p is not None
+    assert got["level"] == DiagnosticStatus.WARN
+    assert "every sample repeats in every channel for 2 messages in a row" in p["warning_1"]
+    assert p["warning_1"] in got["message"]
+    assert float(p["gyro_z.sample_rate_hz"]) == 100.0
+    assert abs(float(p["gyro_z.angle_random_walk_rad_per_s_per_sqrtHz"]) / 1e-3 - 1) < 0.05
