@@ -338,7 +338,10 @@ def _same_samples(channels: tuple[np.ndarray, ...] | list[np.ndarray], i: np.nda
     channels, stamps alone, always: a repeated stamp is then a duplicate)."""
     same = np.ones(i.size, bool)
     for c in channels:
-        eq = c[i] == c[j]
+        a, b = c[i], c[j]
+        eq = a == b
+        if np.issubdtype(eq.dtype, np.bool_) and np.issubdtype(c.dtype, np.floating):
+            eq |= np.isnan(a) & np.isnan(b)        # a field the IMU fills with NaN: the same in both
         same &= eq.all(axis=tuple(range(1, eq.ndim))) if eq.ndim > 1 else eq
     return same
 
@@ -361,6 +364,8 @@ def held_samples(channels: tuple[np.ndarray, ...] | list[np.ndarray]) -> tuple[n
     same = None
     for c in cols:
         for j in range(c.shape[1]):
+            if np.issubdtype(c.dtype, np.floating) and not np.isfinite(c[0, j]) and not np.isfinite(c[:, j]).any():
+                continue                  # NaN throughout (finite_messages kept it): it decides nothing
             eq = c[1:, j] == c[:-1, j]
             same = eq if same is None else same & eq
             # p >= 2 in HELD_REGULAR of the runs repeats at least HELD_REGULAR / 2 of the samples

@@ -203,6 +203,9 @@ def test_held_samples_are_runs_of_one_length_and_chance_repeats_are_not():
     assert held_samples([np.zeros(100)]) is None and held_samples([np.repeat(y[:3], 2)]) is None
     assert held_samples([np.zeros(0)]) is None          # an empty record (the contract test found it)
     assert finite_messages([np.zeros(0)]) is None and finite_messages([np.zeros((0, 3))]) is None
+    # a field the IMU fills with NaN decides nothing (NaN != NaN hid every repeat)
+    unfilled = np.c_[np.repeat(y, 2), np.full(2 * y.size, np.nan)]
+    assert held_samples([unfilled])[1] == 2
     # one run in twenty of another length is still a held record
     lengths = np.where(rng.random(5000) < 0.05, 3, 2)
     held = np.repeat(rng.standard_normal(5000), lengths)
@@ -255,3 +258,15 @@ def test_a_stretch_at_another_rate_is_dropped_from_where_the_rate_changes(seed, 
     # the rate is the record's, as it is without the stretch (1 % lost biases both alike)
     alone = check_timing(np.r_[a, c - (c[0] - a[-1]) + int(1e9 / rate_hz)], np.r_[ia, ic + 2e8])[-1]["nominal_step_ns"]
     assert tm["nominal_step_ns"] == pytest.approx(alone, rel=2e-3)
+
+
+def test_a_field_filled_with_nan_does_not_hide_duplicates():
+    # NaN != NaN: with an accelerometer the IMU fills with NaN, every message stored twice
+    # differed from its copy, and was kept as a sample of a stamp clock coarser than the period
+    st = np.arange(10_000, dtype=np.int64) * 5_000_000
+    g = np.random.default_rng(0).standard_normal((10_000, 3))
+    a = np.full((10_000, 3), np.nan)
+    idx = np.sort(np.r_[np.arange(10_000), np.arange(0, 10_000, 50)])
+    s, gg, aa, tm = check_timing(st[idx], g[idx], a[idx])
+    assert tm["duplicates_dropped"] == 200 and tm["repeated_stamps"] == 0
+    assert np.array_equal(s, st) and np.array_equal(gg, g)
