@@ -413,15 +413,18 @@ PERIOD_BLOCK = 4096
 PERIOD_TOLERANCE = 0.25
 
 
-def other_periods(s: np.ndarray, nominal: float) -> list[dict]:
+def other_periods(s: np.ndarray, nominal: float, tick_ns: float = 0.0) -> list[dict]:
     """Stretches of ordered stamps whose period is not the record's ``nominal`` (a driver
     reconfigured mid-recording, or a stretch that lost many of its messages): blocks of
-    PERIOD_BLOCK stamps whose mean step, steps over 10 periods (gaps) left out, lies more than
+    PERIOD_BLOCK stamps whose mean step, gaps (below) left out, lies more than
     PERIOD_TOLERANCE from nominal, or, when most of a block's steps are such gaps, whose median
     step does; consecutive such blocks are one stretch, at their median period. The mean, not
     the median, so a clock coarser than the period (steps of 0 and one tick, 3 periods for
     200 Hz under a 15.6 ms clock) gives its mean rate, and losses of a few messages move it
-    by their share. Read in chunks, as check_timing's passes are.
+    by their share. Read in chunks, as check_timing's passes are. tick_ns: the median forward
+    step, a stamp clock's tick when it is coarser than the period; a gap is a step over 10
+    periods or 10 ticks (a 10 ms clock at 1 kHz steps 10 periods at every tick: taken for
+    gaps, every block's mean step was 0, and the whole record was another rate).
 
     A stretch's ``kind`` is "lost" when its mean step is long and its median step (over half
     its steps) is nominal: many messages lost, between which its segments are sound; else
@@ -435,16 +438,17 @@ def other_periods(s: np.ndarray, nominal: float) -> list[dict]:
         return []
     period = np.zeros(n_blocks)
     median = np.zeros(n_blocks)
+    big = 10.0 * max(nominal, tick_ns)
     per_chunk = max(1, _CHUNK // PERIOD_BLOCK)
     for b0 in range(0, n_blocks, per_chunk):
         b1 = min(b0 + per_chunk, n_blocks)
         edges = s[b0 * PERIOD_BLOCK:b1 * PERIOD_BLOCK + 1:PERIOD_BLOCK]
         period[b0:b1] = np.diff(edges) / PERIOD_BLOCK        # a block without gaps: its span
         d = np.diff(s[b0 * PERIOD_BLOCK:b1 * PERIOD_BLOCK + 1]).reshape(b1 - b0, PERIOD_BLOCK)
-        gappy = np.flatnonzero((d > 10.0 * nominal).any(axis=1))
+        gappy = np.flatnonzero((d > big).any(axis=1))
         if gappy.size:                                 # the few blocks with gaps: the steps between
             dg = d[gappy]
-            small = dg <= 10.0 * nominal
+            small = dg <= big
             count = small.sum(axis=1)
             mean = np.where(small, dg, 0).sum(axis=1) / np.maximum(count, 1)
             sparse = count < PERIOD_BLOCK // 2        # mostly gaps: their median step
@@ -550,7 +554,7 @@ def _rate_and_gaps(s: np.ndarray, chans: list[np.ndarray], nominal: float, other
     messages dropped at another rate)."""
     s, chans, nominal, held = drop_held(s, chans, nominal)
     windowed = jittered_nominal(s, nominal)
-    periods = other_periods(s, windowed or nominal) if other_rates else []
+    periods = other_periods(s, windowed or nominal, nominal) if other_rates else []
     cuts = [r["cut"] for r in periods if r["kind"] == "rate"]
     dropped = 0
     if cuts:

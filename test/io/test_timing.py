@@ -218,7 +218,7 @@ def test_held_samples_are_runs_of_one_length_and_chance_repeats_are_not():
 
 
 @pytest.mark.parametrize("rate_hz, tick_ns, jitter", [(2000, 1_000_000, 0.3), (200, 15_625_000, 0.3),
-                                                      (1000, 4_000_000, 0.2)])
+                                                      (1000, 4_000_000, 0.2), (1000, 10_000_000, 0.2)])
 def test_one_rate_under_coarse_clocks_jitter_and_losses_is_no_other_period(rate_hz, tick_ns, jitter):
     from gyro_allan.io.timing import other_periods
 
