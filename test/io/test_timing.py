@@ -270,3 +270,22 @@ def test_a_field_filled_with_nan_does_not_hide_duplicates():
     s, gg, aa, tm = check_timing(st[idx], g[idx], a[idx])
     assert tm["duplicates_dropped"] == 200 and tm["repeated_stamps"] == 0
     assert np.array_equal(s, st) and np.array_equal(gg, g)
+
+
+# one rate under many clocks, jitters and losses (seeds 0-9 by hand: no stretch cut as another
+# rate; 20-30 % lost at random is reported as "lost", never cut); the test runs fresh seeds
+@pytest.mark.parametrize("rate_hz, tick_ns, jitter, loss", [
+    (400, 1, 0.6, 0.01), (400, 1, 0.3, 0.05), (200, 1_000, 0.0, 0.0), (100, 1, 0.0, 0.2), (1000, 1, 0.45, 0.02),
+    (2000, 1_000_000, 0.3, 0.02), (200, 15_625_000, 0.3, 0.05), (100, 10_000_000, 0.3, 0.001),
+    (500, 1_000_000, 0.5, 0.01), (1000, 10_000_000, 0.2, 0.01), (1000, 16_000_000, 0.2, 0.001), (50, 1, 0.0, 0.3)])
+def test_one_rate_is_never_cut_as_another(rate_hz, tick_ns, jitter, loss):
+    for seed in (10, 11):
+        rng = np.random.default_rng(seed)
+        n = int(rate_hz * 300)
+        t = (np.arange(n) * 1e9 / rate_hz + rng.uniform(0, 1e9)
+             + rng.uniform(-jitter, jitter, n) * 1e9 / rate_hz).astype(np.int64)
+        kept = rng.random(n) >= loss
+        st = 1_700_000_000_000_000_000 + t // tick_ns * tick_ns
+        s, idx, tm = check_timing(st[kept], np.flatnonzero(kept).astype(float))
+        assert tm["other_rate_dropped"] == 0 and s.size == kept.sum()
+        assert all(r["kind"] == "lost" for r in tm["other_periods"])
