@@ -245,7 +245,7 @@ def _load_rate(args: argparse.Namespace) -> tuple[np.ndarray, float, str, dict |
                    period_text(timing, name) if timing is not None else None):
         if notice:
             print(f"warning: {notice}", file=sys.stderr)
-    if timing is not None and not 1.0 <= rate <= 1e6:
+    if timing is not None and timing["column"] and not 1.0 <= rate <= 1e6:
         print(f"warning: {where} gives {rate:.4g} Hz — if its unit is not "
               f"{series.time_column.rsplit('(', 1)[-1].rstrip(')')}, name it in the header (time_ms, stamp_ns)",
               file=sys.stderr)

@@ -914,6 +914,9 @@ def test_samples_that_are_not_numbers_are_gaps_where_they_are_and_said(tmp_path)
     row = json.loads((tmp_path / "n" / "model.json").read_text())
     assert row["row_timing"]["non_finite_dropped"] == 40 and row["row_timing"]["gap_seconds"] == pytest.approx(40 / 200)
     assert row["sample_rate_hz"] == 200 and n_of(tmp_path / "n") == pytest.approx(n_of(tmp_path / "c"), rel=1e-9)
+    # rows at a rate outside 1 Hz..1 MHz: no time column to warn about (that warning read its name)
+    r = run("analyze", tmp_path / "nan.npy", "--units", "rad/s", "--rate", 2e6, "--no-plot", "--out", tmp_path / "m")
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
     # compare's ARMA needs gap-free samples: one line that says why
     r = run("compare", tmp_path / "nan.npy", "--units", "rad/s", "--rate", 200, "--no-plot", "--out", tmp_path / "k")
     assert r.returncode == 2 and r.stderr.strip().startswith("error: ") and "\n" not in r.stderr.strip()
