@@ -229,6 +229,9 @@ def _load_rate(args: argparse.Namespace) -> tuple[np.ndarray, float, str, dict |
                                          source=f"{series.source}: its rows")
         held = timing.get("held")
         step = timing["nominal_step_ns"]          # rows
+        if not step > 0:
+            raise InputError(f"{series.source}: {timing['non_finite_dropped']} of {timing['messages']} samples are "
+                             f"not finite numbers, and no two of the rest are consecutive — give finite samples")
         if held:
             held["published_step_ns"] = 1e9 / rate
             rate /= step
@@ -386,6 +389,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
     """gyro-allan compare INPUT --units U [--rate HZ] --out DIR: Allan model against ARMA."""
     from gyro_allan.compare import compare_models, comparison_markdown, write_comparison
 
+    if not args.arma_max_samples >= 100:
+        raise InputError(f"--arma-max-samples {args.arma_max_samples} is too few for an ARMA fit — give at least "
+                         f"100 (default 40000)")
     y, rate, label, timing, quantity = _load_rate(args)
     if quantity != "gyro":
         raise InputError(f"compare models a gyro's rate; --units {args.units} is an accelerometer's — "

@@ -14,7 +14,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from gyro_allan.cli import main
@@ -197,6 +197,14 @@ def test_simulate_on_generated_model_documents(doc, suffix, duration, rate):
 @settings(max_examples=15, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(arrays(), st.sampled_from(["rad/s", "deg/h"]), st.sampled_from([100.0] * 4 + [0.0, -3.0]),
        st.sampled_from(["bic", "aic"]), st.sampled_from([2000, 2000, 0, -1]))
+# what a fresh clone's run found (the samples' non-finite values became gaps, which let
+# these arrays reach the ARMA fit): every value infinite, some or all; a scale of 1e152
+# whose AR coefficients underflow to 0; --arma-max-samples 0 (a division by zero)
+@example(np.array([np.inf, -np.inf, np.inf] * 40), "rad/s", 100.0, "bic", 2000)
+@example(np.full(120, -np.inf), "rad/s", 100.0, "bic", 2000)
+@example(np.r_[np.random.default_rng(0).standard_normal(119) * 1e152, np.inf], "rad/s", 100.0, "bic", 2000)
+@example(np.r_[np.random.default_rng(0).standard_normal(119), np.inf], "rad/s", 100.0, "aic", 0)
+@example(np.random.default_rng(0).standard_normal(120) * 1e152, "rad/s", 100.0, "bic", 2000)
 def test_compare_on_generated_arrays(arr, units, rate, criterion, arma_max):
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)

@@ -116,7 +116,8 @@ def simulate_arma(fit: ArmaFit, duration_s: float, rng: np.random.Generator) -> 
     if not process.isstationary:
         raise FitError(f"the fitted ARMA{fit.order} is not stationary — it cannot be simulated")
     # burn-in long enough for the slowest AR root to forget the zero start
-    root = float(np.max(np.abs(1.0 / process.arroots))) if fit.ar else 0.0
+    # (AR coefficients that are all 0, e.g. underflowed at 1e152 rad/s, leave no root)
+    root = float(np.max(np.abs(1.0 / process.arroots))) if fit.ar and process.arroots.size else 0.0
     burnin = int(min(10 * n, max(1000, 20.0 / max(1e-12, -math.log(max(root, 1e-300))))))
     y = process.generate_sample(nsample=n, scale=math.sqrt(fit.sigma2),
                                 distrvs=rng.standard_normal, burnin=burnin)

@@ -371,6 +371,8 @@ def held_samples(channels: tuple[np.ndarray, ...] | list[np.ndarray]) -> tuple[n
             # p >= 2 in HELD_REGULAR of the runs repeats at least HELD_REGULAR / 2 of the samples
             if np.count_nonzero(same) < HELD_REGULAR / 2 * (n - 1):
                 return None
+    if same is None:
+        return None                       # every channel NaN throughout: nothing held
     starts = np.flatnonzero(np.r_[True, ~same])
     if starts.size < 8:
         return None                       # a constant record: no sample to hold
