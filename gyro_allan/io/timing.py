@@ -543,7 +543,8 @@ def usable_samples(segments: list[tuple[int, int]]) -> int:
     return sum(b - a for a, b in segments if b - a >= 2)
 
 
-def _rate_and_gaps(s: np.ndarray, chans: list[np.ndarray], nominal: float, other_rates: bool = True):
+def _rate_and_gaps(s: np.ndarray, chans: list[np.ndarray], nominal: float, other_rates: bool = True,
+                   source: str = "the stamps"):
     """check_timing's steps on ordered stamps: held samples dropped (drop_held), stretches at
     another period found (other_periods, against the median step or, for stamps that jitter,
     the windows' period) and those at another sample rate dropped, then the period and the
@@ -565,6 +566,10 @@ def _rate_and_gaps(s: np.ndarray, chans: list[np.ndarray], nominal: float, other
         for c0, c1 in cuts:
             keep[c0:c1] = False
         dropped = int(s.size - np.count_nonzero(keep))
+        if s.size - dropped < 2:
+            raise InputError(f"{source} step at another period than their median step ({nominal * 1e-6:.6g} ms) "
+                             f"everywhere, so no sample rate can be inferred — check the stamps (--stamps receive "
+                             f"or header)")
         s, chans = s[keep], [c[keep] for c in chans]
         nominal = nominal_step(s)
     median_step = nominal
@@ -645,7 +650,7 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
         s, chans = stamp_ns, list(channels)
         back = order = dup = np.zeros(0, np.int64)
         (s, chans, median_step, nominal, gaps, gap_s, jitter, held, periods,
-         other_rate) = _rate_and_gaps(s, chans, nominal, other_rates)
+         other_rate) = _rate_and_gaps(s, chans, nominal, other_rates, source)
     else:
         step = np.diff(stamp_ns)
         back = np.flatnonzero(step < 0)
@@ -673,7 +678,7 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
                 f"restarted, and no sample rate can be inferred — re-stamp the recording (e.g. --stamps "
                 f"receive) or analyse the stretches before and after message {i + 1} separately")
         (s, chans, median_step, nominal, gaps, gap_s, jitter, held, periods,
-         other_rate) = _rate_and_gaps(s, chans, nominal, other_rates)
+         other_rate) = _rate_and_gaps(s, chans, nominal, other_rates, source)
     segs = _between(gaps, s.size)
     lengths = [b - a for a, b in segs]
     report = {
