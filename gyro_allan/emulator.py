@@ -27,7 +27,6 @@ import json
 import math
 import os
 import select
-import signal
 import sys
 import termios
 import time
@@ -42,6 +41,7 @@ from gyro_allan.core.simulate import Simulator
 from gyro_allan.crm100 import RANGES, crm100_truth, crm_response, scale_lsb_per_dps, temperature_raw
 from gyro_allan.errors import GyroAllanError, InputError
 from gyro_allan.io.bridge import FLAG_OVERRUN, encode_frame, encode_frames
+from gyro_allan.stop_signals import ignore_from_now, on_stop
 
 _IDLE_SPEED = termios.B50
 _BAUD_CONST = {b: getattr(termios, f"B{b}") for b in (9600, 19200, 38400, 57600, 115200, 230400, 460800,
@@ -342,9 +342,9 @@ def main(argv: list[str] | None = None) -> int:
     except GyroAllanError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    signal.signal(signal.SIGTERM, emu.stop)
-    signal.signal(signal.SIGINT, emu.stop)
+    on_stop(lambda _signum: emu.stop())
     emu.run()
+    ignore_from_now()
     return 0
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import signal
 from collections.abc import Callable
 
 import rclpy
@@ -15,6 +14,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from gyro_allan.errors import GyroAllanError
+from gyro_allan.stop_signals import ignore_from_now, on_stop
 
 #: latched: a subscriber that joins later still receives the last message
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
@@ -55,14 +55,13 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, threads
     rclpy's own signal handler is off: it would invalidate the context at the signal, while
     a node's reader thread still publishes ("publisher's context is invalid"). Here SIGINT and
     SIGTERM only ask the spin loop to stop (a second signal, as a terminal and ros2 launch
-    both send one, changes nothing); the node is destroyed (its threads joined) with the
+    both send one, changes nothing, even once the process is on its way out); the node is destroyed (its threads joined) with the
     context still valid, and only then is the context shut down. A bad parameter
     (GyroAllanError) is one line and exit 2; a node that sets ``exit_code`` (an offline scene
     that finished) exits with it.
     """
     stop = []
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda signum, _frame: stop.append(signum))
+    on_stop(stop.append)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     code = 0
@@ -84,5 +83,6 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, threads
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        ignore_from_now()
     if code:
         raise SystemExit(code)

@@ -55,6 +55,17 @@ class Proc:
     def alive(self) -> bool:
         return self.p.poll() is None
 
+    def interrupt_until_exit(self, every_s: float = 0.002, timeout: float = 20.0) -> int:
+        """SIGINT to the process group every ``every_s`` until it exits (a terminal's Ctrl-C, launch's SIGINTs)."""
+        deadline = time.monotonic() + timeout
+        while self.p.poll() is None and time.monotonic() < deadline:
+            try:
+                os.killpg(self.p.pid, signal.SIGINT)
+            except ProcessLookupError:
+                break
+            time.sleep(every_s)
+        return self.stop()
+
     def stop(self, timeout: float = 10.0) -> int:
         if self.p.poll() is None:
             try:

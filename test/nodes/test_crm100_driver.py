@@ -188,3 +188,23 @@ def test_ctrl_c_while_streaming_stops_cleanly_without_publish_errors(spawn, list
     assert code == 0, text
     for bad in ("reader error", "context is invalid", "Failed to publish", "Traceback"):
         assert bad not in text, text
+
+
+@pytest.mark.parametrize("name, args", [
+    ("driver", ["gyro_allan.nodes.crm100_driver", "--ros-args", "-p", "port:={tmp}/no_such_tty"]),
+    ("recorder", ["gyro_allan.nodes.recorder", "--ros-args", "-p", "output_dir:={tmp}/rec"]),
+    ("analysis", ["gyro_allan.nodes.analysis"]),
+    ("emulator", ["gyro_allan.emulator", "--link", "{tmp}/ttyCRM", "--duration-s", "60"]),
+])
+def test_sigint_after_sigint_until_it_has_exited_still_exits_0(spawn, tmp_path, name, args):
+    """Python's finalisation put SIG_DFL back: launch's SIGINT a few ms after the terminal's killed
+    a process that had already stopped cleanly (exit -2, in CI). Here SIGINT comes every 2 ms until
+    the process is gone, so one lands while it is on its way out."""
+    proc = spawn(name, *[a.format(tmp=tmp_path) for a in args])
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and not proc.text().strip():     # up: it has logged or emitted
+        time.sleep(0.05)
+    assert proc.alive(), proc.text()
+    code = proc.interrupt_until_exit()
+    assert code == 0, proc.text()
+    assert "Traceback" not in proc.text()
