@@ -119,6 +119,8 @@ def model_dict(fit: FitResult, axis: str, extra: dict | None = None, quantity: s
            "fit_statement": fit.adequacy_statement,
            "fit_tau_range_s": [float(fit.allan.tau_s[0]), float(fit.allan.tau_s[-1])],
            "fit_tau_range_reason": fit.tau_range_reason,
+           "white_noise_excess_kurtosis": fit.allan.white_excess_kurtosis,
+           "heavy_tail_statement": fit.heavy_tail_statement,
            "selection": selection_dict(fit, names),
            "ekf": ekf_summary(fit, quantity)}
     if extra:
@@ -375,4 +377,6 @@ def fit_table(fit: FitResult, truth: NoiseModel | None = None, quantity: str = "
         lines.append(f"WARNING    {fit.band_statement}")
     if fit.tau_range_reason:
         lines.append(f"fit range  {fit.tau_range_reason}")
+    if fit.heavy_tail_statement:
+        lines.append(f"note       {fit.heavy_tail_statement}")
     return "\n".join(lines)

@@ -60,6 +60,9 @@ class AllanResult:
     overlapping: bool
     #: samples of each uniform segment the curve pools (one segment: (n_samples,))
     segment_samples: tuple[int, ...] = ()
+    #: excess kurtosis of the white rate noise (0 for Gaussian; heavy tails, spikes: > 0), from
+    #: the samples' first differences (white_excess_kurtosis); widens N's interval in the fit
+    white_excess_kurtosis: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.segment_samples:
@@ -75,7 +78,7 @@ class AllanResult:
         return AllanResult(self.tau_s[keep], self.adev[keep], self.adev_lo[keep], self.adev_hi[keep],
                            self.n_terms[keep], self.edf[keep], self.alpha[keep], self.m[keep],
                            self.sample_rate_hz, self.n_samples, self.ci, self.overlapping,
-                           self.segment_samples)
+                           self.segment_samples, self.white_excess_kurtosis)
 
     def octave(self) -> AllanResult:
         """The taus whose m is a power of two (the grid the fit uses)."""
@@ -258,6 +261,55 @@ def _overlapping_sums(x: np.ndarray, ms: np.ndarray, lo: int, hi: int) -> np.nda
     return out
 
 
+@numba.njit(cache=True, nogil=True, boundscheck=False,
+           fastmath={"reassoc", "nsz", "arcp", "contract"})
+def _lag1_power_sums(x: np.ndarray) -> tuple[float, float]:  # pragma: no cover - compiled
+    # Written by hand (numba): sum d^2 and d^4 of the lag-1 second differences of the angle (the
+    # rate's first differences) in one pass, no temporaries (numpy: 3 arrays of the record's size)
+    s2 = 0.0
+    s4 = 0.0
+    far = x[2:]
+    mid = x[1:]
+    for k in range(x.size - 2):
+        d = (far[k] - mid[k]) - (mid[k] - x[k])
+        d2 = d * d
+        s2 += d2
+        s4 += d2 * d2
+    return s2, s4
+
+
+def white_excess_kurtosis(sum_d2: float, sum_d4: float, count: int) -> float:
+    """Excess kurtosis of white rate noise y from its first differences d (sums of d^2, d^4).
+
+    For independent y, cum4(d) = 2 cum4(y) and var(d) = 2 var(y), so kappa_y = 2 kappa_d with
+    kappa_d = E d^4 / (E d^2)^2 - 3 (cumulants of independent terms add; Cramer 1946, ch. 15).
+    Slow terms (B, K, R) hardly move a first difference, so they do not dilute it as they
+    dilute the samples' own."""
+    if count < 2 or not sum_d2 > 0:
+        return 0.0
+    m2 = sum_d2 / count
+    return 2.0 * (sum_d4 / count / (m2 * m2) - 3.0)
+
+
+def heavy_tail_edf(avar: np.ndarray, edf: np.ndarray, m: np.ndarray, white_var: float, kurtosis: float,
+                   n_samples: int) -> np.ndarray:
+    """The EDF of each AVAR point once the white noise's fourth cumulant is counted.
+
+    A chi-square EDF assumes Gaussian noise. White noise of variance s^2 and excess kurtosis
+    kappa adds kappa s^4 / (N m^2) to the variance of the overlapping or non-overlapping AVAR
+    at every m (each sample enters 2 terms of weight 1/m, or 2m of weight 1/m^2, in the
+    fourth-cumulant part of the variance of a sum of squares; Cramer 1946, ch. 27), against
+    the Gaussian 2 AVAR^2 / edf. The expected AVAR is at least the white part s^2 / m, so a
+    point that came out below it (by chance, at the longest taus) is weighed against that, not
+    against itself. A platykurtic kappa < 0 (uniform quantisation) keeps the Gaussian EDF,
+    which is then conservative."""
+    white = white_var / m.astype(float)
+    if not (kurtosis > 0 and white_var > 0):
+        return edf
+    ref = np.maximum(avar, white)
+    return edf / (1.0 + edf * kurtosis * (white / ref) ** 2 / (2.0 * n_samples))
+
+
 def second_difference_sums(x: np.ndarray, ms: np.ndarray, overlapping: bool = True,
                            progress: ProgressFn | None = None,
                            workers: int | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -387,6 +439,8 @@ def allan_deviation(rate: np.ndarray, sample_rate_hz: float,
     sums = np.zeros(ms.size)
     counts = np.zeros(ms.size, dtype=np.int64)
     x_longest = None
+    lag1 = np.zeros(2)             # sum d^2, d^4 of the rate's first differences (heavy tails)
+    n_d = n_lag1 = 0               # those differences, and the samples they come from
     for j, (a, b) in enumerate(segs):
         reach = ms <= (b - a) // 2          # a segment adds terms only at the taus it spans
         if not reach.any():
@@ -399,6 +453,9 @@ def allan_deviation(rate: np.ndarray, sample_rate_hz: float,
             progress(j + 1, len(segs))
         sums[reach] += s_j
         counts[reach] += c_j
+        lag1 += _lag1_power_sums(x)
+        n_d += b - a - 1
+        n_lag1 += b - a
         if j == longest:
             x_longest = x
     m_f = ms.astype(float)
@@ -409,9 +466,11 @@ def allan_deviation(rate: np.ndarray, sample_rate_hz: float,
     alphas = np.asarray(alphas, dtype=np.int64)
     phase = tuple(n + 1 for n in lengths)
     edf = np.array([edf_segments(int(a), int(m), phase, overlapping) for a, m in zip(alphas, ms)])
-    lo, hi = chi2_interval(avar, edf, ci)
+    kurt = white_excess_kurtosis(float(lag1[0]), float(lag1[1]), n_d)
+    white_var = float(lag1[0]) / max(n_d, 1) / 2.0      # var(y) = var(d) / 2, in the scaled unit
+    lo, hi = chi2_interval(avar, heavy_tail_edf(avar, edf, ms, white_var, kurt, n_lag1), ci)
     tau0 = 1.0 / sample_rate_hz
     return AllanResult(tau_s=m_f * tau0, adev=np.sqrt(avar) * k, adev_lo=np.sqrt(lo) * k,
                        adev_hi=np.sqrt(hi) * k, n_terms=counts, edf=edf, alpha=alphas, m=ms,
                        sample_rate_hz=float(sample_rate_hz), n_samples=int(sum(lengths)), ci=ci,
-                       overlapping=overlapping, segment_samples=tuple(lengths))
+                       overlapping=overlapping, segment_samples=tuple(lengths), white_excess_kurtosis=kurt)

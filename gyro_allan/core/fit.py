@@ -65,6 +65,9 @@ SELECTION_CRITERION = ("BIC on the log-AVAR likelihood (log-gamma marginals, AVA
 #: a kept term carries at least this share of the model AVAR at some measured tau (a term
 #: below it is never the largest one there, so the curve cannot separate it)
 DOMINANCE_SHARE = 0.3
+#: heavy tails are stated when they widen N's interval by this factor or more (Gaussian noise:
+#: 1 + ~1e-3 at an hour of samples, the kurtosis estimate's own scatter)
+HEAVY_TAIL_STATED = 1.1
 _ITERATIONS = 8
 _START_ITERATIONS = 6
 #: damped step lengths tried per iteration, and 0 (the current point) last
@@ -126,6 +129,8 @@ class FitResult:
     #: the power of two the curve was divided by for the fit (fit_noise_model): the GLS
     #: coefficients inside ``selection`` are in units of it; every other amplitude is not
     internal_scale: float = 1.0
+    #: how many times N's interval was widened for heavy-tailed white noise (heavy_tail_covariance)
+    heavy_tail_widening: float = 1.0
 
     @property
     def adequate(self) -> bool:
@@ -139,6 +144,16 @@ class FitResult:
             return None
         return (f"the model does not describe {tau_ranges_text(self.inadequate_taus_s, self.allan.tau_s)}"
                 " (outside the data's 95 % band)")
+
+    @property
+    def heavy_tail_statement(self) -> str | None:
+        """'the white noise is heavy-tailed (...)' when N's interval widened by 10 % or more for it, or None."""
+        if self.heavy_tail_widening < HEAVY_TAIL_STATED:
+            return None
+        return (f"the white noise is heavy-tailed (excess kurtosis {self.allan.white_excess_kurtosis:.3g}, "
+                f"Gaussian 0: spikes or bursts), so the angle random walk's interval is "
+                f"{self.heavy_tail_widening:.2g}x the Gaussian one; N gives the noise's variance, and a "
+                f"Gaussian simulation or filter reproduces that, not the spikes")
 
     @property
     def adequacy_statement(self) -> str | None:
@@ -1049,6 +1064,25 @@ def fit_noise_model(res: AllanResult, candidates: tuple[str, ...] = TERM_NAMES,
         readoff_points={n: (t, a * k) for n, (t, a) in fit.readoff_points.items()}, internal_scale=k)
 
 
+def heavy_tail_covariance(names: tuple[str, ...], c2: np.ndarray, cov: np.ndarray, res: AllanResult) -> np.ndarray:
+    """The coefficients' covariance with the white noise's excess kurtosis counted.
+
+    The fourth cumulant of white noise adds kappa (N^2 / tau_i)(N^2 / tau_j) / N_s to the AVAR
+    covariance (N_s samples; allan.heavy_tail_edf), a rank-one term along N's own basis. A
+    linear unbiased estimate's covariance under an added term X A X^T gains exactly A
+    (Rao 1967, least squares with an estimated dispersion matrix), so only Var(N^2) grows, by
+    kappa N^4 / N_s: a sample variance's (kappa + 2) sigma^4 / n against the Gaussian
+    2 sigma^4 / n (Cramer 1946, ch. 27). Gaussian data (kappa ~ 0) leave it as it was; the
+    estimates, chi2 and the selection do not change."""
+    kappa = max(res.white_excess_kurtosis, 0.0)
+    if not kappa > 0 or "angle_random_walk" not in names:
+        return cov
+    i = names.index("angle_random_walk")
+    out = np.array(cov, dtype=float, copy=True)
+    out[i, i] += kappa * float(c2[i]) ** 2 / res.n_samples
+    return out
+
+
 def _fit_unit_scale(res: AllanResult, candidates: tuple[str, ...], parametric: bool) -> FitResult:
     """fit_noise_model on a curve of order one."""
     full = res
@@ -1060,7 +1094,11 @@ def _fit_unit_scale(res: AllanResult, candidates: tuple[str, ...], parametric: b
             trimmed = select_model(res.subset(slice(k, None)), candidates, parametric)
             if trimmed.fits:
                 res, sel, range_reason = res.subset(slice(k, None)), trimmed, why
-    names, c2, cov = sel.chosen.names, sel.chosen.gls.c2, sel.chosen.gls.cov
+    names, c2 = sel.chosen.names, sel.chosen.gls.c2
+    cov = heavy_tail_covariance(names, c2, sel.chosen.gls.cov, res)
+    i_n = names.index("angle_random_walk") if "angle_random_walk" in names else None
+    widening = (math.sqrt(cov[i_n, i_n] / sel.chosen.gls.cov[i_n, i_n])
+                if i_n is not None and sel.chosen.gls.cov[i_n, i_n] > 0 else 1.0)
     estimates = {}
     for i, (n, v2) in enumerate(zip(names, c2)):
         estimates[n] = TermEstimate(math.sqrt(v2), term_interval(float(v2), float(cov[i, i])),
@@ -1073,7 +1111,8 @@ def _fit_unit_scale(res: AllanResult, candidates: tuple[str, ...], parametric: b
     ro, points = readoff(full)
     outside = taus_outside_band(model, res)
     return FitResult(model, estimates, sel.omitted, ro, points, res, sel.chi2_per_dof,
-                     sel.floor, sel, tuple(float(t) for t in res.tau_s[outside]), range_reason)
+                     sel.floor, sel, tuple(float(t) for t in res.tau_s[outside]), range_reason,
+                     heavy_tail_widening=widening)
 
 
 #: a fit range may leave out at most this share of the octave taus (at the short end)

@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 
-from gyro_allan.core.allan import AllanResult, chi2_interval
+from gyro_allan.core.allan import AllanResult, chi2_interval, heavy_tail_edf, white_excess_kurtosis
 from gyro_allan.core.edf import edf_segments
 
 #: default largest exact averaging factor
@@ -41,6 +41,7 @@ class LiveAllan:
         self.sums: list[float] = []          # per octave index k (m = 2^k)
         self.counts: list[int] = []
         self.segment_samples: list[int] = []
+        self.sum_d4 = 0.0                    # of the lag-1 terms (allan.white_excess_kurtosis)
         self._ref: float | None = None       # removed from every sample: it cancels in d
         self.break_segment()
 
@@ -66,8 +67,11 @@ class LiveAllan:
             while len(self.sums) <= k:
                 self.sums.append(0.0)
                 self.counts.append(0)
-            self.sums[k] += float(np.dot(d, d))
+            d2 = d * d
+            self.sums[k] += float(d2.sum())
             self.counts[k] += int(j.size)
+            if k == 0:                      # the rate's first differences: their d^4 for the tails
+                self.sum_d4 += float(np.dot(d2, d2))
 
     def update(self, y: np.ndarray) -> None:
         """Append consecutive samples of the current segment (any unit; SI recommended)."""
@@ -121,11 +125,14 @@ class LiveAllan:
         alphas = np.zeros(ms.size, dtype=np.int64) if alphas is None else np.asarray(alphas, dtype=np.int64)
         phase = tuple(n + 1 for n in segs)
         edf = np.array([edf_segments(int(a), int(m), phase, True) for a, m in zip(alphas, ms)])
-        lo, hi = chi2_interval(avar, edf, ci)
+        n_d = self.counts[0] if self.counts else 0
+        kurt = white_excess_kurtosis(self.sums[0], self.sum_d4, n_d) if n_d else 0.0
+        white_var = self.sums[0] / n_d / 2.0 if n_d else 0.0
+        lo, hi = chi2_interval(avar, heavy_tail_edf(avar, edf, ms, white_var, kurt, int(sum(segs))), ci)
         return AllanResult(tau_s=ms / self.sample_rate_hz, adev=np.sqrt(avar), adev_lo=np.sqrt(lo),
                            adev_hi=np.sqrt(hi), n_terms=counts, edf=edf, alpha=alphas, m=ms,
                            sample_rate_hz=self.sample_rate_hz, n_samples=int(sum(segs)), ci=ci,
-                           overlapping=True, segment_samples=segs)
+                           overlapping=True, segment_samples=segs, white_excess_kurtosis=kurt)
 
     @property
     def memory_floats(self) -> int:

@@ -153,6 +153,60 @@ class TestIntervals:
         assert 0.60 <= np.mean(inside) <= 0.78
 
 
+    @staticmethod
+    def _spiky(seed: int, n: int, share: float, wider: float, sd: float) -> np.ndarray:
+        """White noise of sd, a share of its samples `wider` times wider (a contaminated normal)."""
+        rng = np.random.default_rng([seed, 77])
+        w = rng.standard_normal(n) * (sd / math.sqrt(share * wider**2 + 1.0 - share))
+        w[rng.random(n) < share] *= wider
+        return w
+
+    def test_heavy_tailed_white_noise_widens_the_angle_random_walk_interval_until_it_covers(self):
+        """The Xsens record's white noise has excess kurtosis 116; its N claimed +-0.1 % while
+        ten stretches of it scatter by 3 %. Here 1 % of the samples are 10x wider (kurtosis 73),
+        20 min at 100 Hz, 40 recordings (seeds 500..; the formula has no tuned constant, the
+        bench reports seeds 1000..): the Gaussian interval covers N in about 10 %, the reported
+        one near 68 % (sd of a coverage from 40 runs: 7 points). The AVAR point at tau0 widens
+        alike. Gaussian noise of the same seeds is left as it was, and says nothing."""
+        from gyro_allan.core.fit import term_interval
+        n_true, fs, n = 1e-3, 100.0, 120_000
+        sd = n_true * math.sqrt(fs)
+        cover, cover_gauss, cover_tau0 = [], [], []
+        for seed in range(500, 540):
+            res = allan_deviation(self._spiky(seed, n, 0.01, 10.0, sd), fs, "octave")
+            fit = fit_noise_model(res)
+            e = fit.estimates["angle_random_walk"]
+            cover.append(e.ci68[0] <= n_true <= e.ci68[1])
+            sel = fit.selection.chosen
+            i = sel.names.index("angle_random_walk")
+            lo, hi = (fit.internal_scale * v for v in term_interval(float(sel.gls.c2[i]), float(sel.gls.cov[i, i])))
+            cover_gauss.append(lo <= n_true <= hi)
+            cover_tau0.append(res.adev_lo[0] <= sd <= res.adev_hi[0])      # AVAR(tau0) of white = sd^2
+            assert res.white_excess_kurtosis > 40 and fit.heavy_tail_widening > 3
+            assert "heavy-tailed" in fit.heavy_tail_statement
+            assert "heavy-tailed" in model_dict(fit, "z")["heavy_tail_statement"]
+            g = fit_noise_model(allan_deviation(self._spiky(seed, n, 0.0, 1.0, sd), fs, "octave"))
+            assert g.heavy_tail_widening < 1.02 and g.heavy_tail_statement is None
+        assert 0.5 <= np.mean(cover) <= 0.85, np.mean(cover)
+        assert 0.5 <= np.mean(cover_tau0) <= 0.85, np.mean(cover_tau0)
+        assert np.mean(cover_gauss) <= 0.3, np.mean(cover_gauss)
+
+    def test_the_real_xsens_record_is_heavy_tailed_and_its_stretches_agree_with_their_intervals(self, adis_path):
+        """Ten stretches of the Xsens MTi-G record: their N scatter by ~3 %, and each claimed a
+        68 % half-width of 0.32 % before the kurtosis term; now about 2.2 %."""
+        g = np.asarray(np.load(adis_path.parent / "xsens_mtig_gyro_x.npz")["gyro"], float)
+        n = g.size // 10
+        vals, half = [], []
+        for j in range(10):
+            fit = fit_noise_model(allan_deviation(g[j * n:(j + 1) * n], 100.0, "octave"))
+            e = fit.estimates["angle_random_walk"]
+            vals.append(e.value)
+            half.append((e.ci68[1] - e.ci68[0]) / 2 / e.value)
+            assert fit.heavy_tail_statement is not None
+        scatter = np.std(vals, ddof=1) / np.mean(vals)
+        assert 0.5 * scatter <= np.median(half) <= 2.0 * scatter, (scatter, np.median(half))
+
+
 KALIBR = NoiseModel({"angle_random_walk": 1e-3, "rate_random_walk": 2e-5})
 
 

@@ -65,3 +65,27 @@ def test_memory_is_bounded_by_levels_of_2_exact_m():
     levels = int(np.log2(400_000 / 2**9)) + 2
     assert live.memory_floats <= levels * (2 * 2**8 + 1)
     assert live.result().m[-1] == 2 ** int(np.log2(200_000))
+
+
+def test_heavy_tails_and_their_intervals_match_the_batch_estimator():
+    """The live curve's white-noise kurtosis (its lag-1 terms' d^4) and the intervals it widens
+    are the batch curve's, over segments and any chunking; a spiky record has kurtosis ~70."""
+    rng = np.random.default_rng(12)
+    y = rng.normal(0, 1, 120_000)
+    y[rng.random(y.size) < 0.01] *= 10.0
+    segs = [(0, 30_000), (30_500, 120_000)]
+    live = LiveAllan(100.0, exact_m=2**16)
+    for a, b in segs:
+        live.break_segment()
+        feed(live, y[a:b], rng)
+    r = live.result()
+    ref = allan_deviation(y, 100.0, "octave", segments=segs)
+    assert r.white_excess_kurtosis == pytest.approx(ref.white_excess_kurtosis, rel=1e-9)
+    assert 40 < ref.white_excess_kurtosis < 110
+    np.testing.assert_allclose(r.adev_lo, ref.adev_lo, rtol=1e-9)
+    np.testing.assert_allclose(r.adev_hi, ref.adev_hi, rtol=1e-9)
+    from gyro_allan.core.allan import chi2_interval
+    _, hi_gauss = chi2_interval(ref.avar, ref.edf, 0.68)        # ref.edf stays the Gaussian EDF
+    widened = (ref.adev_hi - ref.adev) / (np.sqrt(hi_gauss) - ref.adev)
+    assert widened[0] > 3 and widened[-1] < 1.01    # at tau0, and not where the noise is averaged
+
