@@ -174,7 +174,7 @@ def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, 
                          f"({len(segs)} segments between gaps) — record longer without interruption")
     n_used = usable_samples(segs)
     warnings = [w for w in [held_text(series.timing, series.topic), period_text(series.timing, series.topic),
-                            motion_warning(series)] if w]
+                            motion_warning(series), spike_warning(series)] if w]
     warnings += [w for w in [gravity_warning(series)] if w] if any(q == "accel" for q, _ in axes) else []
     t0 = time.perf_counter()
     # One axis' Allan passes at a time, on every core (the kernel releases the GIL), so one
@@ -293,7 +293,9 @@ def cut_motion(series: ImuSeries) -> ImuSeries:
 
     if series.stamp_ns.size < 2 or series.sample_rate_hz <= 0:
         return series
-    intervals, peak = find_motion(series.stamp_ns, series.gyro_rad_s, series.sample_rate_hz)
+    intervals, peak, spikes = find_motion(series.stamp_ns, series.gyro_rad_s, series.sample_rate_hz)
+    if spikes:
+        series = dataclasses.replace(series, timing={**series.timing, "spikes": spikes})
     if not intervals:
         return series
     st = series.stamp_ns
@@ -307,9 +309,26 @@ def cut_motion(series: ImuSeries) -> ImuSeries:
     tm["motion_samples_excluded"] = int((~keep).sum())
     tm["motion"] = {"intervals_s": [[(a - t0) * 1e-9, (b - a) * 1e-9] for a, b in intervals],
                     "peak_sigma": peak, "threshold_sigma": MOTION_K_SIGMA, "pad_s": MOTION_PAD_S}
+    if spikes:
+        tm["spikes"] = spikes
     return dataclasses.replace(series, stamp_ns=st, gyro_rad_s=gyro, accel_m_s2=accel,
                                sample_rate_hz=1e9 / tm["nominal_step_ns"] if tm["nominal_step_ns"] else 0.0,
                                timing=tm)
+
+
+def spike_warning(series: ImuSeries) -> str | None:
+    """One line on the spikes the motion check kept (departures over its threshold shorter
+    than MOTION_MIN_SAMPLES), or None."""
+    from gyro_allan.recording import MOTION_K_SIGMA, MOTION_MIN_SAMPLES
+
+    spikes = series.timing.get("spikes")
+    if not spikes:
+        return None
+    axes = ", ".join(f"gyro_{a} {v['spikes']} (up to {v['peak_sigma']:.0f} sigma)" for a, v in spikes.items())
+    return (f"{series.topic}: spikes over {MOTION_K_SIGMA:g} sigma of the noise, shorter than "
+            f"{MOTION_MIN_SAMPLES} samples: {axes}; kept as noise, not cut as motion — they are part of the "
+            f"variance N reports (a heavy-tail note says what they do to its interval); if they are "
+            f"glitches of the sensor or its link, fix them there")
 
 
 def motion_warning(series: ImuSeries) -> str | None:

@@ -135,6 +135,10 @@ def read_recording(output_dir: str | Path, topic: str | None, stamps: str = "hea
     timing["non_finite_dropped"] = sum(p.timing.get("non_finite_dropped", 0) for p in parts)
     timing["non_finite_at"] = next((p.timing["non_finite_at"] for p in parts if p.timing.get("non_finite_dropped")), [])
     timing["motion_samples_excluded"] = excluded
+    spikes = {a: {"spikes": int(c["spikes"]), "peak_sigma": float(c.get("spike_peak_sigma", 0.0))}
+              for a, c in quality.get("static_check", {}).items() if c.get("spikes")}
+    if spikes:      # what the recorder's static check kept as noise (analysis.spike_warning)
+        timing["spikes"] = spikes
     timing["files"] = len(files)
     timing["empty_files"] = len(empty)
     series = ImuSeries(parts[0].topic, parts[0].frame_id, np.concatenate(stamp_l), np.concatenate(gyro_l),
@@ -148,23 +152,36 @@ def read_recording(output_dir: str | Path, topic: str | None, stamps: str = "hea
 
 #: a gyro rate this many sigma of its noise from the static reference is motion (StaticCheck)
 MOTION_K_SIGMA = 10.0
+#: ... once it has lasted this many samples in a row; a shorter departure is a spike, kept as noise.
+#: Cut with the pad, the spikes of a heavy-tailed gyro (1 % of its samples 10x wider) took 43 % of
+#: a 20-min bag and left N 21 % low; a turn, a pick-up or a knock lasts longer than two samples
+MOTION_MIN_SAMPLES = 3
 
 
 @dataclass
 class StaticCheck:
-    """Flags samples whose rate departs from the static reference by more than k sigma.
+    """Flags samples whose rate departs from the static reference by more than k sigma for
+    ``min_run`` samples in a row or more; shorter departures are spikes, counted, not flagged.
 
     sigma: per-sample noise from the first ``warmup`` samples (MAD of first differences /
     sqrt(2), robust to a bias); reference: median of the clean samples of each flush,
-    followed with a time constant of ``follow_s`` (bias drift is not motion).
+    followed with a time constant of ``follow_s`` (bias drift is not motion). A motion is
+    flagged from its first sample when that lies in the same batch; else the cut's pad
+    (MOTION_PAD_S) covers the min_run - 1 samples the last batch could not yet judge.
     """
 
     k_sigma: float = MOTION_K_SIGMA
     warmup: int = 500
     follow_s: float = 60.0
+    min_run: int = MOTION_MIN_SAMPLES
     sigma: float | None = None
     reference: float | None = None
+    #: departures shorter than min_run that have ended, and the largest of them, in sigma
+    spikes: int = 0
+    spike_peak_sigma: float = 0.0
     _warm: list[np.ndarray] = field(default_factory=list)
+    _run: int = 0                   # departed samples in a row at the end of the last batch
+    _run_peak: float = 0.0          # their largest departure, sigma
 
     def update(self, t_s: np.ndarray, rate: np.ndarray) -> np.ndarray:
         """Motion mask for this batch."""
@@ -177,13 +194,45 @@ class StaticCheck:
             self.sigma = max(1.4826 * float(np.median(np.abs(d - np.median(d)))) / math.sqrt(2.0), 1e-12)
             self.reference = float(np.median(warm))
             self._warm.clear()
-        moving = np.abs(rate - self.reference) > self.k_sigma * self.sigma
-        clean = rate[~moving]
+        dev = np.abs(rate - self.reference) / self.sigma
+        over = dev > self.k_sigma
+        moving = self._long_runs(over, dev)
+        clean = rate[~over]
         if clean.size and t_s.size > 1:
             span = float(t_s[-1] - t_s[0]) or 1.0
             w = min(1.0, span / self.follow_s)
             self.reference += w * (float(np.median(clean)) - self.reference)
         return moving
+
+    def _long_runs(self, over: np.ndarray, dev: np.ndarray) -> np.ndarray:
+        """The samples of ``over`` in a run of min_run or more (the run so far, across batches);
+        runs that ended shorter are counted as spikes."""
+        idx = np.arange(over.size)
+        # the last index at or before i that was not over; a run carried in starts before 0
+        last_not = np.maximum.accumulate(np.where(over, -1 - self._run, idx))
+        run = np.where(over, idx - last_not, 0)
+        if over.size and not over[0] and 0 < self._run < self.min_run:
+            self._count_spike(self._run_peak)               # the last batch's trailing run ended here
+        ends = np.flatnonzero(over[:-1] & ~over[1:])
+        for e in ends[run[ends] < self.min_run]:
+            start = e - run[e] + 1
+            self._count_spike(max(float(dev[max(start, 0):e + 1].max()),
+                                  self._run_peak if start < 0 else 0.0))
+        if over.size:
+            tail = int(run[-1])
+            first = over.size - min(tail, over.size)
+            peak = float(dev[first:].max()) if tail else 0.0
+            self._run_peak = max(peak, self._run_peak) if tail > over.size else peak
+            self._run = tail
+        moving = over & (run >= self.min_run)
+        qualified = np.flatnonzero(run == self.min_run)     # a run that just became motion: from its start
+        for back in range(1, self.min_run):
+            moving[qualified[qualified >= back] - back] = True
+        return moving
+
+    def _count_spike(self, peak_sigma: float) -> None:
+        self.spikes += 1
+        self.spike_peak_sigma = max(self.spike_peak_sigma, peak_sigma)
 
 
 @dataclass
@@ -323,7 +372,8 @@ class Quality:
         flags = {k: c.update(stamps * 1e-9, gyro[:, k]) for k, c in checks.items()}
         for k, c in checks.items():
             if c.sigma is not None:
-                self.static_check["xyz"[k]] = {"sigma": c.sigma, "reference": c.reference}
+                self.static_check["xyz"[k]] = {"sigma": c.sigma, "reference": c.reference, "spikes": c.spikes,
+                                               "spike_peak_sigma": c.spike_peak_sigma}
         moving = np.logical_or.reduce(list(flags.values())) if flags else np.zeros(stamps.size, bool)
         self.motion_samples += int(moving.sum())
         # contiguous flagged runs, merged across batches (and runs: motion_since_ns persists)
@@ -361,11 +411,12 @@ def in_motion(stamp_ns: np.ndarray, intervals, pad_s: float = MOTION_PAD_S) -> n
 
 
 def find_motion(stamp_ns: np.ndarray, gyro: np.ndarray, rate_hz: float, k_sigma: float = MOTION_K_SIGMA,
-                batch_s: float = 10.0) -> tuple[list[list[int]], dict[str, float]]:
+                batch_s: float = 10.0) -> tuple[list[list[int]], dict[str, float], dict[str, dict]]:
     """The recorder's static check over a whole record in stamp order (a bag analysed after
     the fact): StaticCheck per gyro axis on batches of batch_s, Quality's motion runs.
-    Returns the motion intervals [start, stop) ns and each axis' largest departure in sigma
-    ({"x": 35.2}). An axis that is 0 throughout flags nothing (its reference is 0)."""
+    Returns the motion intervals [start, stop) ns, each axis' largest departure in sigma
+    ({"x": 35.2}) and the spikes it kept ({"z": {"spikes": 384, "peak_sigma": 61.0}}, axes
+    with none left out). An axis that is 0 throughout flags nothing (its reference is 0)."""
     q = Quality()
     checks = {k: StaticCheck(k_sigma=k_sigma) for k in range(3)}
     step = max(1, int(round(batch_s * rate_hz)))
@@ -380,7 +431,11 @@ def find_motion(stamp_ns: np.ndarray, gyro: np.ndarray, rate_hz: float, k_sigma:
                 peak[k] = max(peak[k], float(np.max(np.abs(g[:, k] - ref))) / sigma)
     if q.motion_since_ns is not None:
         q.motion_intervals_ns.append([q.motion_since_ns, int(stamp_ns[-1]) + 1])
-    return q.motion_intervals_ns, {"xyz"[k]: v for k, v in peak.items()}
+    for c in checks.values():
+        if 0 < c._run < c.min_run:               # a spike at the very end of the record
+            c._count_spike(c._run_peak)
+    spikes = {"xyz"[k]: {"spikes": c.spikes, "peak_sigma": c.spike_peak_sigma} for k, c in checks.items() if c.spikes}
+    return q.motion_intervals_ns, {"xyz"[k]: v for k, v in peak.items()}, spikes
 
 
 def restore_checks(quality: Quality, checks: dict[int, StaticCheck]) -> None:
@@ -389,6 +444,7 @@ def restore_checks(quality: Quality, checks: dict[int, StaticCheck]) -> None:
         state = quality.static_check.get("xyz"[k])
         if state:
             c.sigma, c.reference = float(state["sigma"]), float(state["reference"])
+            c.spikes, c.spike_peak_sigma = int(state.get("spikes", 0)), float(state.get("spike_peak_sigma", 0.0))
 
 
 def unaccounted(output_dir: Path, after_ns: int | None, block: int = 100_000):

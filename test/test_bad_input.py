@@ -627,6 +627,31 @@ def test_a_bag_in_which_the_imu_turned_is_cut_where_it_moved_and_says_so(tmp_pat
     assert f"gyro_z    WARNING: {kept['axes']['gyro_z']['fit_statement']}" in r.stdout
 
 
+def test_a_gyro_with_spikes_keeps_them_as_noise_and_says_so(tmp_path):
+    # 20 min at 100 Hz, N = 1e-3 rad/s/sqrt(Hz) on every axis; gyro_z's noise heavy-tailed (1 %
+    # of its samples 10x wider, the same variance). Its ~340 one-sample spikes over 10 sigma were
+    # cut as motion, each with 1 s more on each side: 51 651 samples (43 %) of all six axes went,
+    # 180 segments of at most 24.7 s, and gyro_z's N came out 21 % low
+    n, rate, sd = 120_000, 100.0, 1e-3 * np.sqrt(100.0)
+    rng = np.random.default_rng(5)
+    st = 1_700_000_000_000_000_000 + np.arange(n, dtype=np.int64) * 10_000_000
+    g = rng.standard_normal((n, 3)) * sd
+    g[:, 2] = rng.standard_normal(n) * (sd / np.sqrt(0.01 * 100 + 0.99))
+    g[rng.random(n) < 0.01, 2] *= 10.0
+    write_imu_bag(tmp_path / "b", "/imu/data_raw", st, g, rng.standard_normal((n, 3)) * 0.01 + [0, 0, 9.81])
+    r = run("analyze", tmp_path / "b", "--no-plot", "--axes", "gyro", "--out", tmp_path / "o")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["used"]["motion_samples_excluded"] == 0 and summary["used"]["segments"] == 1
+    (w,) = summary["warnings"]
+    assert "spikes over 10 sigma of the noise, shorter than 3 samples: gyro_z " in w and "kept as noise" in w
+    assert "gyro_x" not in w and f"warning: {w}" in r.stderr
+    z = summary["axes"]["gyro_z"]
+    assert z["terms"]["angle_random_walk"]["value"] == pytest.approx(1e-3, rel=0.05)
+    assert "heavy-tailed" in z["heavy_tail_statement"] and f"gyro_z    note: {z['heavy_tail_statement']}" in r.stdout
+    assert summary["axes"]["gyro_x"]["heavy_tail_statement"] is None
+
+
 def test_a_pick_up_at_the_end_is_cut_with_its_onset(tmp_path):
     # the last 5 s ramp to 1 rad/s on x (the IMU picked up): its first 0.7 s lie under 10 sigma;
     # cut at the flags only, they left x's model outside its curve (chi2/dof 4.9, one seed)
@@ -700,7 +725,7 @@ def test_the_motion_check_cuts_nothing_from_static_noise():
             if lsb:
                 g = np.round(g / lsb) * lsb
             st = np.arange(g.shape[0], dtype=np.int64) * int(1e9 / rate)
-            intervals, peak = find_motion(st, g, rate)
+            intervals, peak, spikes = find_motion(st, g, rate)
             assert intervals == [] and max(peak.values()) < 8, (rate, lsb, seed, peak)
 
 
@@ -710,7 +735,7 @@ def test_the_motion_check_cuts_nothing_from_the_real_adis16405(adis_path):
     d = np.load(adis_path)
     g = np.radians(d["gyro_dps"])
     st = np.arange(g.shape[0], dtype=np.int64) * 10_000_000
-    intervals, peak = find_motion(st, g, 100.0)
+    intervals, peak, spikes = find_motion(st, g, 100.0)
     assert intervals == [] and max(peak.values()) < 8, peak
 
 

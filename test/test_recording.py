@@ -223,3 +223,24 @@ def test_a_recorder_directory_says_what_its_files_and_its_chains_dropped(tmp_pat
     assert tm["other_periods"][0]["from_s"] == pytest.approx(300.0, abs=0.1)
     assert series.stamp_ns.size == 30_000 + 20_000 - bad.size - tm["other_rate_dropped"]
     assert np.all(np.diff(series.stamp_ns) == STEP)
+
+
+@pytest.mark.parametrize("batch", [1, 2, 3, 7, 100, 6000])
+def test_departures_shorter_than_three_samples_are_spikes_kept_and_counted_in_any_batching(batch):
+    """A heavy-tailed gyro's spikes were cut as motion, each with 1 s more on each side: 43 %
+    of a 20-min bag went, and N came out 21 % low. One- and two-sample departures are spikes
+    now (counted, with their peak), a three-sample one is motion from its first sample, and
+    how the stream is cut into batches changes what is counted in nothing."""
+    st, g = _stream(6000)
+    for at, width, size in [(1000, 1, 0.05), (1500, 2, -0.08), (2999, 2, 0.2), (4000, 3, 0.05), (5999, 1, 0.05)]:
+        g[at:at + width, 2] += size
+    q, checks = Quality(), _checks()
+    for a in range(0, st.size, batch):
+        q.update(st[a:a + batch], g[a:a + batch], checks)
+    ((start, stop),) = q.intervals()
+    # from its first sample when the batch holds it; else at most 2 samples late, within the pad
+    assert stop == int(st[4003]) and int(st[4000]) <= start <= int(st[4002])
+    assert start == int(st[4000]) or 4000 // batch != 4002 // batch
+    c = checks[2]
+    # the spike at the last sample has not ended yet: find_motion counts it at the record's end
+    assert c.spikes == 3 and c.spike_peak_sigma == pytest.approx(0.2 / c.sigma, rel=0.05)
