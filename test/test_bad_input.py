@@ -632,7 +632,7 @@ def test_a_gyro_with_spikes_keeps_them_as_noise_and_says_so(tmp_path):
     # of its samples 10x wider, the same variance). Its ~340 one-sample spikes over 10 sigma were
     # cut as motion, each with 1 s more on each side: 51 651 samples (43 %) of all six axes went,
     # 180 segments of at most 24.7 s, and gyro_z's N came out 21 % low
-    n, rate, sd = 120_000, 100.0, 1e-3 * np.sqrt(100.0)
+    n, sd = 120_000, 1e-3 * np.sqrt(100.0)
     rng = np.random.default_rng(5)
     st = 1_700_000_000_000_000_000 + np.arange(n, dtype=np.int64) * 10_000_000
     g = rng.standard_normal((n, 3)) * sd
