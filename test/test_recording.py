@@ -226,7 +226,7 @@ def test_a_recorder_directory_says_what_its_files_and_its_chains_dropped(tmp_pat
 
 
 @pytest.mark.parametrize("batch", [1, 2, 3, 7, 100, 6000])
-def test_departures_shorter_than_three_samples_are_spikes_kept_and_counted_in_any_batching(batch):
+def test_departures_shorter_than_three_samples_are_spikes_kept_and_counted_in_any_batching(batch, tmp_path):
     """A heavy-tailed gyro's spikes were cut as motion, each with 1 s more on each side: 43 %
     of a 20-min bag went, and N came out 21 % low. One- and two-sample departures are spikes
     now (counted, with their peak), a three-sample one is motion from its first sample, and
@@ -244,3 +244,11 @@ def test_departures_shorter_than_three_samples_are_spikes_kept_and_counted_in_an
     c = checks[2]
     # the spike at the last sample has not ended yet: find_motion counts it at the record's end
     assert c.spikes == 3 and c.spike_peak_sigma == pytest.approx(0.2 / c.sigma, rel=0.05)
+    # what the recorder counted reaches a recorder directory's analysis (its warning line)
+    from gyro_allan.analysis import spike_warning
+    from gyro_allan.recording import write_quality
+    _write_segment(tmp_path, st, g)
+    write_quality(tmp_path, q, {})
+    series, _ = read_recording(tmp_path, "imu/data_raw")
+    assert series.timing["spikes"] == {"z": {"spikes": 3, "peak_sigma": c.spike_peak_sigma}}
+    assert "gyro_z 3 (up to" in spike_warning(series)
