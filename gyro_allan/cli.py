@@ -465,21 +465,28 @@ def _length_text(seconds: float | None) -> str:
     return f"{seconds / 3600.0:.3g} h"
 
 
-def _model_json_rate(path: str) -> float | None:
-    """sample_rate_hz of a model.json (or of DIR/model.json), or None."""
+def _model_json_number(path: str, key: str) -> float | None:
+    """A finite number of a model.json (or of DIR/model.json), or None."""
     p = Path(path)
     p = p / "model.json" if p.is_dir() else p
     try:
-        v = json.loads(p.read_text()).get("sample_rate_hz")
+        v = json.loads(p.read_text()).get(key)
     except (OSError, ValueError, AttributeError):
         return None
-    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0
+    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
     return float(v) if ok else None
+
+
+def _model_json_rate(path: str) -> float | None:
+    """sample_rate_hz of a model.json (or of DIR/model.json), or None."""
+    v = _model_json_number(path, "sample_rate_hz")
+    return v if v is not None and v > 0 else None
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
     """gyro-allan plan (--model M | --term NAME=VALUE UNIT ...) --target TERM:PCT ... [--rate HZ]."""
     from gyro_allan.core.model import NoiseModel, TERM_BY_NAME
+    from gyro_allan.core.fit import HEAVY_TAIL_STATED
     from gyro_allan.core.plan import CAP_S, EDGE_HALF_WIDTH, halfwidths, parse_target, parse_term, plan
     from gyro_allan.report import load_model_json, model_quantity, model_warning, term_names
 
@@ -501,7 +508,9 @@ def cmd_plan(args: argparse.Namespace) -> int:
             raise InputError("the sample rate is unknown — give --rate HZ")
     targets = dict(parse_target(t) for t in args.target)
     out = _out_dir(args.out) if args.out else None
-    p = plan(model, rate, targets)
+    # heavy-tailed white noise, as the recording showed it: N's planned interval widens as the fit's does
+    kurtosis = max(_model_json_number(args.model, "white_noise_excess_kurtosis") or 0.0, 0.0) if args.model else 0.0
+    p = plan(model, rate, targets, white_excess_kurtosis=kurtosis)
     warning = model_warning(args.model, "the plan") if args.model else None
     if warning:
         print(f"warning: {warning}", file=sys.stderr)
@@ -514,11 +523,17 @@ def cmd_plan(args: argparse.Namespace) -> int:
                      "half_width_relative": {label[n]: list(v) for n, v in p.table.items()}},
            "model_si": {label[n]: v for n, v in model.coefficients.items()},
            "model_si_unit": {label[n]: names[n][1] for n in model.coefficients},
-           "may_be_left_out": [label[n] for n in p.at_the_edge]}
+           "may_be_left_out": [label[n] for n in p.at_the_edge], "white_noise_excess_kurtosis": kurtosis}
     if args.json:
         print(json.dumps(doc, indent=2))
     else:
         print(f"plan at {rate:g} Hz — predicted 68 % half-width of each term against recording length")
+        arw = "angle_random_walk"
+        if kurtosis > 0 and arw in p.table:
+            wider = p.table[arw][-1] / halfwidths(model, p.table_s[-1], rate)[arw]
+            if wider >= HEAVY_TAIL_STATED:
+                print(f"the model's white noise is heavy-tailed (excess kurtosis {kurtosis:.3g}, from its "
+                      f"model.json): {label[arw]}'s half-width is {wider:.2g}x the Gaussian one")
         head = f"{'term':<34}" + "".join(f"{h / 3600:>9g} h" for h in p.table_s)
         print(head)
         for n, row in p.table.items():
@@ -540,7 +555,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     if never:
         # an answer the model cannot give is refused, not returned as the longest length tried
         said = "; ".join(f"{label[n]} to {100 * p.targets[n]:g} % (predicted "
-                         f"{100 * halfwidths(model, CAP_S, rate)[n]:.3g} % after {CAP_S / 3600:g} h)" for n in never)
+                         f"{100 * halfwidths(model, CAP_S, rate, kurtosis)[n]:.3g} % after {CAP_S / 3600:g} h)" for n in never)
         raise InputError(f"not reachable within {CAP_S / 3600:g} h: {said} — ask for a looser target")
     if out is not None:
         from gyro_allan.plot import plot_plan

@@ -170,6 +170,35 @@ def test_plan_from_a_model_json_and_an_unreachable_target(tmp_path, capsys):
     assert not (tmp_path / "never").exists()
 
 
+def test_plan_from_a_heavy_tailed_model_json_widens_n_as_the_fit_does(tmp_path, capsys):
+    # the fit widened N's interval for heavy-tailed white noise; planned from its model.json,
+    # N's half-width at the recording's length is the one the fit reported, not 7.7x narrower
+    from gyro_allan.cli import main as cli_main
+    from gyro_allan.core.allan import allan_deviation
+    from gyro_allan.core.fit import fit_noise_model
+    from gyro_allan.report import model_dict, write_model_json
+
+    rng = np.random.default_rng(3)
+    y = rng.standard_normal(360_000) * (0.01 / math.sqrt(1.99))
+    y[rng.random(y.size) < 0.01] *= 10.0
+    fit = fit_noise_model(allan_deviation(y, 100.0, "octave"))
+    write_model_json(tmp_path / "model.json", model_dict(fit, "z"))
+    e = fit.estimates["angle_random_walk"]
+    reported = (e.ci68[1] - e.ci68[0]) / 2 / e.value
+    assert cli_main(["plan", "--model", str(tmp_path / "model.json"), "--target", "N:1%", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    planned = doc["table"]["half_width_relative"]["angle_random_walk"][2]        # at 1 h
+    assert planned == pytest.approx(reported, rel=0.1) and doc["white_noise_excess_kurtosis"] > 40
+    assert cli_main(["plan", "--model", str(tmp_path / "model.json"), "--target", "N:1%"]) == 0
+    assert "the model's white noise is heavy-tailed (excess kurtosis" in capsys.readouterr().out
+    # the same model without its kurtosis plans for Gaussian noise, several times narrower
+    doc = json.loads((tmp_path / "model.json").read_text())
+    del doc["white_noise_excess_kurtosis"]
+    (tmp_path / "gauss.json").write_text(json.dumps(doc))
+    assert cli_main(["plan", "--model", str(tmp_path / "gauss.json"), "--target", "N:1%", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["table"]["half_width_relative"]["angle_random_walk"][2] < planned / 3
+
+
 def test_plan_says_when_a_target_leaves_the_term_at_the_edge_of_the_selection(capsys):
     from gyro_allan.cli import main as cli_main
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gyro_allan.core.allan import AllanResult
-from gyro_allan.core.fit import coefficient_covariance, power_of_two_scale, term_interval
+from gyro_allan.core.fit import coefficient_covariance, heavy_tail_covariance, power_of_two_scale, term_interval
 from gyro_allan.core.model import NoiseModel, avar_basis
 from gyro_allan.errors import InputError
 
@@ -32,7 +32,8 @@ CAP_S = 1000 * 3600.0
 MIN_S = 16.0
 
 
-def expected_result(model: NoiseModel, duration_s: float, sample_rate_hz: float) -> AllanResult:
+def expected_result(model: NoiseModel, duration_s: float, sample_rate_hz: float,
+                    white_excess_kurtosis: float = 0.0) -> AllanResult:
     """The octave Allan result a recording of this length has on average (AVAR = the model's)."""
     n = int(round(duration_s * sample_rate_hz))
     if n < 8:
@@ -42,11 +43,15 @@ def expected_result(model: NoiseModel, duration_s: float, sample_rate_hz: float)
     adev = model.adev(tau)
     nan = np.full(tau.size, np.nan)
     return AllanResult(tau, adev, nan, nan, (n + 1 - 2 * m).astype(np.int64), nan, np.zeros(tau.size, int),
-                       m.astype(np.int64), float(sample_rate_hz), n, 0.68, True)
+                       m.astype(np.int64), float(sample_rate_hz), n, 0.68, True,
+                       white_excess_kurtosis=white_excess_kurtosis)
 
 
-def halfwidths(model: NoiseModel, duration_s: float, sample_rate_hz: float) -> dict[str, float]:
-    """Predicted relative 68 % half-width of every kept term after duration_s of data."""
+def halfwidths(model: NoiseModel, duration_s: float, sample_rate_hz: float,
+               white_excess_kurtosis: float = 0.0) -> dict[str, float]:
+    """Predicted relative 68 % half-width of every kept term after duration_s of data; a
+    heavy-tailed white noise (excess kurtosis > 0) widens N's as the fit does
+    (fit.heavy_tail_covariance)."""
     names = model.names
     if not names:
         raise InputError("the model has no term — give at least one")
@@ -54,10 +59,11 @@ def halfwidths(model: NoiseModel, duration_s: float, sample_rate_hz: float) -> d
     # their squares neither underflow nor overflow
     k = power_of_two_scale(np.array([model.coefficients[n] for n in names]))
     model = NoiseModel({n: v / k for n, v in model.coefficients.items()}, parameters=model.parameters)
-    res = expected_result(model, duration_s, sample_rate_hz)
+    res = expected_result(model, duration_s, sample_rate_hz, white_excess_kurtosis)
     c2 = np.array([model.coefficients[n] ** 2 for n in names])
     g = avar_basis(res.tau_s, names, model.parameters)
     cov, _, _ = coefficient_covariance(res, names, c2, g @ c2, params=model.parameters, design=g)
+    cov = heavy_tail_covariance(names, c2, cov, res)
     out = {}
     for i, name in enumerate(names):
         if not c2[i] > 0:
@@ -90,7 +96,7 @@ class Plan:
 
 
 def required_duration(model: NoiseModel, sample_rate_hz: float, term: str, target: float,
-                      cap_s: float = CAP_S) -> float | None:
+                      cap_s: float = CAP_S, white_excess_kurtosis: float = 0.0) -> float | None:
     """Shortest length whose predicted half-width of term is within target, s; None if none <= cap_s.
 
     A coarse scan (4 lengths per octave) brackets the first length that reaches the
@@ -106,13 +112,13 @@ def required_duration(model: NoiseModel, sample_rate_hz: float, term: str, targe
     grid = lo * 2.0 ** (np.arange(0, math.log2(cap_s / lo) * 4 + 1) / 4)
     prev = None
     for t in grid:
-        if halfwidths(model, t, sample_rate_hz)[term] <= target:
+        if halfwidths(model, t, sample_rate_hz, white_excess_kurtosis)[term] <= target:
             if prev is None:
                 return float(t)
             a, b = prev, float(t)
             while b / a > 1.005:
                 mid = math.sqrt(a * b)
-                if halfwidths(model, mid, sample_rate_hz)[term] <= target:
+                if halfwidths(model, mid, sample_rate_hz, white_excess_kurtosis)[term] <= target:
                     b = mid
                 else:
                     a = mid
@@ -130,13 +136,14 @@ TABLE_H = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0)
 
 
 def plan(model: NoiseModel, sample_rate_hz: float, targets: dict[str, float],
-         table_h: tuple[float, ...] = TABLE_H, cap_s: float = CAP_S) -> Plan:
-    """Lengths for every target and the half-width table (one line per kept term)."""
+         table_h: tuple[float, ...] = TABLE_H, cap_s: float = CAP_S, white_excess_kurtosis: float = 0.0) -> Plan:
+    """Lengths for every target and the half-width table (one line per kept term); the white
+    noise's excess kurtosis (model.json's) widens N's as the fit does."""
     if not sample_rate_hz > 0 or not math.isfinite(sample_rate_hz):
         raise InputError(f"sample rate {sample_rate_hz!r} Hz must be a positive number — give --rate HZ")
-    per = {t: required_duration(model, sample_rate_hz, t, v, cap_s) for t, v in targets.items()}
+    per = {t: required_duration(model, sample_rate_hz, t, v, cap_s, white_excess_kurtosis) for t, v in targets.items()}
     lengths = tuple(h * 3600.0 for h in table_h)
-    rows = [halfwidths(model, t, sample_rate_hz) for t in lengths]
+    rows = [halfwidths(model, t, sample_rate_hz, white_excess_kurtosis) for t in lengths]
     table = {n: tuple(r[n] for r in rows) for n in model.names}
     need = None if any(v is None for v in per.values()) else max(per.values(), default=None)
     return Plan(float(sample_rate_hz), dict(targets), per, need, lengths, table)
