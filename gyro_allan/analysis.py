@@ -248,8 +248,9 @@ def summary_table(summary: dict) -> str:
         if doc.get("fit_statement"):
             # the values above are not a model of this axis' curve: said beside them, never only in model.json
             rows.append(f"{key:<9} WARNING: {doc['fit_statement']}")
-        if doc.get("heavy_tail_statement"):
-            rows.append(f"{key:<9} note: {doc['heavy_tail_statement']}")
+        for note in ("heavy_tail_statement", "quantiser_statement"):
+            if doc.get(note):
+                rows.append(f"{key:<9} note: {doc[note]}")
     same: dict[str, list[str]] = {}
     for key, why in summary.get("not_measured", {}).items():
         same.setdefault(why, []).append(key)

@@ -121,6 +121,8 @@ def model_dict(fit: FitResult, axis: str, extra: dict | None = None, quantity: s
            "fit_tau_range_reason": fit.tau_range_reason,
            "white_noise_excess_kurtosis": fit.allan.white_excess_kurtosis,
            "heavy_tail_statement": fit.heavy_tail_statement,
+           "output_step_to_noise": fit.allan.step_to_noise,
+           "quantiser_statement": fit.quantiser_statement,
            "selection": selection_dict(fit, names),
            "ekf": ekf_summary(fit, quantity)}
     if extra:
@@ -377,6 +379,7 @@ def fit_table(fit: FitResult, truth: NoiseModel | None = None, quantity: str = "
         lines.append(f"WARNING    {fit.band_statement}")
     if fit.tau_range_reason:
         lines.append(f"fit range  {fit.tau_range_reason}")
-    if fit.heavy_tail_statement:
-        lines.append(f"note       {fit.heavy_tail_statement}")
+    for note in (fit.heavy_tail_statement, fit.quantiser_statement):
+        if note:
+            lines.append(f"note       {note}")
     return "\n".join(lines)

@@ -63,6 +63,8 @@ class AllanResult:
     #: excess kurtosis of the white rate noise (0 for Gaussian; heavy tails, spikes: > 0), from
     #: the samples' first differences (white_excess_kurtosis); widens N's interval in the fit
     white_excess_kurtosis: float = 0.0
+    #: the output's smallest step (LSB) over the white noise's sd (allan.step_to_noise); 0: none
+    step_to_noise: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.segment_samples:
@@ -78,7 +80,7 @@ class AllanResult:
         return AllanResult(self.tau_s[keep], self.adev[keep], self.adev_lo[keep], self.adev_hi[keep],
                            self.n_terms[keep], self.edf[keep], self.alpha[keep], self.m[keep],
                            self.sample_rate_hz, self.n_samples, self.ci, self.overlapping,
-                           self.segment_samples, self.white_excess_kurtosis)
+                           self.segment_samples, self.white_excess_kurtosis, self.step_to_noise)
 
     def octave(self) -> AllanResult:
         """The taus whose m is a power of two (the grid the fit uses)."""
@@ -261,21 +263,24 @@ def _overlapping_sums(x: np.ndarray, ms: np.ndarray, lo: int, hi: int) -> np.nda
     return out
 
 
-@numba.njit(cache=True, nogil=True, boundscheck=False,
-           fastmath={"reassoc", "nsz", "arcp", "contract"})
-def _lag1_power_sums(x: np.ndarray) -> tuple[float, float]:  # pragma: no cover - compiled
-    # Written by hand (numba): sum d^2 and d^4 of the lag-1 second differences of the angle (the
-    # rate's first differences) in one pass, no temporaries (numpy: 3 arrays of the record's size)
+@numba.njit(cache=True, nogil=True, boundscheck=False, fastmath={"reassoc", "nsz", "arcp", "contract"})
+def _lag1_power_sums(y: np.ndarray, inv_k: float) -> tuple[float, float, float]:  # pragma: no cover - compiled
+    # Written by hand (numba): of the rate's first differences d (each sample scaled by the exact
+    # power of two inv_k first, so no difference overflows), sum d^2, sum d^4 and the smallest
+    # nonzero |d|, in one pass and no temporaries (numpy: 3 arrays of the record's size). On the
+    # samples, not the angle sums: equal samples give d = 0 exactly, as a quantised output does
     s2 = 0.0
     s4 = 0.0
-    far = x[2:]
-    mid = x[1:]
-    for k in range(x.size - 2):
-        d = (far[k] - mid[k]) - (mid[k] - x[k])
+    step = np.inf
+    for k in range(y.size - 1):
+        d = y[k + 1] * inv_k - y[k] * inv_k
         d2 = d * d
         s2 += d2
         s4 += d2 * d2
-    return s2, s4
+        a = abs(d)
+        if 0.0 < a < step:
+            step = a
+    return s2, s4, step
 
 
 def white_excess_kurtosis(sum_d2: float, sum_d4: float, count: int) -> float:
@@ -289,6 +294,16 @@ def white_excess_kurtosis(sum_d2: float, sum_d4: float, count: int) -> float:
         return 0.0
     m2 = sum_d2 / count
     return 2.0 * (sum_d4 / count / (m2 * m2) - 3.0)
+
+
+def step_to_noise(step: float, white_var: float) -> float:
+    """The smallest nonzero change between consecutive samples (a quantised output's LSB) over
+    the sd of the white noise; 0 when no two samples differ or the noise is 0. Continuous
+    samples give ~1e-6 or less (the least of millions of differences); a quantiser whose step
+    is the noise's sd gives ~1."""
+    if not (math.isfinite(step) and white_var > 0):
+        return 0.0
+    return step / math.sqrt(white_var)
 
 
 def heavy_tail_edf(avar: np.ndarray, edf: np.ndarray, m: np.ndarray, white_var: float, kurtosis: float,
@@ -440,6 +455,7 @@ def allan_deviation(rate: np.ndarray, sample_rate_hz: float,
     counts = np.zeros(ms.size, dtype=np.int64)
     x_longest = None
     lag1 = np.zeros(2)             # sum d^2, d^4 of the rate's first differences (heavy tails)
+    step = math.inf                # their smallest nonzero size (a quantiser's LSB)
     n_d = n_lag1 = 0               # those differences, and the samples they come from
     for j, (a, b) in enumerate(segs):
         reach = ms <= (b - a) // 2          # a segment adds terms only at the taus it spans
@@ -453,7 +469,9 @@ def allan_deviation(rate: np.ndarray, sample_rate_hz: float,
             progress(j + 1, len(segs))
         sums[reach] += s_j
         counts[reach] += c_j
-        lag1 += _lag1_power_sums(x)
+        s2, s4, step_j = _lag1_power_sums(ys, 1.0 / k)
+        lag1 += (s2, s4)
+        step = min(step, step_j)
         n_d += b - a - 1
         n_lag1 += b - a
         if j == longest:
@@ -473,4 +491,5 @@ def allan_deviation(rate: np.ndarray, sample_rate_hz: float,
     return AllanResult(tau_s=m_f * tau0, adev=np.sqrt(avar) * k, adev_lo=np.sqrt(lo) * k,
                        adev_hi=np.sqrt(hi) * k, n_terms=counts, edf=edf, alpha=alphas, m=ms,
                        sample_rate_hz=float(sample_rate_hz), n_samples=int(sum(lengths)), ci=ci,
-                       overlapping=overlapping, segment_samples=tuple(lengths), white_excess_kurtosis=kurt)
+                       overlapping=overlapping, segment_samples=tuple(lengths), white_excess_kurtosis=kurt,
+                       step_to_noise=step_to_noise(step, white_var))

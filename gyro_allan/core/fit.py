@@ -68,6 +68,10 @@ DOMINANCE_SHARE = 0.3
 #: heavy tails are stated when they widen N's interval by this factor or more (Gaussian noise:
 #: 1 + ~1e-3 at an hour of samples, the kurtosis estimate's own scatter)
 HEAVY_TAIL_STATED = 1.1
+#: a quantiser is stated when its step is this many times the white noise's sd or more: at a
+#: step of 1 sd, N's scatter between recordings matched its interval; at 2 sd it was 2.4x it
+#: and N read 16 % high (CRM100 model, 30 min, 30 recordings, seeds 200..229)
+STEP_STATED = 1.5
 _ITERATIONS = 8
 _START_ITERATIONS = 6
 #: damped step lengths tried per iteration, and 0 (the current point) last
@@ -151,9 +155,20 @@ class FitResult:
         if self.heavy_tail_widening < HEAVY_TAIL_STATED:
             return None
         return (f"the white noise is heavy-tailed (excess kurtosis {self.allan.white_excess_kurtosis:.3g}, "
-                f"Gaussian 0: spikes or bursts), so the angle random walk's interval is "
+                f"Gaussian 0: spikes, bursts or a coarse quantiser), so the angle random walk's interval is "
                 f"{self.heavy_tail_widening:.2g}x the Gaussian one; N gives the noise's variance, and a "
                 f"Gaussian simulation or filter reproduces that, not the spikes")
+
+    @property
+    def quantiser_statement(self) -> str | None:
+        """'the output moves in steps ...' when its LSB is STEP_STATED times its white noise's sd or more, or None."""
+        r = self.allan.step_to_noise
+        if r < STEP_STATED:
+            return None
+        kept = "N and B" if "bias_instability" in self.estimates else "N"
+        return (f"the output moves in steps (its LSB) {r:.2g}x the sd of its white noise: the noise is largely "
+                f"the quantiser's, so {kept} depend on where the bias sits between steps and differ between "
+                f"recordings by more than their intervals — record at a finer range or resolution")
 
     @property
     def adequacy_statement(self) -> str | None:

@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 
-from gyro_allan.core.allan import AllanResult, chi2_interval, heavy_tail_edf, white_excess_kurtosis
+from gyro_allan.core.allan import AllanResult, chi2_interval, heavy_tail_edf, step_to_noise, white_excess_kurtosis
 from gyro_allan.core.edf import edf_segments
 
 #: default largest exact averaging factor
@@ -42,6 +42,8 @@ class LiveAllan:
         self.counts: list[int] = []
         self.segment_samples: list[int] = []
         self.sum_d4 = 0.0                    # of the lag-1 terms (allan.white_excess_kurtosis)
+        self.step = math.inf                 # the smallest nonzero change between samples (allan.step_to_noise)
+        self._last_y: float | None = None
         self._ref: float | None = None       # removed from every sample: it cancels in d
         self.break_segment()
 
@@ -55,6 +57,7 @@ class LiveAllan:
             self.segment_samples.append(self._n_seg)
         self._n_seg = 0
         self._x_end = 0.0
+        self._last_y = None
         # per level L: [angle points at stride 2^L (the last 2 exact_m + 1, or all since the
         # segment began while the level has never dropped one), angle index of the next point]
         self._levels: list[list] = [[np.zeros(0), 0]]
@@ -80,6 +83,11 @@ class LiveAllan:
             return
         if self._ref is None:
             self._ref = float(np.mean(y))
+        d = np.abs(np.diff(y) if self._last_y is None else np.diff(y, prepend=self._last_y))
+        d = d[d > 0]
+        if d.size:
+            self.step = min(self.step, float(d.min()))
+        self._last_y = float(y[-1])
         first = self._n_seg == 0
         new = self._x_end + np.cumsum(y - self._ref)
         if first:
@@ -132,7 +140,8 @@ class LiveAllan:
         return AllanResult(tau_s=ms / self.sample_rate_hz, adev=np.sqrt(avar), adev_lo=np.sqrt(lo),
                            adev_hi=np.sqrt(hi), n_terms=counts, edf=edf, alpha=alphas, m=ms,
                            sample_rate_hz=self.sample_rate_hz, n_samples=int(sum(segs)), ci=ci,
-                           overlapping=True, segment_samples=segs, white_excess_kurtosis=kurt)
+                           overlapping=True, segment_samples=segs, white_excess_kurtosis=kurt,
+                           step_to_noise=step_to_noise(self.step, white_var))
 
     @property
     def memory_floats(self) -> int:

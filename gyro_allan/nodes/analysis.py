@@ -166,8 +166,9 @@ def parameter_fields(doc: dict) -> dict[str, str]:
         f[f"ekf_{key}"] = f"{value:.9g}" if isinstance(value, float) else str(value)
     if doc.get("fit_statement"):
         f["fit_statement"] = doc["fit_statement"]
-    if doc.get("heavy_tail_statement"):
-        f["heavy_tail_statement"] = doc["heavy_tail_statement"]
+    for note in ("heavy_tail_statement", "quantiser_statement"):
+        if doc.get(note):
+            f[note] = doc[note]
     return f
 
 

@@ -207,6 +207,34 @@ class TestIntervals:
         assert 0.5 * scatter <= np.median(half) <= 2.0 * scatter, (scatter, np.median(half))
 
 
+    def test_an_output_step_larger_than_its_noise_is_said_where_n_spreads_beyond_its_interval(self):
+        """A CRM100 at its 900 deg/s range steps 3.2x its white noise's sd: N then spreads 6.6 %
+        between recordings while each claimed +-0.3 %, and read 20-60 % high, without a word.
+        CRM100 model, 30 min at 100 Hz, 20 recordings per step (seeds 300..; STEP_STATED was
+        set on seeds 200..229): a step of 3 sd is said in every recording and N's spread is many
+        times the interval; at 1 sd N's spread is its interval's and nothing is said, and
+        continuous samples have a step ratio of ~0."""
+        truth = crm100_truth()
+        sd = truth.coefficients["angle_random_walk"] * 10.0
+        for ratio, said in ((3.0, True), (1.0, False), (0.0, False)):
+            vals, half = [], []
+            for seed in range(300, 320):
+                y = simulate(truth, 1800.0, 100.0, np.random.default_rng(seed)) + 0.006
+                if ratio:
+                    y = np.round(y / (ratio * sd)) * (ratio * sd)
+                fit = fit_noise_model(allan_deviation(y, 100.0, "octave"))
+                e = fit.estimates["angle_random_walk"]
+                vals.append(e.value)
+                half.append((e.ci68[1] - e.ci68[0]) / 2 / e.value)
+                assert (fit.quantiser_statement is not None) == said, (ratio, seed, fit.allan.step_to_noise)
+                if said:
+                    assert "x the sd of its white noise" in model_dict(fit, "z")["quantiser_statement"]
+                if not ratio:
+                    assert fit.allan.step_to_noise < 1e-3
+            spread = np.std(vals, ddof=1) / np.mean(vals)
+            assert (spread > 5 * np.median(half)) if said else (spread < 2 * np.median(half)), (ratio, spread)
+
+
 KALIBR = NoiseModel({"angle_random_walk": 1e-3, "rate_random_walk": 2e-5})
 
 

@@ -81,6 +81,12 @@ def test_heavy_tails_and_their_intervals_match_the_batch_estimator():
     r = live.result()
     ref = allan_deviation(y, 100.0, "octave", segments=segs)
     assert r.white_excess_kurtosis == pytest.approx(ref.white_excess_kurtosis, rel=1e-9)
+    assert r.step_to_noise == pytest.approx(ref.step_to_noise, rel=1e-9)
+    q = np.round(y / 2.0) * 2.0                     # a quantiser step of 2 sd: the same in both
+    live_q = LiveAllan(100.0, exact_m=2**16)
+    feed(live_q, q, rng)
+    assert live_q.result().step_to_noise == pytest.approx(allan_deviation(q, 100.0, "octave").step_to_noise, rel=1e-9)
+    assert live_q.result().step_to_noise > 1.0
     assert 40 < ref.white_excess_kurtosis < 110
     np.testing.assert_allclose(r.adev_lo, ref.adev_lo, rtol=1e-9)
     np.testing.assert_allclose(r.adev_hi, ref.adev_hi, rtol=1e-9)
