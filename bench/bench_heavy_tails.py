@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gyro_allan.core.allan import _lag1_power_sums, allan_deviation, angle_from_rate
+from gyro_allan.core.allan import STEP_PROBE, _lag1_power_sums, _smallest_step, allan_deviation
 from gyro_allan.core.fit import fit_noise_model, term_interval
 from gyro_allan.core.model import NoiseModel
 from gyro_allan.core.simulate import Simulator
@@ -62,9 +62,9 @@ def one(job: tuple) -> dict:
     t0 = time.perf_counter()
     res = allan_deviation(y, FS_HZ, "octave")
     t_allan = time.perf_counter() - t0
-    x = angle_from_rate(y)
     t0 = time.perf_counter()
-    _lag1_power_sums(x)
+    _lag1_power_sums(y, 1.0)
+    _smallest_step(y[:STEP_PROBE + 1], 1.0)
     t_kurt = time.perf_counter() - t0
     fit = fit_noise_model(res)
     e = fit.estimates.get("angle_random_walk")
@@ -119,7 +119,7 @@ def main() -> None:
              f"(GLS covariance alone) on the same fits. Coverage has a standard error of "
              f"{math.sqrt(0.68 * 0.32 / args.seeds):.1%} at this count.", "",
              "| white noise | N kept | coverage 68 %: reported | coverage 68 %: Gaussian (before) | sd of N error "
-             "| median half-width: reported | Gaussian | median excess kurtosis | heavy tails stated | kurtosis pass, share of the Allan curve time |",
+             "| median half-width: reported | Gaussian | median excess kurtosis | heavy tails stated | kurtosis and step pass, share of the Allan curve time |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     with ProcessPoolExecutor(args.jobs) as pool:
         for case in CASES:

@@ -264,23 +264,37 @@ def _overlapping_sums(x: np.ndarray, ms: np.ndarray, lo: int, hi: int) -> np.nda
 
 
 @numba.njit(cache=True, nogil=True, boundscheck=False, fastmath={"reassoc", "nsz", "arcp", "contract"})
-def _lag1_power_sums(y: np.ndarray, inv_k: float) -> tuple[float, float, float]:  # pragma: no cover - compiled
-    # Written by hand (numba): of the rate's first differences d (each sample scaled by the exact
-    # power of two inv_k first, so no difference overflows), sum d^2, sum d^4 and the smallest
-    # nonzero |d|, in one pass and no temporaries (numpy: 3 arrays of the record's size). On the
-    # samples, not the angle sums: equal samples give d = 0 exactly, as a quantised output does
+def _lag1_power_sums(y: np.ndarray, inv_k: float) -> tuple[float, float]:  # pragma: no cover - compiled
+    # Written by hand (numba): sum d^2 and d^4 of the rate's first differences d (each sample
+    # scaled by the exact power of two inv_k first, so no difference overflows), one vectorised
+    # pass and no temporaries (numpy: 3 arrays of the record's size); 0.021 s for 36 M samples
     s2 = 0.0
     s4 = 0.0
-    step = np.inf
+    nxt = y[1:]
     for k in range(y.size - 1):
-        d = y[k + 1] * inv_k - y[k] * inv_k
+        d = nxt[k] * inv_k - y[k] * inv_k
         d2 = d * d
         s2 += d2
         s4 += d2 * d2
-        a = abs(d)
+    return s2, s4
+
+
+#: differences of each segment the output's step is looked for in: a quantiser's one-LSB changes
+#: are among the first 2^20, and the branch that finds the least does not vectorise (over the
+#: whole record it tripled the pass above, 0.021 -> 0.064 s for 36 M samples)
+STEP_PROBE = 1 << 20
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
+def _smallest_step(y: np.ndarray, inv_k: float) -> float:  # pragma: no cover - compiled
+    # Written by hand (numba): the least nonzero |y[k+1] - y[k]| without a temporary. On the
+    # samples, not the angle sums: equal samples give exactly 0, as a quantised output does
+    step = np.inf
+    for k in range(y.size - 1):
+        a = abs(y[k + 1] * inv_k - y[k] * inv_k)
         if 0.0 < a < step:
             step = a
-    return s2, s4, step
+    return step
 
 
 def white_excess_kurtosis(sum_d2: float, sum_d4: float, count: int) -> float:
@@ -469,9 +483,8 @@ def allan_deviation(rate: np.ndarray, sample_rate_hz: float,
             progress(j + 1, len(segs))
         sums[reach] += s_j
         counts[reach] += c_j
-        s2, s4, step_j = _lag1_power_sums(ys, 1.0 / k)
-        lag1 += (s2, s4)
-        step = min(step, step_j)
+        lag1 += _lag1_power_sums(ys, 1.0 / k)
+        step = min(step, _smallest_step(ys[:STEP_PROBE + 1], 1.0 / k))
         n_d += b - a - 1
         n_lag1 += b - a
         if j == longest:

@@ -22,7 +22,8 @@ import math
 
 import numpy as np
 
-from gyro_allan.core.allan import AllanResult, chi2_interval, heavy_tail_edf, step_to_noise, white_excess_kurtosis
+from gyro_allan.core.allan import (STEP_PROBE, AllanResult, chi2_interval, heavy_tail_edf, step_to_noise,
+                                   white_excess_kurtosis)
 from gyro_allan.core.edf import edf_segments
 
 #: default largest exact averaging factor
@@ -83,10 +84,12 @@ class LiveAllan:
             return
         if self._ref is None:
             self._ref = float(np.mean(y))
-        d = np.abs(np.diff(y) if self._last_y is None else np.diff(y, prepend=self._last_y))
-        d = d[d > 0]
-        if d.size:
-            self.step = min(self.step, float(d.min()))
+        if self._n_seg < STEP_PROBE:             # the output's step: in a segment's first differences, as in batch
+            head = y[:STEP_PROBE + 1 - self._n_seg] if self._n_seg else y[:STEP_PROBE + 1]
+            d = np.abs(np.diff(head) if self._last_y is None else np.diff(head, prepend=self._last_y))
+            d = d[d > 0]
+            if d.size:
+                self.step = min(self.step, float(d.min()))
         self._last_y = float(y[-1])
         first = self._n_seg == 0
         new = self._x_end + np.cumsum(y - self._ref)
