@@ -230,6 +230,12 @@ class StaticCheck:
             moving[qualified[qualified >= back] - back] = True
         return moving
 
+    def close(self) -> None:
+        """The record ended: a departure still under way that is shorter than min_run is a spike."""
+        if 0 < self._run < self.min_run:
+            self._count_spike(self._run_peak)
+        self._run, self._run_peak = 0, 0.0
+
     def _count_spike(self, peak_sigma: float) -> None:
         self.spikes += 1
         self.spike_peak_sigma = max(self.spike_peak_sigma, peak_sigma)
@@ -432,8 +438,7 @@ def find_motion(stamp_ns: np.ndarray, gyro: np.ndarray, rate_hz: float, k_sigma:
     if q.motion_since_ns is not None:
         q.motion_intervals_ns.append([q.motion_since_ns, int(stamp_ns[-1]) + 1])
     for c in checks.values():
-        if 0 < c._run < c.min_run:               # a spike at the very end of the record
-            c._count_spike(c._run_peak)
+        c.close()                                # a spike at the very end of the record
     spikes = {"xyz"[k]: {"spikes": c.spikes, "peak_sigma": c.spike_peak_sigma} for k, c in checks.items() if c.spikes}
     return q.motion_intervals_ns, {"xyz"[k]: v for k, v in peak.items()}, spikes
 
