@@ -44,16 +44,19 @@ def test_float32_and_integer_samples_match_the_batch_promotion():
     np.testing.assert_allclose(live.result().adev, b.adev, rtol=1e-9)
 
 
-def test_segments_pool_as_the_batch_estimator_does():
-    rng = np.random.default_rng(11)
-    y = rng.normal(0, 1, 120_000)
-    segs = [(0, 30_000), (30_500, 100_000), (100_000, 120_000)]
+def live_and_batch(y: np.ndarray, segs: list[tuple[int, int]], rng: np.random.Generator):
+    """The live curve of the segments fed in random chunks, and the batch curve of the same."""
     live = LiveAllan(100.0, exact_m=2**16)
     for a, b in segs:
         live.break_segment()
         feed(live, y[a:b], rng)
-    r = live.result()
-    ref = allan_deviation(y, 100.0, "octave", segments=segs)
+    return live.result(), allan_deviation(y, 100.0, "octave", segments=segs)
+
+
+def test_segments_pool_as_the_batch_estimator_does():
+    rng = np.random.default_rng(11)
+    y = rng.normal(0, 1, 120_000)
+    r, ref = live_and_batch(y, [(0, 30_000), (30_500, 100_000), (100_000, 120_000)], rng)
     np.testing.assert_allclose(r.adev, ref.adev, rtol=1e-9)
     assert r.segment_samples == ref.segment_samples and np.array_equal(r.n_terms, ref.n_terms)
 
@@ -73,20 +76,12 @@ def test_heavy_tails_and_their_intervals_match_the_batch_estimator():
     rng = np.random.default_rng(12)
     y = rng.normal(0, 1, 120_000)
     y[rng.random(y.size) < 0.01] *= 10.0
-    segs = [(0, 30_000), (30_500, 120_000)]
-    live = LiveAllan(100.0, exact_m=2**16)
-    for a, b in segs:
-        live.break_segment()
-        feed(live, y[a:b], rng)
-    r = live.result()
-    ref = allan_deviation(y, 100.0, "octave", segments=segs)
+    r, ref = live_and_batch(y, [(0, 30_000), (30_500, 120_000)], rng)
     assert r.white_excess_kurtosis == pytest.approx(ref.white_excess_kurtosis, rel=1e-9)
     assert r.step_to_noise == pytest.approx(ref.step_to_noise, rel=1e-9)
     q = np.round(y / 2.0) * 2.0                     # a quantiser step of 2 sd: the same in both
-    live_q = LiveAllan(100.0, exact_m=2**16)
-    feed(live_q, q, rng)
-    assert live_q.result().step_to_noise == pytest.approx(allan_deviation(q, 100.0, "octave").step_to_noise, rel=1e-9)
-    assert live_q.result().step_to_noise > 1.0
+    r_q, ref_q = live_and_batch(q, [(0, q.size)], rng)
+    assert r_q.step_to_noise == pytest.approx(ref_q.step_to_noise, rel=1e-9) and r_q.step_to_noise > 1.0
     assert 40 < ref.white_excess_kurtosis < 110
     np.testing.assert_allclose(r.adev_lo, ref.adev_lo, rtol=1e-9)
     np.testing.assert_allclose(r.adev_hi, ref.adev_hi, rtol=1e-9)
