@@ -230,7 +230,7 @@ def test_departures_shorter_than_three_samples_are_spikes_kept_and_counted_in_an
     """A heavy-tailed gyro's spikes were cut as motion, each with 1 s more on each side: 43 %
     of a 20-min bag went, and N came out 21 % low. One- and two-sample departures are spikes
     now (counted, with their peak), a three-sample one is motion from its first sample, and
-    how the stream is cut into batches changes what is counted in nothing."""
+    how the stream is cut into batches does not change what is counted."""
     st, g = _stream(6000)
     for at, width, size in [(1000, 1, 0.05), (1500, 2, -0.08), (2999, 2, 0.2), (4000, 3, 0.05), (5999, 1, 0.05)]:
         g[at:at + width, 2] += size
@@ -242,7 +242,7 @@ def test_departures_shorter_than_three_samples_are_spikes_kept_and_counted_in_an
     assert stop == int(st[4003]) and int(st[4000]) <= start <= int(st[4002])
     assert start == int(st[4000]) or 4000 // batch != 4002 // batch
     c = checks[2]
-    # the spike at the last sample has not ended yet: find_motion counts it at the record's end
+    # the spike at the last sample has not ended yet: StaticCheck.close counts it at the record's end
     assert c.spikes == 3 and c.spike_peak_sigma == pytest.approx(0.2 / c.sigma, rel=0.05)
     # what the recorder counted reaches a recorder directory's analysis (its warning line)
     from gyro_allan.analysis import spike_warning
@@ -252,3 +252,5 @@ def test_departures_shorter_than_three_samples_are_spikes_kept_and_counted_in_an
     series, _ = read_recording(tmp_path, "imu/data_raw")
     assert series.timing["spikes"] == {"z": {"spikes": 3, "peak_sigma": c.spike_peak_sigma}}
     assert "gyro_z 3 (up to" in spike_warning(series)
+    c.close()                                       # the record's end: the last sample's spike counts
+    assert c.spikes == 4
