@@ -235,6 +235,8 @@ def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, 
 
 def summary_table(summary: dict) -> str:
     """One line per axis, datasheet units."""
+    from gyro_allan.report import NOTE_KEYS
+
     rows = [f"{'axis':<9} {'term':<26} {'value':>11} {'ci68_lo':>11} {'ci68_hi':>11}  unit"]
     for key, doc in summary["axes"].items():
         for name, t in doc["terms"].items():
@@ -248,7 +250,7 @@ def summary_table(summary: dict) -> str:
         if doc.get("fit_statement"):
             # the values above are not a model of this axis' curve: said beside them, never only in model.json
             rows.append(f"{key:<9} WARNING: {doc['fit_statement']}")
-        for note in ("heavy_tail_statement", "quantiser_statement"):
+        for note in NOTE_KEYS:
             if doc.get(note):
                 rows.append(f"{key:<9} note: {doc[note]}")
     same: dict[str, list[str]] = {}
@@ -295,10 +297,8 @@ def cut_motion(series: ImuSeries) -> ImuSeries:
     if series.stamp_ns.size < 2 or series.sample_rate_hz <= 0:
         return series
     intervals, peak, spikes = find_motion(series.stamp_ns, series.gyro_rad_s, series.sample_rate_hz)
-    if spikes:
-        series = dataclasses.replace(series, timing={**series.timing, "spikes": spikes})
     if not intervals:
-        return series
+        return dataclasses.replace(series, timing={**series.timing, "spikes": spikes}) if spikes else series
     st = series.stamp_ns
     keep = ~in_motion(st, intervals)
     first = series.timing

@@ -214,10 +214,17 @@ class StaticCheck:
         if over.size and not over[0] and 0 < self._run < self.min_run:
             self._count_spike(self._run_peak)               # the last batch's trailing run ended here
         ends = np.flatnonzero(over[:-1] & ~over[1:])
-        for e in ends[run[ends] < self.min_run]:
-            start = e - run[e] + 1
-            self._count_spike(max(float(dev[max(start, 0):e + 1].max()),
-                                  self._run_peak if start < 0 else 0.0))
+        ends = ends[run[ends] < self.min_run]               # short runs that ended: spikes
+        if ends.size:
+            # each spike's peak, vectorised (a heavy-tailed gyro has ~1e5 of them in 10 h): its
+            # samples in this batch, and the carried run's peak for one that began before it
+            peaks = dev[ends]
+            for back in range(1, self.min_run - 1):
+                inside = (run[ends] > back) & (ends >= back)
+                peaks[inside] = np.maximum(peaks[inside], dev[ends[inside] - back])
+            peaks[ends - run[ends] + 1 < 0] = np.maximum(peaks[ends - run[ends] + 1 < 0], self._run_peak)
+            self.spikes += int(ends.size)
+            self.spike_peak_sigma = max(self.spike_peak_sigma, float(peaks.max()))
         if over.size:
             tail = int(run[-1])
             first = over.size - min(tail, over.size)

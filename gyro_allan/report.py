@@ -74,6 +74,11 @@ def reason_text(why: str, quantity: str) -> str:
     return pattern.sub(lambda m: words[m.group(0)], why)
 
 
+#: what a fit says of its intervals beside the values (FitResult properties of these names, and
+#: model.json keys): the terminal's `note` lines and noise/parameters read them from here
+NOTE_KEYS = ("heavy_tail_statement", "quantiser_statement")
+
+
 def model_dict(fit: FitResult, axis: str, extra: dict | None = None, quantity: str = "gyro") -> dict:
     """The model.json document (SI ``value``; datasheet ``display_value``).
 
@@ -120,9 +125,8 @@ def model_dict(fit: FitResult, axis: str, extra: dict | None = None, quantity: s
            "fit_tau_range_s": [float(fit.allan.tau_s[0]), float(fit.allan.tau_s[-1])],
            "fit_tau_range_reason": fit.tau_range_reason,
            "white_noise_excess_kurtosis": fit.allan.white_excess_kurtosis,
-           "heavy_tail_statement": fit.heavy_tail_statement,
            "output_step_to_noise": fit.allan.step_to_noise,
-           "quantiser_statement": fit.quantiser_statement,
+           **{key: getattr(fit, key) for key in NOTE_KEYS},
            "selection": selection_dict(fit, names),
            "ekf": ekf_summary(fit, quantity)}
     if extra:
@@ -379,7 +383,7 @@ def fit_table(fit: FitResult, truth: NoiseModel | None = None, quantity: str = "
         lines.append(f"WARNING    {fit.band_statement}")
     if fit.tau_range_reason:
         lines.append(f"fit range  {fit.tau_range_reason}")
-    for note in (fit.heavy_tail_statement, fit.quantiser_statement):
-        if note:
-            lines.append(f"note       {note}")
+    for key in NOTE_KEYS:
+        if getattr(fit, key):
+            lines.append(f"note       {getattr(fit, key)}")
     return "\n".join(lines)

@@ -313,8 +313,8 @@ def white_excess_kurtosis(sum_d2: float, sum_d4: float, count: int) -> float:
 def step_to_noise(step: float, white_var: float) -> float:
     """The smallest nonzero change between consecutive samples (a quantised output's LSB) over
     the sd of the white noise; 0 when no two samples differ or the noise is 0. Continuous
-    samples give ~1e-6 or less (the least of millions of differences); a quantiser whose step
-    is the noise's sd gives ~1."""
+    samples give << 1 (the least of up to 2^20 differences: 6e-6 on the Xsens record; the test
+    holds it under 1e-3); a quantiser whose step is the noise's sd gives ~1 or a little less."""
     if not (math.isfinite(step) and white_var > 0):
         return 0.0
     return step / math.sqrt(white_var)

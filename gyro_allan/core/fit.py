@@ -65,8 +65,8 @@ SELECTION_CRITERION = ("BIC on the log-AVAR likelihood (log-gamma marginals, AVA
 #: a kept term carries at least this share of the model AVAR at some measured tau (a term
 #: below it is never the largest one there, so the curve cannot separate it)
 DOMINANCE_SHARE = 0.3
-#: heavy tails are stated when they widen N's interval by this factor or more (Gaussian noise:
-#: 1 + ~1e-3 at an hour of samples, the kurtosis estimate's own scatter)
+#: heavy tails are stated when they widen N's interval by this factor or more (Gaussian noise never
+#: did in the bench's 100 one-hour recordings; the test holds its widening under 1.02 at 20 min)
 HEAVY_TAIL_STATED = 1.1
 #: a quantiser is stated when its step is this many times the white noise's sd or more: at a
 #: step of 1 sd, N's scatter between recordings matched its interval; at 2 sd it was 2.4x it

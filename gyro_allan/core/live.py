@@ -85,7 +85,7 @@ class LiveAllan:
         if self._ref is None:
             self._ref = float(np.mean(y))
         if self._n_seg < STEP_PROBE:             # the output's step: in a segment's first differences, as in batch
-            head = y[:STEP_PROBE + 1 - self._n_seg] if self._n_seg else y[:STEP_PROBE + 1]
+            head = y[:STEP_PROBE + 1 - self._n_seg]
             d = np.abs(np.diff(head) if self._last_y is None else np.diff(head, prepend=self._last_y))
             d = d[d > 0]
             if d.size:

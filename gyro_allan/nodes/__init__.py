@@ -55,8 +55,9 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, threads
     rclpy's own signal handler is off: it would invalidate the context at the signal, while
     a node's reader thread still publishes ("publisher's context is invalid"). Here SIGINT and
     SIGTERM only ask the spin loop to stop (a second signal, as a terminal and ros2 launch
-    both send one, changes nothing, even once the process is on its way out); the node is destroyed (its threads joined) with the
-    context still valid, and only then is the context shut down. A bad parameter
+    both send one, changes nothing, even once the process is on its way out: stop_signals);
+    the node is destroyed (its threads joined) with the context still valid, and only then is
+    the context shut down. A bad parameter
     (GyroAllanError) is one line and exit 2; a node that sets ``exit_code`` (an offline scene
     that finished) exits with it.
     """

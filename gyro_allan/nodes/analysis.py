@@ -132,6 +132,8 @@ def term_quantity(term: str) -> str:
 
 def parameter_fields(doc: dict) -> dict[str, str]:
     """The noise/parameters KeyValues of one axis from its model.json document (unprefixed)."""
+    from gyro_allan.report import NOTE_KEYS
+
     f = {"model_json": doc.get("path", ""), "sample_rate_hz": f"{doc['sample_rate_hz']:.9g}",
          "duration_s": f"{doc['duration_s']:.6g}", "axis": doc["axis"], "quantity": doc.get("quantity", "gyro"),
          "method": doc["method"], variance_key(doc): f"{per_sample_variance(doc):.9g}"}
@@ -166,7 +168,7 @@ def parameter_fields(doc: dict) -> dict[str, str]:
         f[f"ekf_{key}"] = f"{value:.9g}" if isinstance(value, float) else str(value)
     if doc.get("fit_statement"):
         f["fit_statement"] = doc["fit_statement"]
-    for note in ("heavy_tail_statement", "quantiser_statement"):
+    for note in NOTE_KEYS:
         if doc.get(note):
             f[note] = doc[note]
     return f
