@@ -71,7 +71,7 @@ def test_a_time_column_rounded_to_milliseconds_gives_the_true_rate(tmp_path):
     assert r.returncode == 0, r.stderr
     doc = json.loads((tmp_path / "o" / "model.json").read_text())
     assert abs(doc["sample_rate_hz"] / 400.0 - 1) < 1e-5 and doc["n_samples"] == n
-    assert "period 2.5 ms from the slope of the stamps between gaps (the steps jitter)" in r.stdout
+    assert "period 2.5 ms from the slope of the stamps on their sample index (the steps jitter)" in r.stdout
     assert run("analyze", p, "--units", "rad/s", "--rate", 400, "--no-plot", "--out", tmp_path / "o2").returncode == 0
 
 
@@ -946,3 +946,46 @@ def test_samples_that_are_not_numbers_are_gaps_where_they_are_and_said(tmp_path)
     r = run("compare", tmp_path / "nan.npy", "--units", "rad/s", "--rate", 200, "--no-plot", "--out", tmp_path / "k")
     assert r.returncode == 2 and r.stderr.strip().startswith("error: ") and "\n" not in r.stderr.strip()
     assert "non-finite sample(s) leave" in r.stderr and not (tmp_path / "k").exists()
+
+
+def test_a_bag_from_a_driver_stamping_on_arrival_that_lost_5_percent_keeps_its_rate_and_n(tmp_path):
+    # 400 Hz stamped on arrival (+-0.3 periods) over a link that lost 5 % of the messages: two
+    # losses within 16 stamps were one gap, so most losses stayed inside segments and their
+    # slope put the rate at 389 Hz (2.7 % low) and N 1.4 % low, both without a word
+    rng = np.random.default_rng(41)
+    n, step, n_true = 360_000, 2_500_000, 1e-3
+    st = 1_700_000_000_000_000_000 + np.arange(n, dtype=np.int64) * step + np.round(
+        rng.uniform(-0.3, 0.3, n) * step).astype(np.int64)
+    keep = rng.random(n) >= 0.05
+    g = rng.standard_normal((n, 3)) * n_true * np.sqrt(400.0)
+    a = rng.standard_normal((n, 3)) * 0.01 + [0, 0, 9.81]
+    write_imu_bag(tmp_path / "b", "/imu/data_raw", st[keep], g[keep], a[keep])
+    r = run("analyze", tmp_path / "b", "--axes", "z", "--no-plot", "--out", tmp_path / "o")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["sample_rate_hz"] == pytest.approx(400.0, rel=1e-6)
+    runs = int(np.sum(np.diff(np.flatnonzero(keep)) > 1))
+    assert summary["used"]["gaps"] == runs and summary["warnings"] == []
+    assert "from the slope of the stamps on their sample index (the steps jitter)" in r.stdout
+    arw = summary["axes"]["gyro_z"]["terms"]["angle_random_walk"]
+    # its 68 % interval is +-0.13 %: within 0.5 % (the rate 2.7 % low put it 1.4 % low)
+    assert arw["value"] == pytest.approx(n_true, rel=0.005), arw
+
+
+def test_a_bag_under_a_coarse_clock_that_lost_many_messages_says_its_rate_may_be_off(tmp_path):
+    # 200 Hz under a 15.6 ms stamp clock, 5 % lost: no sample index can be read off such stamps,
+    # and the period between the gaps found is 3.8 % long (bench_timing): said, with the fix
+    rng = np.random.default_rng(42)
+    n = 120_000
+    t = (np.arange(n) * 5e6 + rng.uniform(-0.3, 0.3, n) * 5e6).astype(np.int64)
+    st = 1_700_000_000_000_000_000 + t // 15_625_000 * 15_625_000
+    keep = rng.random(n) >= 0.05
+    g = rng.standard_normal((n, 3)) * 1e-3 * np.sqrt(200.0)
+    a = rng.standard_normal((n, 3)) * 0.01 + [0, 0, 9.81]
+    write_imu_bag(tmp_path / "b", "/imu/data_raw", st[keep], g[keep], a[keep])
+    r = run("analyze", tmp_path / "b", "--axes", "z", "--no-plot", "--out", tmp_path / "o")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    (w,) = summary["warnings"]
+    assert "cannot be read off them" in w and "Hz may be off" in w and "stamp the messages with the sensor's clock" in w
+    assert f"warning: {w}" in r.stderr

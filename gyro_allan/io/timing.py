@@ -4,8 +4,11 @@ Stamps on a clock's grid (the usual case): a step between consecutive stamps lon
 GAP_FACTOR nominal periods is a gap (the recorder counts with it live, the analysis splits
 the record at it). Stamps that jitter (a driver that stamps on arrival; over
 _JITTERED_SHARE of the steps off the median by more than _OFF_GRID): a gap is where
-samples are missing, where the stamps' phase against a uniform clock, r_k = t_k - t_0 - k T,
-steps up by at least half a period and stays (phase_gaps); a late stamp makes a long step
+samples are missing. While the jitter leaves the sample clock's phase readable (under
+about half a period: locked_period), each stamp's sample index is read off it (lattice)
+and a gap is where the index skips. Otherwise, and in the recorder's live count
+(StampStream), a gap is where the stamps' phase against a uniform clock,
+r_k = t_k - t_0 - k T, steps up by at least half a period and stays (phase_gaps); a late stamp makes a long step
 and a short one and no lasting step, so it is jitter, reported as such, and stamps less
 than a period behind the one before stay in recorded order. Before that test, stamps
 jittering by +-0.3 periods cut 10 min at 400 Hz into 3552 "segments" of at most 1.2 s, and
@@ -15,7 +18,8 @@ estimator needs uniform sampling, so a record is a list of gap-free segments; ev
 segment is used (core.allan pools them), none is stitched across a gap.
 
 The nominal period is the median positive step in the order the stamps were stored (for
-jittered stamps, the slope of the stamps between gaps: SegmentSlope): two stretches whose stamps
+jittered stamps, the slope of the stamps on their sample index, or between gaps:
+SegmentSlope): two stretches whose stamps
 overlap (a device clock that restarted) would, once sorted, interleave and halve the
 median step, i.e. double the inferred rate. Such a record is refused with one line;
 stretches that are merely stored out of order are sorted.
@@ -98,8 +102,8 @@ def jittered_nominal(stamp_ns: np.ndarray, median_step: float, chunk: int = _CHU
     is biased (a step that goes back is dropped from it: +-0.6 periods of jitter put it
     0.9 % long, one realisation) or wrong (stamps rounded to 1 ms at 400 Hz: 3 ms), and the
     period is the median of (t[k+w] - t[k]) / w over disjoint windows of w = NOMINAL_WINDOW
-    stamps: jitter enters it divided by w, a gap only the windows that hold one. It finds
-    the gaps; _nominal_and_gaps then takes the slope of the stamps between them."""
+    stamps: jitter enters it divided by w, a gap only the windows that hold one; lost
+    samples lengthen it by about their share. It starts _nominal_and_gaps."""
     n = stamp_ns.size
     if median_step <= 0 or n < 4 * NOMINAL_WINDOW:
         return None
@@ -274,16 +278,162 @@ def _segment_period(stamp_ns: np.ndarray, gaps: np.ndarray, chunk: int = _CHUNK)
     return fit.period_ns
 
 
-def _gaps_and_jitter(stamp_ns: np.ndarray, nominal: float, jittered: bool = False, chunk: int = _CHUNK
-                     ) -> tuple[np.ndarray, float, float, float]:
+#: stamps summed per phasor in each pass of locked_period: each pass needs the last one's
+#: period within 1/(2 w (1 + share lost)) and leaves it ~16x closer
+_LOCK_WINDOWS = (1, 16, 256, 4096)
+#: the phase lock needs coherence^2 sqrt(pairs read) over this (its first pass's phase then scatters
+#: by ~1/20 rad, where the second pass tolerates ~1/4; a wrong lock is caught by lattice's
+#: collisions) ...
+_LOCK_MIN_SNR = 20.0
+#: ... and a coherence^2 over this (jitter of sd ~0.25 period or less), read on at least
+#: this share of the steps (steps forward by up to 3 periods)
+_LOCK_MIN_COHERENCE2 = 0.02
+_LOCK_MIN_PAIRS = 0.25
+#: stamps (centred) whose mean phasor is the local phase of the sample clock in lattice()
+LATTICE_WINDOW = 256
+#: lattice() is refused when more than this share of steps land on an index already taken
+_LATTICE_COLLISIONS = 1e-3
+
+
+#: the sample clock's phase is locked onto only while at most this share of stamps repeat
+_LOCK_MAX_REPEATED = 0.1
+
+
+def _repeated_share(stamp_ns: np.ndarray, chunk: int = _CHUNK) -> float:
+    """The share of steps that repeat the stamp before (a stamp clock coarser than the
+    period repeats 1 - period/tick of them), in chunks."""
+    same = sum(int(np.count_nonzero(np.diff(stamp_ns[a:a + chunk + 1]) == 0)) for a in range(0, stamp_ns.size - 1, chunk))
+    return same / max(stamp_ns.size - 1, 1)
+
+
+def locked_period(stamp_ns: np.ndarray, nominal: float, chunk: int = _CHUNK) -> tuple[float | None, float]:
+    """(period ns, coherence^2) of jittered stamps by locking onto the phase of their sample
+    clock, which samples that are lost do not move; the period is None when the phase is
+    too faint to lock onto (coherence^2 under _LOCK_MIN_COHERENCE2 or, for the record's
+    length, _LOCK_MIN_SNR).
+
+    Each stamp is a phasor z_k = exp(2 pi i t_k / T0). Stamps t_k = a + n_k T + e_k (n_k
+    the sample's index, lost samples skipped) advance its phase by 2 pi (1/T0 - 1/T) per ns
+    whatever n_k is, so the angle of sum Z_{j+1} conj(Z_j) over sums Z_j of w consecutive
+    phasors, divided by 2 pi times their mean spacing, is 1/T0 - 1/T (the pulse-pair
+    frequency estimator, Kay 1989, on the stamps' phasors); pairs spaced over 3 w periods
+    (gaps) are left out. Passes with w = 1, 16, 256, 4096 each start from the last. The
+    windows' median (jittered_nominal) is long by about the share lost (4.8 % at 5 % lost,
+    one realisation), which the phase of the gaps' detector (phase_gaps) could not
+    survive. Coherence^2: |mean z_{k+1} conj(z_k)| over steps of up to 3 periods,
+    |E exp(2 pi i e/T)|^2 for jitter e (0.02 for uniform +-0.42 periods, 0 for +-0.5)."""
+    n = stamp_ns.size
+    f = 1.0 / nominal
+    t0 = int(stamp_ns[0])
+    c2 = 0.0
+    for w in _LOCK_WINDOWS:
+        m = n // w
+        if m < 3:
+            if w == 1:
+                return None, 0.0
+            break
+        step = max(1, chunk // w) * w
+        p, dt_sum, pairs = 0j, 0.0, 0
+        prev = None
+        limit = 3.0 * w / f
+        for a in range(0, m * w, step):
+            x = (stamp_ns[a:min(a + step, m * w)] - t0).astype(np.float64)
+            tc = x.reshape(-1, w).mean(axis=1)
+            x *= f
+            x -= np.floor(x)            # the phase in cycles, exact to ~1e-9 over days
+            z = np.exp(2j * np.pi * x).reshape(-1, w).sum(axis=1)
+            if prev is not None:
+                z, tc = np.concatenate(([prev[0]], z)), np.concatenate(([prev[1]], tc))
+            d = np.diff(tc)
+            ok = (d > 0) & (d <= limit)     # a repeated stamp (a coarse clock) says nothing of the phase
+            p += np.sum((z[1:] * np.conj(z[:-1]))[ok])
+            dt_sum += float(np.sum(d[ok]))
+            pairs += int(np.count_nonzero(ok))
+            prev = (z[-1], tc[-1])
+        if not pairs or p == 0 or dt_sum <= 0:
+            if w == 1:
+                return None, 0.0
+            break
+        if w == 1:
+            # judged on the pairs it reads: under a clock coarser than the period the steps
+            # are 0 or a tick (over 3 periods), and the few left (a splice) had coherence 1
+            c2 = abs(p) / pairs
+            if pairs < _LOCK_MIN_PAIRS * (n - 1) or c2 < _LOCK_MIN_COHERENCE2 or c2 * np.sqrt(pairs) < _LOCK_MIN_SNR:
+                return None, c2
+        f -= float(np.angle(p)) / (2.0 * np.pi * dt_sum / pairs)
+    return 1.0 / f, c2
+
+
+def lattice(stamp_ns: np.ndarray, period: float, w: int = LATTICE_WINDOW, chunk: int = _CHUNK
+            ) -> tuple[np.ndarray, float] | None:
+    """(gaps, period ns) of jittered stamps from the sample index of every stamp, or None
+    when the jitter is too large for an index to be read off each stamp.
+
+    The sample clock's local phase is the angle of the mean phasor exp(2 pi i t/T) of the
+    w stamps around each stamp, unwrapped along the record (it follows a slow drift of the
+    stamps' offset); a stamp's index is round((t - t_0)/T - phase / 2 pi), exact while its
+    jitter about the local phase is under half a period. A gap is where the index steps
+    by 2 or more: every lost sample is found, however close to the next (the phase steps
+    of phase_gaps merge two losses within PHASE_WINDOW / 2 stamps into one, so at 5 %
+    lost 3 in 4 losses stayed inside segments and the slope put the period 2.7 % long,
+    one realisation). A stamp rounded into its neighbour's index beside an empty one is
+    moved into it; when more than _LATTICE_COLLISIONS of the steps still do not advance,
+    None. The period is the least-squares slope of the stamps on their index (all of the
+    record, not segment by segment: the gaps' lengths are known)."""
+    n = stamp_ns.size
+    if n < 2 * w:
+        return None
+    t0 = int(stamp_ns[0])
+    found, collisions = [], 0
+    prev_k = prev_phase = None
+    sums = np.zeros(5)              # count, sum k, sum r, sum k^2, sum k r; r = t - t_0 - k T
+    for a in range(0, n, chunk):
+        b = min(n, a + chunk)
+        lo, hi = max(0, a - w), min(n, b + w)
+        x = (stamp_ns[lo:hi] - t0).astype(np.float64) / period
+        c = np.concatenate(([0j], np.cumsum(np.exp(2j * np.pi * (x - np.floor(x))))))
+        i = np.arange(a - lo, b - lo)
+        phase = np.unwrap(np.angle(c[np.minimum(i + w // 2 + 1, hi - lo)] - c[np.maximum(i - w // 2, 0)]))
+        if prev_phase is not None:          # continue the last chunk's unwrapped phase
+            phase += 2.0 * np.pi * np.round((prev_phase - phase[0]) / (2.0 * np.pi))
+        k = np.rint(x[i] - phase / (2.0 * np.pi))
+        kk = k if prev_k is None else np.concatenate(([prev_k], k))
+        for late in (True, False):          # a stamp rounded onto its neighbour's index, beside a hole
+            dn = np.diff(kk)
+            same = np.flatnonzero(dn[1:-1] == 0) + 1
+            if late:
+                j = same[dn[same - 1] >= 2]
+                kk[j] -= 1                  # stamp j late: into the index before it
+            else:
+                j = same[dn[same + 1] >= 2]
+                kk[j + 1] += 1              # stamp j + 1 early: into the index after it
+        dn = np.diff(kk)
+        base = a if prev_k is None else a - 1
+        found.append(np.flatnonzero(dn >= 2) + base)
+        collisions += int(np.count_nonzero(dn <= 0))
+        ks = kk if prev_k is None else kk[1:]
+        r = (stamp_ns[a:b] - t0).astype(np.float64) - ks * period
+        sums += (ks.size, ks.sum(), r.sum(), ks @ ks, ks @ r)
+        prev_k, prev_phase = kk[-1], phase[-1]
+    if collisions > _LATTICE_COLLISIONS * (n - 1):
+        return None
+    cnt, sk, sr, skk, skr = sums
+    den = skk - sk * sk / cnt
+    return np.concatenate(found), period + ((skr - sk * sr / cnt) / den if den > 0 else 0.0)
+
+
+def _gaps_and_jitter(stamp_ns: np.ndarray, nominal: float, jittered: bool = False, chunk: int = _CHUNK,
+                     indexed: tuple[np.ndarray, float] | None = None) -> tuple[np.ndarray, float, float, float]:
     """(gap positions, gap seconds, relative jitter of the steps that are not gaps, their
     mean step in ns, for jittered stamps SegmentSlope's period) of ordered stamps, in
     chunks. Stamps on a clock's grid: every step over GAP_FACTOR periods is a gap;
     jittered stamps: where the phase steps
-    (phase_gaps). The jitter is that of the steps between gaps: a gap is reported as a
+    (phase_gaps), or ``indexed``: lattice()'s (gaps, period). The jitter is that of the steps between gaps: a gap is reported as a
     gap, and the analysed segments lie between gaps, so their steps are what the Allan
     estimator sees."""
-    if jittered:
+    if indexed is not None:
+        gap_at = indexed[0]
+    elif jittered:
         gap_at = phase_gaps(stamp_ns, nominal)
     else:
         found = []
@@ -297,7 +447,8 @@ def _gaps_and_jitter(stamp_ns: np.ndarray, nominal: float, jittered: bool = Fals
     total = float(stamp_ns[-1] - stamp_ns[0]) - float(np.sum(gap_step)) if stamp_ns.size > 1 else 0.0
     if not count or nominal <= 0:
         return gap_at, gap_ns * 1e-9, 0.0, nominal
-    mean, ss = (_segment_period(stamp_ns, gap_at) if jittered else total / count), 0.0
+    mean = indexed[1] if indexed is not None else _segment_period(stamp_ns, gap_at) if jittered else total / count
+    ss = 0.0
     for a in range(0, stamp_ns.size - 1, chunk):
         d = np.diff(stamp_ns[a:a + chunk + 1]).astype(np.float64)
         g = gap_at[(gap_at >= a) & (gap_at < a + d.size)] - a
@@ -307,23 +458,59 @@ def _gaps_and_jitter(stamp_ns: np.ndarray, nominal: float, jittered: bool = Fals
     return gap_at, gap_ns * 1e-9, float(np.sqrt(ss / count) / nominal), mean
 
 
+#: how check_timing found the period (its report's nominal_from)
+FROM_MEDIAN = "median step"
+FROM_INDEX = "slope of the stamps on their sample index (the steps jitter)"
+FROM_LOCK = "phase of the stamps' sample clock (the steps jitter)"
+FROM_PHASE_STEPS = "slope of the stamps between gaps (the steps jitter)"
+
+
 def _nominal_and_gaps(s: np.ndarray, median_step: float, windowed: float | None | bool = False
-                      ) -> tuple[float, np.ndarray, float, float]:
-    """(nominal period ns, gaps, gap seconds, relative step jitter) of ordered stamps: the
-    median step on a clock's grid; for jittered stamps (jittered_nominal) the gaps found
-    with the windows' period, then the period is the slope of the stamps between them
-    (SegmentSlope: jitter enters divided by a segment's length to the power 1.5). windowed:
-    jittered_nominal's answer when the caller has it."""
+                      ) -> tuple[float, np.ndarray, float, float, str]:
+    """(nominal period ns, gaps, gap seconds, relative step jitter, how: FROM_*) of ordered
+    stamps: the median step on a clock's grid; for jittered stamps (jittered_nominal) whose
+    sample clock's phase can be read (locked_period), every stamp's sample index (lattice):
+    every loss is a gap and the period is the stamps' slope on their index, or when no
+    index can be read off each stamp, the locked period and phase_gaps at it; otherwise
+    (stamps jitter by about half a period or more, or come from a clock coarser than the
+    period) phase_step_period. windowed: jittered_nominal's answer when the caller has it."""
     if windowed is False:
         windowed = jittered_nominal(s, median_step)
     if windowed is None:
         gaps, gap_s, jitter, _ = _gaps_and_jitter(s, median_step)
-        return median_step, gaps, gap_s, jitter
-    # The windows' period is off by up to a stamp's resolution over NOMINAL_WINDOW (stamps
-    # from a 15.6 ms clock at 200 Hz: 2.3 %), which tilts the phase by w times that, most
-    # of the T/2 a gap needs; the slope between the gaps found is off only by the
-    # time of the gaps missed over the span, so a second pass with it finds the gaps.
-    # A pass is repeated while its period tilts the phase over a window by over T/20.
+        return median_step, gaps, gap_s, jitter, FROM_MEDIAN
+    # Not under a stamp clock coarser than the period (stamps repeat): its ticks are a
+    # lattice of their own, and the lock can take a fraction of a tick for the period
+    # (15.6 ms ticks at 200 Hz, 5 % lost: a third of a tick, 4.2 % long; bench_timing
+    # seeds 1, 2), or index ticks that hold two samples but split some twice (2 kHz under
+    # 1 ms: up to 27 % more gaps than losses, seeds 5-9)
+    locked = locked_period(s, windowed)[0] if _repeated_share(s) <= _LOCK_MAX_REPEATED else None
+    if locked is not None:
+        indexed = lattice(s, locked)
+        if indexed is not None:
+            gaps, gap_s, jitter, mean = _gaps_and_jitter(s, indexed[1], indexed=indexed)
+            return mean, gaps, gap_s, jitter, FROM_INDEX
+        # late stamps in runs (a queue's bursts) keep an index from being read off each
+        # stamp, but not the phase: the locked period stands, the gaps are phase steps at it
+        # (latency of mean 0.25 periods through a queue, 2 % lost: the slope between those
+        # gaps was 0.43 % long, the locked period 1e-8; bench_timing, seeds 0-4)
+        gaps, gap_s, jitter, _ = _gaps_and_jitter(s, locked, jittered=True)
+        return locked, gaps, gap_s, jitter, FROM_LOCK
+    return (*phase_step_period(s, windowed), FROM_PHASE_STEPS)
+
+
+def phase_step_period(s: np.ndarray, windowed: float) -> tuple[float, np.ndarray, float, float]:
+    """(period ns, gaps, gap seconds, relative step jitter) of jittered stamps from the gaps
+    phase_gaps finds and the slope of the stamps between them (SegmentSlope: jitter enters
+    divided by a segment's length to the power 1.5). A loss phase_gaps misses (one within
+    PHASE_WINDOW / 2 stamps of another) stays inside a segment and makes the period long by
+    its share: the fallback when no sample index can be read (lattice).
+
+    The windows' period is off by up to a stamp's resolution over NOMINAL_WINDOW (stamps
+    from a 15.6 ms clock at 200 Hz: 2.3 %), which tilts the phase by w times that, most
+    of the T/2 a gap needs; the slope between the gaps found is off only by the
+    time of the gaps missed over the span, so a second pass with it finds the gaps.
+    A pass is repeated while its period tilts the phase over a window by over T/20."""
     nominal = windowed
     for _ in range(3):
         gaps, gap_s, jitter, mean = _gaps_and_jitter(s, nominal, jittered=True)
@@ -509,14 +696,33 @@ def _change_point(s: np.ndarray, lo: int, hi: int, before_ns: float, after_ns: f
     return lo + int(np.argmin(cost))
 
 
+#: share of steps that are gaps above which a period from phase steps is said to be unsure
+PHASE_STEPS_UNSURE = 0.002
+
+
 def period_text(report: dict, source: str) -> str | None:
     """One line on the stretches other_periods found (report["other_periods"]), or None:
-    what was left out at another rate, and the stretches that lost many messages."""
-    st = report.get("other_periods")
-    if not st:
-        return None
+    what was left out at another rate, and the stretches that lost many messages; and on a
+    period from phase steps (phase_step_period) with over PHASE_STEPS_UNSURE of the steps
+    gaps, which losses missed make long and bursts of late stamps short (bench_timing: 0.06 % at 1 % lost with +-0.6
+    periods of jitter, 0.4 % under a 15.6 ms clock at 200 Hz; 2.8 % and 3.8 % at 5 %; below
+    PHASE_STEPS_UNSURE of the steps, 1e-4 at most)."""
+    st = report.get("other_periods") or []
     nom = report["nominal_step_ns"]
+    share = report.get("gaps", 0) / max(report.get("used", 0) - 1, 1)
+    unsure = report.get("nominal_from") == FROM_PHASE_STEPS and share > PHASE_STEPS_UNSURE
+    if not st and not unsure:
+        return None
     parts = []
+    if unsure:
+        parts.append(
+            f"the stamps jitter by half a period or more, or come from a clock coarser than the period, so the "
+            f"sample each stamp belongs to cannot be read off them: {report['gaps']} gaps were found "
+            f"({share:.2%} of the steps), a lost sample missed beside another makes the period long by its "
+            f"share, and bursts of late stamps can pass for gaps, so {1e9 / nom:.6g} Hz may be off (by 0.06-0.4 % "
+            f"where 1 % of the messages were lost, 2.8-3.8 % where 5 %, in bench_timing) — stamp the messages "
+            f"with the sensor's clock in the driver (header stamps from its sample counter) or keep the link from "
+            f"losing messages")
     rate = [r for r in st if r.get("kind") == "rate"]
     lost = [r for r in st if r.get("kind") != "rate"]
     if rate:
@@ -554,7 +760,7 @@ def _rate_and_gaps(s: np.ndarray, chans: list[np.ndarray], nominal: float, other
     cubed): 2 min's worth at twice the rate in 12 min at 200 Hz, 1 % lost, put the record at
     306-396 Hz (jittered stamps or a 15.6 ms clock, seeds 0-2).
     Returns (s, chans, median step, nominal, gaps, gap seconds, jitter, held, stretches,
-    messages dropped at another rate)."""
+    messages dropped at another rate, how the period was found: FROM_*)."""
     s, chans, nominal, held = drop_held(s, chans, nominal)
     windowed = jittered_nominal(s, nominal)
     periods = other_periods(s, windowed or nominal, nominal) if other_rates else []
@@ -573,8 +779,8 @@ def _rate_and_gaps(s: np.ndarray, chans: list[np.ndarray], nominal: float, other
         s, chans = s[keep], [c[keep] for c in chans]
         nominal = nominal_step(s)
     median_step = nominal
-    nominal, gaps, gap_s, jitter = _nominal_and_gaps(s, nominal, windowed)
-    return s, chans, median_step, nominal, gaps, gap_s, jitter, held, periods, dropped
+    nominal, gaps, gap_s, jitter, how = _nominal_and_gaps(s, nominal, windowed)
+    return s, chans, median_step, nominal, gaps, gap_s, jitter, held, periods, dropped, how
 
 
 def finite_messages(channels: tuple[np.ndarray, ...] | list[np.ndarray]) -> np.ndarray | None:
@@ -650,7 +856,7 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
         s, chans = stamp_ns, list(channels)
         back = order = dup = np.zeros(0, np.int64)
         (s, chans, median_step, nominal, gaps, gap_s, jitter, held, periods,
-         other_rate) = _rate_and_gaps(s, chans, nominal, other_rates, source)
+         other_rate, how) = _rate_and_gaps(s, chans, nominal, other_rates, source)
     else:
         step = np.diff(stamp_ns)
         back = np.flatnonzero(step < 0)
@@ -678,13 +884,13 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
                 f"restarted, and no sample rate can be inferred — re-stamp the recording (e.g. --stamps "
                 f"receive) or analyse the stretches before and after message {i + 1} separately")
         (s, chans, median_step, nominal, gaps, gap_s, jitter, held, periods,
-         other_rate) = _rate_and_gaps(s, chans, nominal, other_rates, source)
+         other_rate, how) = _rate_and_gaps(s, chans, nominal, other_rates, source)
     segs = _between(gaps, s.size)
     lengths = [b - a for a, b in segs]
     report = {
         "messages": int(n_in), "used": int(s.size), "median_step_ns": median_step, "nominal_step_ns": nominal,
         "span_ns": int(s[-1] - s[0]) if s.size else 0,
-        "nominal_from": "median step" if nominal == median_step else "slope of the stamps between gaps (the steps jitter)",
+        "nominal_from": how,
         "out_of_order": int(back.size), "out_of_order_at": (back + 1)[:show].tolist(),
         "jittered_back": int(back_kept.size), "jittered_back_at": (back_kept + 1)[:show].tolist(),
         "repeated_stamps": int(repeated.size), "repeated_stamps_at": repeated_at[:show].tolist(),

@@ -289,3 +289,69 @@ def test_one_rate_is_never_cut_as_another(rate_hz, tick_ns, jitter, loss):
         s, idx, tm = check_timing(st[kept], np.flatnonzero(kept).astype(float))
         assert tm["other_rate_dropped"] == 0 and s.size == kept.sum()
         assert all(r["kind"] == "lost" for r in tm["other_periods"])
+
+
+# Chosen on bench_timing's seeds 0-4 (rate within 2.3e-8, every gap at its place); fresh seeds here.
+@pytest.mark.parametrize("seed", [21, 22])
+@pytest.mark.parametrize("jitter, loss", [(0.3, 0.05), (0.4, 0.05), (0.3, 0.2)])
+def test_jittered_stamps_that_lost_many_samples_keep_their_rate_and_every_gap_at_its_place(seed, jitter, loss):
+    # 5 % lost under +-0.3 periods of jitter: two losses within 16 stamps were one gap, so 3 in
+    # 4 losses stayed inside segments and their slope put 400 Hz 2.7 % low, without a word
+    from gyro_allan.io.timing import FROM_INDEX, jittered_nominal, nominal_step, phase_step_period
+    stamp, index, runs = jittered(seed, jitter, loss)
+    s, idx, tm = check_timing(stamp, index)
+    assert np.array_equal(idx, index) and tm["nominal_from"] == FROM_INDEX
+    assert abs(1e9 / tm["nominal_step_ns"] / 400.0 - 1) < 1e-6, tm["nominal_step_ns"]
+    true = np.flatnonzero(np.diff(index) > 1)
+    found = np.array([b - 1 for a, b in tm["segments"][:-1]])
+    # every loss a gap, at its place (+-0.4 periods: 3 in 11550 one or two samples off, seed 21)
+    assert tm["gaps"] == runs and np.all(np.abs(found - true) <= 2) and np.mean(found == true) > 0.999
+    # the rule before, on the same stamps (the fallback now): the period over 1 % long
+    assert phase_step_period(stamp, jittered_nominal(stamp, nominal_step(stamp)))[0] / 2.5e6 - 1 > 0.01
+
+
+@pytest.mark.parametrize("seed", [23, 24])
+def test_a_wandering_and_skewed_stamp_clock_keeps_every_gap(seed):
+    # a host clock that slews (the stamps' offset wanders by +-3 periods) and runs 50 ppm fast
+    rng = np.random.default_rng(seed)
+    n, step = 240_000, 2_500_000 * (1 + 50e-6)
+    k = np.arange(n)
+    t = 10**18 + k * step + (rng.uniform(-0.3, 0.3, n) + 3.0 * np.sin(2 * np.pi * 3 * k / n)) * step
+    kept = rng.random(n) >= 0.02
+    s, idx, tm = check_timing(t.astype(np.int64)[kept], k[kept].astype(float))
+    true = np.flatnonzero(np.diff(k[kept]) > 1)
+    found = np.array([b - 1 for a, b in tm["segments"][:-1]])
+    assert np.array_equal(found, true)
+    # the wander's share of a straight line through the stamps: 1e-5 of the period at most
+    assert abs(tm["nominal_step_ns"] / step - 1) < 1e-5
+
+
+@pytest.mark.parametrize("seed", [25, 26])
+def test_stamps_late_in_bursts_through_a_queue_keep_the_phase_locked_rate(seed):
+    # stamped on arrival through a queue (latency of mean 0.25 periods, a late message holds back
+    # the next), 2 % lost: no index can be read off each stamp, and the slope between the phase
+    # steps put the rate 0.43 % low (bench_timing, seeds 0-4); the sample clock's phase still locks
+    from gyro_allan.io.timing import FROM_LOCK
+    rng = np.random.default_rng(seed)
+    n, step = 240_000, 2_500_000
+    k = np.arange(n)
+    kept = rng.random(n) >= 0.02
+    t = np.maximum.accumulate((10**18 + k * step + rng.exponential(0.25, n) * step).astype(np.int64)[kept])
+    s, idx, tm = check_timing(t, k[kept].astype(float))
+    assert tm["nominal_from"] == FROM_LOCK and np.array_equal(idx, k[kept])
+    assert abs(tm["nominal_step_ns"] / step - 1) < 1e-6, tm["nominal_step_ns"]
+
+
+def test_a_period_from_phase_steps_with_many_gaps_says_the_rate_may_be_off():
+    # +-0.6 periods of jitter (no phase to lock onto) and 5 % lost: the period is 2.8 % long
+    from gyro_allan.io.timing import FROM_PHASE_STEPS, period_text
+    stamp, index, _ = jittered(27, 0.6, 0.05)
+    _, _, tm = check_timing(stamp, index)
+    assert tm["nominal_from"] == FROM_PHASE_STEPS and 1e9 / tm["nominal_step_ns"] < 0.99 * 400.0
+    text = period_text(tm, "imu")
+    assert text and "Hz may be off" in text and f"{tm['gaps']} gaps were found" in text
+    # 0.1 % lost: the same rule's period is within 2e-6, and nothing is said
+    stamp, index, _ = jittered(28, 0.6, 0.001)
+    _, _, tm = check_timing(stamp, index)
+    assert tm["nominal_from"] == FROM_PHASE_STEPS and abs(1e9 / tm["nominal_step_ns"] / 400.0 - 1) < 1e-5
+    assert period_text(tm, "imu") is None
