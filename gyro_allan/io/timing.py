@@ -465,7 +465,8 @@ FROM_LOCK = "phase of the stamps' sample clock (the steps jitter)"
 FROM_PHASE_STEPS = "slope of the stamps between gaps (the steps jitter)"
 
 
-def _nominal_and_gaps(s: np.ndarray, median_step: float, windowed: float | None | bool = False
+def _nominal_and_gaps(s: np.ndarray, median_step: float, windowed: float | None | bool = False,
+                      lock: tuple[float | None, float] | None | bool = False
                       ) -> tuple[float, np.ndarray, float, float, str]:
     """(nominal period ns, gaps, gap seconds, relative step jitter, how: FROM_*) of ordered
     stamps: the median step on a clock's grid; for jittered stamps (jittered_nominal) whose
@@ -473,7 +474,8 @@ def _nominal_and_gaps(s: np.ndarray, median_step: float, windowed: float | None 
     every loss is a gap and the period is the stamps' slope on their index, or when no
     index can be read off each stamp, the locked period and phase_gaps at it; otherwise
     (stamps jitter by about half a period or more, or come from a clock coarser than the
-    period) phase_step_period. windowed: jittered_nominal's answer when the caller has it."""
+    period) phase_step_period. windowed, lock: jittered_nominal's and locked_period's
+    answers (lock None: not tried, the stamps repeat) when the caller has them."""
     if windowed is False:
         windowed = jittered_nominal(s, median_step)
     if windowed is None:
@@ -484,7 +486,9 @@ def _nominal_and_gaps(s: np.ndarray, median_step: float, windowed: float | None 
     # (15.6 ms ticks at 200 Hz, 5 % lost: a third of a tick, 4.2 % long; bench_timing
     # seeds 1, 2), or index ticks that hold two samples but split some twice (2 kHz under
     # 1 ms: up to 27 % more gaps than losses, seeds 5-9)
-    locked = locked_period(s, windowed)[0] if _repeated_share(s) <= _LOCK_MAX_REPEATED else None
+    if lock is False:
+        lock = locked_period(s, windowed) if _repeated_share(s) <= _LOCK_MAX_REPEATED else None
+    locked = lock[0] if lock is not None else None
     if locked is not None:
         indexed = lattice(s, locked)
         if indexed is not None:
@@ -600,9 +604,36 @@ def drop_held(s: np.ndarray, chans: list[np.ndarray], nominal: float
 #: stamps per block of other_periods, and how far a block's period may lie from the record's
 PERIOD_BLOCK = 4096
 PERIOD_TOLERANCE = 0.25
+#: ... and, for stamps on a clock's grid, how far its median step may
+GRID_TOLERANCE = 0.01
 
 
-def other_periods(s: np.ndarray, nominal: float, tick_ns: float = 0.0) -> list[dict]:
+def _block_coherence(s: np.ndarray, period: float, n_blocks: int, w: int = LATTICE_WINDOW) -> np.ndarray:
+    """Per block of PERIOD_BLOCK stamps, the mean over its stamps of |mean phasor
+    exp(2 pi i t/period)| of the w stamps around each: the jitter's coherence where the
+    stamps keep to the clock of ``period``, ~0.9/sqrt(w) (0.055) where their phase runs
+    off it (another rate: at 0.2 % off, a quarter cycle over w stamps), in chunks."""
+    out = np.zeros(n_blocks)
+    t0, per_chunk, half = int(s[0]), max(1, _CHUNK // PERIOD_BLOCK), w // 2
+    for b0 in range(0, n_blocks, per_chunk):
+        b1 = min(b0 + per_chunk, n_blocks)
+        a, b = b0 * PERIOD_BLOCK, b1 * PERIOD_BLOCK
+        lo, hi = max(0, a - half), min(s.size, b + half + 1)
+        x = (s[lo:hi] - t0).astype(np.float64) / period
+        c = np.concatenate(([0j], np.cumsum(np.exp(2j * np.pi * (x - np.floor(x))))))
+        i = np.arange(a - lo, b - lo)
+        top, bottom = np.minimum(i + half + 1, hi - lo), np.maximum(i - half, 0)
+        out[b0:b1] = (np.abs(c[top] - c[bottom]) / (top - bottom)).reshape(b1 - b0, PERIOD_BLOCK).mean(axis=1)
+    return out
+
+
+#: a jittered record's blocks are told from another rate by their phase only while the
+#: record's coherence is over this (coherent blocks then sit over twice the 0.14 cut)
+PHASE_RATE_MIN_COHERENCE = 0.28
+
+
+def other_periods(s: np.ndarray, nominal: float, tick_ns: float = 0.0, grid: bool = False,
+                  phase: tuple[float | None, float] | None = None) -> list[dict]:
     """Stretches of ordered stamps whose period is not the record's ``nominal`` (a driver
     reconfigured mid-recording, or a stretch that lost many of its messages): blocks of
     PERIOD_BLOCK stamps whose mean step, gaps (below) left out, lies more than
@@ -619,7 +650,19 @@ def other_periods(s: np.ndarray, nominal: float, tick_ns: float = 0.0) -> list[d
     its steps) is nominal: many messages lost, between which its segments are sound; else
     "rate", another sample rate (losses make no step shorter, and a clock coarser than the
     period, whose steps are 0 or a tick, cannot tell the two apart: such a stretch is
-    taken as another rate). A "rate" stretch's first and last
+    taken as another rate).
+
+    grid: the stamps sit on a clock's grid (not jittered), so a block whose median step,
+    gaps (over GAP_FACTOR periods) left out, lies over GRID_TOLERANCE from nominal is at
+    another rate too, kind "rate" (a grid's steps are exact, and losses only add long
+    ones). Before, 5 min at 180, 195 or 220 Hz after 30 min at 200 Hz (within
+    PERIOD_TOLERANCE) were analysed as 200 Hz samples, without a word.
+
+    phase: locked_period's (period, coherence^2) of jittered stamps: a block whose stamps'
+    phase runs off the locked clock (_block_coherence under half the record's coherence
+    and under 0.14) is at another rate, kind "rate", when the record's coherence is over
+    PHASE_RATE_MIN_COHERENCE (jittered stamps at 180 Hz after 200 Hz were read as 200 Hz
+    ones with a "gap" every 10 samples; at 220 Hz as 200 Hz ones without a gap). A "rate" stretch's first and last
     messages at the other period, ``cut`` = [first, stop), are placed at the step where the
     steps change from one period to the other (_change_point), not at its blocks' edges."""
     n_blocks = (s.size - 1) // PERIOD_BLOCK
@@ -627,6 +670,7 @@ def other_periods(s: np.ndarray, nominal: float, tick_ns: float = 0.0) -> list[d
         return []
     period = np.zeros(n_blocks)
     median = np.zeros(n_blocks)
+    grid_rate = np.zeros(n_blocks, bool)
     big = 10.0 * max(nominal, tick_ns)
     per_chunk = max(1, _CHUNK // PERIOD_BLOCK)
     for b0 in range(0, n_blocks, per_chunk):
@@ -647,7 +691,19 @@ def other_periods(s: np.ndarray, nominal: float, tick_ns: float = 0.0) -> list[d
         off = np.flatnonzero(np.abs(period[b0:b1] / nominal - 1.0) > PERIOD_TOLERANCE)
         if off.size:                                   # the few blocks off: their median step too
             median[b0 + off] = np.median(d[off], axis=1)
-    off = np.abs(period / nominal - 1.0) > PERIOD_TOLERANCE
+        if grid:
+            # a cheap pass finds the few blocks whose steps are mostly off nominal; their median decides
+            inner = (d > 0) & (d <= GAP_FACTOR * nominal)
+            near = np.abs(d - nominal) <= GRID_TOLERANCE * nominal
+            for b in np.flatnonzero(near.sum(axis=1) < 0.5 * inner.sum(axis=1)):
+                med = float(np.median(d[b][inner[b]]))
+                if abs(med / nominal - 1.0) > GRID_TOLERANCE:
+                    grid_rate[b0 + b] = True
+                    period[b0 + b] = median[b0 + b] = med
+    if phase is not None and phase[0] is not None and np.sqrt(phase[1]) > PHASE_RATE_MIN_COHERENCE:
+        coherence = _block_coherence(s, phase[0], n_blocks)
+        grid_rate |= coherence < min(0.5 * np.sqrt(phase[1]), 0.14)
+    off = (np.abs(period / nominal - 1.0) > PERIOD_TOLERANCE) | grid_rate
     out: list[dict] = []
     for b in np.flatnonzero(off):
         last = out[-1] if out else None
@@ -661,7 +717,7 @@ def other_periods(s: np.ndarray, nominal: float, tick_ns: float = 0.0) -> list[d
         a, b = int(r["_start"]), int(r["_stop"])
         p = float(np.median(period[a:b]))
         med = float(np.median(median[a:b]))
-        rate = not (p > nominal and abs(med / nominal - 1.0) <= PERIOD_TOLERANCE)
+        rate = bool(grid_rate[a:b].any()) or not (p > nominal and abs(med / nominal - 1.0) <= PERIOD_TOLERANCE)
         st = {"first_message": a * PERIOD_BLOCK, "messages": (b - a) * PERIOD_BLOCK,
               "from_ns": int(s[a * PERIOD_BLOCK]), "from_s": (int(s[a * PERIOD_BLOCK]) - t0) * 1e-9,
               "duration_s": (int(s[b * PERIOD_BLOCK]) - int(s[a * PERIOD_BLOCK])) * 1e-9,
@@ -763,11 +819,15 @@ def _rate_and_gaps(s: np.ndarray, chans: list[np.ndarray], nominal: float, other
     messages dropped at another rate, how the period was found: FROM_*)."""
     s, chans, nominal, held = drop_held(s, chans, nominal)
     windowed = jittered_nominal(s, nominal)
-    periods = other_periods(s, windowed or nominal, nominal) if other_rates else []
+    lock = None                         # jittered stamps' locked_period, unless a stamp clock is coarse
+    if windowed is not None and _repeated_share(s) <= _LOCK_MAX_REPEATED:
+        lock = locked_period(s, windowed)
+    periods = other_periods(s, windowed or nominal, nominal, grid=windowed is None,
+                            phase=lock) if other_rates else []
     cuts = [r["cut"] for r in periods if r["kind"] == "rate"]
     dropped = 0
     if cuts:
-        windowed = False                 # of what is left: _nominal_and_gaps finds it
+        windowed = lock = False          # of what is left: _nominal_and_gaps finds them
         keep = np.ones(s.size, bool)
         for c0, c1 in cuts:
             keep[c0:c1] = False
@@ -779,7 +839,7 @@ def _rate_and_gaps(s: np.ndarray, chans: list[np.ndarray], nominal: float, other
         s, chans = s[keep], [c[keep] for c in chans]
         nominal = nominal_step(s)
     median_step = nominal
-    nominal, gaps, gap_s, jitter, how = _nominal_and_gaps(s, nominal, windowed)
+    nominal, gaps, gap_s, jitter, how = _nominal_and_gaps(s, nominal, windowed, lock)
     return s, chans, median_step, nominal, gaps, gap_s, jitter, held, periods, dropped, how
 
 

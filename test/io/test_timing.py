@@ -355,3 +355,53 @@ def test_a_period_from_phase_steps_with_many_gaps_says_the_rate_may_be_off():
     _, _, tm = check_timing(stamp, index)
     assert tm["nominal_from"] == FROM_PHASE_STEPS and abs(1e9 / tm["nominal_step_ns"] / 400.0 - 1) < 1e-5
     assert period_text(tm, "imu") is None
+
+
+@pytest.mark.parametrize("other_hz", [180.0, 195.0, 220.0])
+def test_a_stretch_on_the_grid_at_a_rate_within_a_quarter_of_the_record_is_another_rate(other_hz):
+    # 30 min at 200 Hz, then 5 min at 180, 195 or 220 Hz (a driver reconfigured): within the
+    # 25 % a block's mean step may stray (losses lengthen it), so the stretch was analysed as
+    # 200 Hz samples, every tau of it 10 % off, without a word
+    a = np.arange(360_000, dtype=np.int64) * 5_000_000
+    b = a[-1] + np.arange(1, 60_001, dtype=np.int64) * int(1e9 / other_hz)
+    st, tag = 10**18 + np.r_[a, b], np.arange(420_000, dtype=float)
+    s, kept, tm = check_timing(st, tag)
+    (sp,) = tm["other_periods"]
+    assert sp["kind"] == "rate" and sp["period_ns"] == pytest.approx(1e9 / other_hz, rel=1e-3)
+    assert abs(sp["cut"][0] - 360_000) <= 2 and sp["cut"][1] == 420_000
+    assert tm["nominal_step_ns"] == 5_000_000 and kept.max() < 360_002 and tm["other_rate_dropped"] >= 59_998
+
+
+def test_a_grid_with_losses_and_a_burst_of_jitter_is_one_rate():
+    # what the grid's median test must not take for another rate: 5 % lost throughout, a
+    # stretch that lost 40 %, 1 % of the steps 3 % off, and 10 s of +-20 % arrival jitter
+    rng = np.random.default_rng(31)
+    n, step = 420_000, 5_000_000
+    t = np.arange(n) * float(step)
+    t[rng.random(n) < 0.01] += 0.03 * step
+    t[200_000:202_000] += rng.uniform(-0.2, 0.2, 2000) * step
+    keep = rng.random(n) >= 0.05
+    keep[100_000:120_000] &= rng.random(20_000) >= 0.4
+    _, _, tm = check_timing(10**18 + t.astype(np.int64)[keep], np.arange(n, dtype=float)[keep])
+    assert tm["other_rate_dropped"] == 0 and all(p["kind"] == "lost" for p in tm["other_periods"])
+    assert tm["nominal_step_ns"] == step
+
+
+@pytest.mark.parametrize("seed, other_hz", [(32, 180.0), (33, 195.0), (34, 220.0)])
+def test_jittered_stamps_at_a_rate_within_a_quarter_of_the_record_are_another_rate(seed, other_hz):
+    # the same under +-0.3 periods of arrival jitter and 2 % lost: the 180 Hz stretch was read
+    # as 200 Hz samples with a "gap" every 10, the 220 Hz one as 200 Hz samples without a gap
+    rng = np.random.default_rng(seed)
+    t = np.r_[np.arange(360_000) * 5e6, 360_000 * 5e6 + np.arange(60_000) * (1e9 / other_hz)]
+    t += rng.uniform(-0.3, 0.3, t.size) * 5e6
+    keep = rng.random(t.size) >= 0.02
+    tag = np.arange(t.size, dtype=float)[keep]
+    s, kept, tm = check_timing((10**18 + t).astype(np.int64)[keep], tag)
+    (sp,) = tm["other_periods"]
+    assert sp["kind"] == "rate" and sp["period_ns"] == pytest.approx(1e9 / other_hz, rel=0.03)
+    # where the rate changes is read off the steps (_change_point), less sharply the closer the
+    # two rates under jitter and losses: 195 Hz, seed 33: 137 messages late, and the end 44
+    # early (by hand, once)
+    first_other = int(np.searchsorted(tag, 360_000))
+    assert abs(sp["cut"][0] - first_other) <= 300 and abs(sp["cut"][1] - tag.size) <= 300
+    assert abs(tm["nominal_step_ns"] / 5e6 - 1) < 1e-6 and np.count_nonzero(kept >= 360_000) <= 300
