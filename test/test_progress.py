@@ -155,6 +155,34 @@ def test_jittered_stamps_give_the_live_curve_and_quality_count_the_analysis_give
     _assert_the_live_curve_is_the_analysis(live, y, tm)
 
 
+def test_jittered_stamps_that_lost_5_percent_give_the_live_rate_and_gaps_the_analysis_gives():
+    # +-0.3 periods at 400 Hz, 5 % lost, 1 s batches: the live gaps (phase steps) merged two
+    # losses within 16 stamps, and the live period between them was 2.8 % long: the live
+    # curves' taus, the stop targets and quality.json's period, unsaid. Now each stamp's
+    # sample index at the period locked onto the last 2^18 stamps (the first 4096 stamps by
+    # phase steps, before the lock)
+    from gyro_allan.io.timing import check_timing
+
+    rng = np.random.default_rng(43)
+    n, step = 240_000, 2_500_000
+    stamps = 10**18 + step * np.arange(n, dtype=np.int64) + np.round(rng.uniform(-0.3, 0.3, n) * step).astype(np.int64)
+    kept = rng.random(n) >= 0.05
+    stamps, y = stamps[kept], rng.standard_normal(n)[kept] * 1e-3
+    live, q = _live_and_quality(stamps, y)
+    _, tm = check_timing(stamps)
+    assert q.stream.jittered and abs(q.nominal_step_ns / step - 1) < 1e-6, q.nominal_step_ns
+    assert abs(q.gaps - tm["gaps"]) <= 0.05 * tm["gaps"], (q.gaps, tm["gaps"])
+    # segments of 20 samples on average: the curves agree where most of them give terms
+    # (tau up to 32 samples); beyond, the few long segments the live count left whole
+    # (before the lock) weigh in (4.7 % apart at 64 samples, this seed)
+    r = live.snapshot()["gyro_z"]
+    assert abs(len(r.segment_samples) - len(tm["segments"])) <= 0.05 * len(tm["segments"])
+    ref = allan_deviation(y, 1e9 / tm["nominal_step_ns"], "octave", segments=tm["segments"])
+    k = int(np.count_nonzero(ref.tau_s <= 32 * step * 1e-9 + 1e-12))
+    np.testing.assert_allclose(r.adev[:k], ref.adev[:k], rtol=0.02)
+    np.testing.assert_allclose(r.tau_s[:k], ref.tau_s[:k], rtol=1e-6)
+
+
 def test_stamps_of_a_coarse_clock_give_the_live_curve_and_quality_count_the_analysis_gives():
     # 2 kHz under a 1 ms stamp clock, 0.1 % lost, 0.2 s batches: quality.json counted every
     # repeated stamp as a duplicate (the analysis dropped them too, and halved the rate)

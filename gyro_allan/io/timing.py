@@ -385,8 +385,29 @@ def lattice(stamp_ns: np.ndarray, period: float, w: int = LATTICE_WINDOW, chunk:
         return None
     t0 = int(stamp_ns[0])
     found, collisions = [], 0
-    prev_k = prev_phase = None
     sums = np.zeros(5)              # count, sum k, sum r, sum k^2, sum k r; r = t - t_0 - k T
+    for a, b, kk in _index_chunks(stamp_ns, period, w, chunk):
+        dn = np.diff(kk)
+        base = b - kk.size
+        found.append(np.flatnonzero(dn >= 2) + base)
+        collisions += int(np.count_nonzero(dn <= 0))
+        ks = kk[kk.size - (b - a):]
+        r = (stamp_ns[a:b] - t0).astype(np.float64) - ks * period
+        sums += (ks.size, ks.sum(), r.sum(), ks @ ks, ks @ r)
+    if collisions > _LATTICE_COLLISIONS * (n - 1):
+        return None
+    cnt, sk, sr, skk, skr = sums
+    den = skk - sk * sk / cnt
+    return np.concatenate(found), period + ((skr - sk * sr / cnt) / den if den > 0 else 0.0)
+
+
+def _index_chunks(stamp_ns: np.ndarray, period: float, w: int = LATTICE_WINDOW, chunk: int = _CHUNK):
+    """lattice's sample index of each stamp, counted from stamp_ns[0], in chunks: yields
+    (a, b, kk), kk the indices of stamps a..b-1 with, after the first chunk, the last
+    chunk's final index before them (the step into a is then kk[1] - kk[0])."""
+    n = stamp_ns.size
+    t0 = int(stamp_ns[0])
+    prev_k = prev_phase = None
     for a in range(0, n, chunk):
         b = min(n, a + chunk)
         lo, hi = max(0, a - w), min(n, b + w)
@@ -407,19 +428,8 @@ def lattice(stamp_ns: np.ndarray, period: float, w: int = LATTICE_WINDOW, chunk:
             else:
                 j = same[dn[same + 1] >= 2]
                 kk[j + 1] += 1              # stamp j + 1 early: into the index after it
-        dn = np.diff(kk)
-        base = a if prev_k is None else a - 1
-        found.append(np.flatnonzero(dn >= 2) + base)
-        collisions += int(np.count_nonzero(dn <= 0))
-        ks = kk if prev_k is None else kk[1:]
-        r = (stamp_ns[a:b] - t0).astype(np.float64) - ks * period
-        sums += (ks.size, ks.sum(), r.sum(), ks @ ks, ks @ r)
+        yield a, b, kk
         prev_k, prev_phase = kk[-1], phase[-1]
-    if collisions > _LATTICE_COLLISIONS * (n - 1):
-        return None
-    cnt, sk, sr, skk, skr = sums
-    den = skk - sk * sk / cnt
-    return np.concatenate(found), period + ((skr - sk * sr / cnt) / den if den > 0 else 0.0)
 
 
 def _gaps_and_jitter(stamp_ns: np.ndarray, nominal: float, jittered: bool = False, chunk: int = _CHUNK,
@@ -976,12 +986,19 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
 
 class StampStream:
     """The gaps of stamps that arrive in batches (the recorder's quality count and live
-    curves), by check_timing's definitions: the grid rule, or for jittered stamps phase_gaps
-    over the last PHASE_WINDOW stamps and the batch (a batch's last stamps are judged on what
-    has arrived). Whether the stamps jitter is decided once PROBE stamps are in
-    (jittered_nominal); until then the grid rule applies."""
+    curves), by check_timing's definitions: the grid rule, or for jittered stamps each
+    stamp's sample index (lattice, over the last LATTICE_WINDOW stamps and the batch) at
+    the period locked onto the last LIVE_HISTORY stamps (locked_period, again every RELOCK
+    stamps or a sixteenth of them), or phase_gaps over the last PHASE_WINDOW stamps and the batch until the phase
+    locks or where it does not (a batch's last stamps are judged on what has arrived).
+    Whether the stamps jitter is decided once PROBE stamps are in (jittered_nominal); until
+    then the grid rule applies. Before the index, 5 % lost under +-0.3 periods of jitter
+    put the live period 2.8 % long (live curves, stop targets and quality.json's period)
+    and counted 2523 of 11470 gaps (400 Hz, 10 min, seed 9, by hand)."""
 
     PROBE = 4 * NOMINAL_WINDOW
+    LIVE_HISTORY = 1 << 18
+    RELOCK = 4096
 
     def __init__(self) -> None:
         self.nominal_ns: float | None = None
@@ -991,6 +1008,38 @@ class StampStream:
         self._count = 0                 # stamps seen before this batch
         self._slope = SegmentSlope()    # jittered: the period between gaps
         self._last_gap = -(1 << 62)     # stamp index of the last gap reported
+        self._history = np.zeros(0, np.int64)   # jittered: the stamps the phase lock reads
+        self._locked: float | None = None       # ... its period
+        self._since_lock = 0
+        self._k_last: float | None = None       # the sample index of the last stamp, when read
+
+    def _index_gaps(self, stamps: np.ndarray) -> np.ndarray | None:
+        """True before each stamp of a jittered batch whose sample index skips, or None when
+        the phase is not locked or over 1 % of the batch's indices do not advance."""
+        self._history = np.concatenate((self._history, stamps))[-self.LIVE_HISTORY:]
+        self._since_lock += stamps.size
+        if self._since_lock >= max(self.RELOCK, self._history.size // 16):
+            self._since_lock = 0
+            h = self._history
+            self._locked = (locked_period(h, self._locked or self.nominal_ns)[0]
+                            if _repeated_share(h) <= _LOCK_MAX_REPEATED else None)
+        if self._locked is None:
+            self._k_last = None
+            return None
+        ctx = self._tail[-LATTICE_WINDOW:]
+        seq = np.concatenate((ctx, stamps))
+        ((_, _, kk),) = _index_chunks(seq, self._locked, chunk=seq.size)
+        k = kk[ctx.size:]
+        if self._k_last is None or not ctx.size:
+            dn = np.concatenate(([1.0], np.diff(k)))
+        else:
+            k = k + (self._k_last - kk[ctx.size - 1])
+            dn = np.diff(np.concatenate(([self._k_last], k)))
+        if np.count_nonzero(dn <= 0) > 0.01 * stamps.size + 1:
+            self._k_last = None
+            return None
+        self._k_last = float(k[-1])
+        return dn >= 2
 
     def resume(self, last_ns: int) -> None:
         """Go on after a stamp an earlier run counted (its tail is lost; the step from it is judged)."""
@@ -1014,7 +1063,10 @@ class StampStream:
         seq = np.concatenate((self._tail, stamps))
         d = np.diff(seq[-stamps.size - 1:])           # the step into each stamp (the first: from the tail)
         out = np.zeros(stamps.size, bool)
-        if nominal:
+        indexed = self._index_gaps(stamps) if nominal and self.jittered else None
+        if indexed is not None:
+            out = indexed
+        elif nominal:
             if self.jittered:
                 g = phase_gaps(seq, nominal) + 1 - self._tail.size      # split after g: a gap before g + 1
                 g = g[(g >= 0) & (g < stamps.size)]
@@ -1027,9 +1079,9 @@ class StampStream:
         if hit.size:
             self._last_gap = self._count + int(hit[-1])
         if self.jittered:
-            # the period as check_timing gives it (SegmentSlope), so far
+            # the period as check_timing gives it (the locked phase, or SegmentSlope), so far
             self._slope.add(stamps, out)
-            self.nominal_ns = self._slope.period_ns or self.nominal_ns
+            self.nominal_ns = self._locked or self._slope.period_ns or self.nominal_ns
         self._count += stamps.size
-        self._tail = seq[-PHASE_WINDOW:]
+        self._tail = seq[-max(PHASE_WINDOW, LATTICE_WINDOW):]
         return out
