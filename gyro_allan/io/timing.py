@@ -668,11 +668,12 @@ def other_periods(s: np.ndarray, nominal: float, tick_ns: float = 0.0, grid: boo
     ones). Before, 5 min at 180, 195 or 220 Hz after 30 min at 200 Hz (within
     PERIOD_TOLERANCE) were analysed as 200 Hz samples, without a word.
 
-    phase: locked_period's (period, coherence^2) of jittered stamps: a block whose stamps'
-    phase runs off the locked clock (_block_coherence under half the record's coherence
-    and under 0.14) is at another rate, kind "rate", when the record's coherence is over
-    PHASE_RATE_MIN_COHERENCE (jittered stamps at 180 Hz after 200 Hz were read as 200 Hz
-    ones with a "gap" every 10 samples; at 220 Hz as 200 Hz ones without a gap). A "rate" stretch's first and last
+    phase: locked_period's (period, coherence^2) of jittered stamps: a run of blocks whose
+    stamps' phase runs off the locked clock (_block_coherence under half the record's
+    coherence and under 0.14) and locks on its own at another period is at another rate,
+    kind "rate", when the record's coherence is over PHASE_RATE_MIN_COHERENCE (jittered
+    stamps at 180 Hz after 200 Hz were read as 200 Hz ones with a "gap" every 10 samples;
+    at 220 Hz as 200 Hz ones without a gap). A "rate" stretch's first and last
     messages at the other period, ``cut`` = [first, stop), are placed at the step where the
     steps change from one period to the other (_change_point), not at its blocks' edges."""
     n_blocks = (s.size - 1) // PERIOD_BLOCK
@@ -681,6 +682,7 @@ def other_periods(s: np.ndarray, nominal: float, tick_ns: float = 0.0, grid: boo
     period = np.zeros(n_blocks)
     median = np.zeros(n_blocks)
     grid_rate = np.zeros(n_blocks, bool)
+    locked = np.zeros(n_blocks)         # a run's own locked period, where the phase found it
     big = 10.0 * max(nominal, tick_ns)
     per_chunk = max(1, _CHUNK // PERIOD_BLOCK)
     for b0 in range(0, n_blocks, per_chunk):
@@ -718,8 +720,17 @@ def other_periods(s: np.ndarray, nominal: float, tick_ns: float = 0.0, grid: boo
                     grid_rate[b0 + b] = True
                     period[b0 + b] = median[b0 + b] = med
     if phase is not None and phase[0] is not None and np.sqrt(phase[1]) > PHASE_RATE_MIN_COHERENCE:
-        coherence = _block_coherence(s, phase[0], n_blocks)
-        grid_rate |= coherence < min(0.5 * np.sqrt(phase[1]), 0.14)
+        # a run of blocks whose phase runs off the record's clock is at another rate when
+        # its own phase locks at another period (over 0.1 % off); a run whose jitter hides
+        # its phase (a CPU overloaded for a minute) is no evidence of another rate
+        lost = np.concatenate(([False], _block_coherence(s, phase[0], n_blocks)
+                               < min(0.5 * np.sqrt(phase[1]), 0.14), [False]))
+        edges = np.flatnonzero(np.diff(lost.astype(np.int8)))
+        for a, b in zip(edges[::2], edges[1::2]):
+            own = locked_period(s[a * PERIOD_BLOCK:b * PERIOD_BLOCK + 1], float(np.median(period[a:b])))[0]
+            if own is not None and abs(own / phase[0] - 1.0) > 1e-3:
+                grid_rate[a:b] = True
+                locked[a:b] = own       # reported; the cut reads the steps' mean (losses in it)
     off = (np.abs(period / nominal - 1.0) > PERIOD_TOLERANCE) | grid_rate
     out: list[dict] = []
     for b in np.flatnonzero(off):
@@ -738,7 +749,8 @@ def other_periods(s: np.ndarray, nominal: float, tick_ns: float = 0.0, grid: boo
         st = {"first_message": a * PERIOD_BLOCK, "messages": (b - a) * PERIOD_BLOCK,
               "from_ns": int(s[a * PERIOD_BLOCK]), "from_s": (int(s[a * PERIOD_BLOCK]) - t0) * 1e-9,
               "duration_s": (int(s[b * PERIOD_BLOCK]) - int(s[a * PERIOD_BLOCK])) * 1e-9,
-              "period_ns": p, "kind": "rate" if rate else "lost"}
+              "period_ns": float(np.median(locked[a:b])) if locked[a:b].all() else p,
+              "kind": "rate" if rate else "lost"}
         if rate:
             first = 0 if a == 0 else _change_point(s, (a - 1) * PERIOD_BLOCK, (a + 1) * PERIOD_BLOCK, nominal, p) + 1
             stop = _change_point(s, (b - 1) * PERIOD_BLOCK, min((b + 1) * PERIOD_BLOCK, s.size - 1), p, nominal)

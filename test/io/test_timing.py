@@ -405,3 +405,25 @@ def test_jittered_stamps_at_a_rate_within_a_quarter_of_the_record_are_another_ra
     first_other = int(np.searchsorted(tag, 360_000))
     assert abs(sp["cut"][0] - first_other) <= 300 and abs(sp["cut"][1] - tag.size) <= 300
     assert abs(tm["nominal_step_ns"] / 5e6 - 1) < 1e-6 and np.count_nonzero(kept >= 360_000) <= 300
+
+
+@pytest.mark.parametrize("seed", [35, 36])
+def test_a_minute_of_heavy_jitter_and_losses_is_not_another_rate(seed):
+    # a CPU overloaded for two minutes: the arrival jitter there grows from +-0.1 to +-1
+    # period and 3 % more are lost. Its phase runs off the record's clock as another rate's
+    # would, but it locks onto no other period, so it is no evidence of one: nothing is cut
+    rng = np.random.default_rng(seed)
+    n, step = 720_000, 2.5e6
+    t = np.arange(n) * step + rng.uniform(-0.1, 0.1, n) * step
+    t[300_000:348_000] += rng.uniform(-1.0, 1.0, 48_000) * step
+    keep = rng.random(n) >= 0.01
+    keep[300_000:348_000] &= rng.random(48_000) >= 0.03
+    st = np.sort((10**18 + t).astype(np.int64)[keep])
+    _, _, tm = check_timing(st, np.arange(n, dtype=float)[keep])
+    assert tm["other_rate_dropped"] == 0 and tm["other_periods"] == []
+    assert abs(tm["nominal_step_ns"] / step - 1) < 1e-6
+    from gyro_allan.io.timing import _block_coherence, locked_period
+    # the stretch's phase does run off (what the other-rate test reads first)
+    locked, c2 = locked_period(st, step)
+    coherence = _block_coherence(st, locked, (st.size - 1) // 4096)
+    assert np.any(coherence < min(0.5 * np.sqrt(c2), 0.14))
