@@ -789,9 +789,10 @@ def period_text(report: dict, source: str) -> str | None:
     """One line on the stretches other_periods found (report["other_periods"]), or None:
     what was left out at another rate, and the stretches that lost many messages; and on a
     period from phase steps (phase_step_period) with over PHASE_STEPS_UNSURE of the steps
-    gaps, which losses missed make long and bursts of late stamps short (bench_timing: 0.06 % at 1 % lost with +-0.6
-    periods of jitter, 0.4 % under a 15.6 ms clock at 200 Hz; 2.8 % and 3.8 % at 5 %; below
-    PHASE_STEPS_UNSURE of the steps, 1e-4 at most)."""
+    gaps, which losses missed make long and bursts of late stamps short (bench_timing,
+    seeds 5-9: 0.06 % at 1 % lost with +-0.6 periods of jitter, 0.43 % under a 15.6 ms
+    clock at 200 Hz; 2.7 % and 3.8 % at 5 %; 0.24 % with latency of mean 1 period through
+    a queue and none lost; below PHASE_STEPS_UNSURE of the steps, 8e-5 at most)."""
     st = report.get("other_periods") or []
     nom = report["nominal_step_ns"]
     share = report.get("gaps", 0) / max(report.get("used", 0) - 1, 1)
@@ -804,8 +805,8 @@ def period_text(report: dict, source: str) -> str | None:
             f"the stamps jitter by half a period or more, or come from a clock coarser than the period, so the "
             f"sample each stamp belongs to cannot be read off them: {report['gaps']} gaps were found "
             f"({share:.2%} of the steps), a lost sample missed beside another makes the period long by its "
-            f"share, and bursts of late stamps can pass for gaps, so {1e9 / nom:.6g} Hz may be off (by 0.06-0.4 % "
-            f"where 1 % of the messages were lost, 2.8-3.8 % where 5 %, in bench_timing) — stamp the messages "
+            f"share, and bursts of late stamps can pass for gaps, so {1e9 / nom:.6g} Hz may be off (by 0.06-0.43 % "
+            f"where 1 % of the messages were lost, 2.7-3.8 % where 5 %, in bench_timing) — stamp the messages "
             f"with the sensor's clock in the driver (header stamps from its sample counter) or keep the link from "
             f"losing messages")
     rate = [r for r in st if r.get("kind") == "rate"]
