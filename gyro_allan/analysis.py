@@ -301,6 +301,12 @@ def cut_motion(series: ImuSeries) -> ImuSeries:
         return dataclasses.replace(series, timing={**series.timing, "spikes": spikes}) if spikes else series
     st = series.stamp_ns
     keep = ~in_motion(st, intervals)
+    if np.count_nonzero(keep) < 2:
+        # before, the empty rest gave "its header stamps do not advance (all 0 equal)"
+        worst = ", ".join(f"{k} {v:.3g}" for k, v in peak.items() if v > MOTION_K_SIGMA)
+        raise InputError(f"{series.topic}: the static check took all {st.size} samples for motion (the gyro "
+                         f"left its static level by over {MOTION_K_SIGMA:g} sigma in {len(intervals)} interval(s) "
+                         f"covering the record; peaks in sigma: {worst}) — record the IMU still")
     first = series.timing
     st, gyro, accel, tm = check_timing(st[keep], series.gyro_rad_s[keep], series.accel_m_s2[keep],
                                        source=f"{series.topic}: the stamps left after the motion cut")

@@ -242,7 +242,7 @@ def _load_rate(args: argparse.Namespace) -> tuple[np.ndarray, float, str, dict |
         _, (values,), step, held = drop_held(np.arange(values.shape[0]), [values], 1.0)
         if held:
             held["published_step_ns"] = 1e9 / rate
-            rate /= step
+            rate /= held["repeats"]           # the mean run (the median step, 2 or 3, for runs of 2 and 3)
     name = Path(series.source).name
     for notice in (held_text({"held": held, "nominal_step_ns": 1e9 / rate} if held else {}, name),
                    period_text(timing, name) if timing is not None else None):

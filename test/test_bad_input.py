@@ -989,3 +989,42 @@ def test_a_bag_under_a_coarse_clock_that_lost_many_messages_says_its_rate_may_be
     (w,) = summary["warnings"]
     assert "cannot be read off them" in w and "Hz may be off" in w and "stamp the messages with the sensor's clock" in w
     assert f"warning: {w}" in r.stderr
+
+
+def test_a_bag_moving_throughout_says_the_static_check_took_every_sample_for_motion(tmp_path):
+    # a gyro turning back and forth at 1 Hz for the whole record: the static check cut every
+    # sample, and the empty rest was refused with "its header stamps do not advance (all 0 equal)"
+    rng = np.random.default_rng(44)
+    n = 60_000
+    g = rng.standard_normal((n, 3)) * 0.01
+    g[:, 2] += np.sin(2 * np.pi * np.arange(n) / 200.0)
+    a = rng.standard_normal((n, 3)) * 0.01 + [0, 0, 9.81]
+    write_imu_bag(tmp_path / "b", "/imu/data_raw", 1_700_000_000_000_000_000 + np.arange(n, dtype=np.int64) * 5_000_000,
+                  g, a)
+    r = run("analyze", tmp_path / "b", "--axes", "z", "--no-plot", "--out", tmp_path / "o")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    (line,) = r.stderr.strip().splitlines()
+    assert line.startswith("error: /imu/data_raw: the static check took all 60000 samples for motion")
+    assert line.endswith("— record the IMU still") and not (tmp_path / "o" / "summary.json").exists()
+
+
+def test_samples_published_on_a_faster_timer_are_analysed_at_the_sensors_rate(tmp_path):
+    # the latest 100 Hz sample published on a 250 Hz timer (runs of 2 and 3), as a file at
+    # --rate 250: analysed at 250 Hz, N 6 % low outside its interval; as a bag, refused
+    rng = np.random.default_rng(45)
+    n, n_true = 180_000, 1e-3
+    y = rng.standard_normal((n, 3)) * n_true * np.sqrt(100.0)
+    idx = np.floor(np.arange(450_000) / 2.5 + 1e-9).astype(int)
+    np.save(tmp_path / "timer.npy", y[idx, 2])
+    r = run("analyze", tmp_path / "timer.npy", "--units", "rad/s", "--rate", 250, "--no-plot", "--out", tmp_path / "f")
+    assert r.returncode == 0, r.stderr
+    assert "for 2 or 3 messages in a row (2.5 on average" in r.stderr and "analysed at 100 Hz" in r.stderr
+    assert n_of(tmp_path / "f") == pytest.approx(n_true, rel=0.01)
+    a = rng.standard_normal((n, 3))[idx] * 0.01 + [0, 0, 9.81]
+    write_imu_bag(tmp_path / "b", "/imu/data_raw", 1_700_000_000_000_000_000 + np.arange(450_000, dtype=np.int64) * 4_000_000,
+                  y[idx], a)
+    r = run("analyze", tmp_path / "b", "--axes", "z", "--no-plot", "--out", tmp_path / "o")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["sample_rate_hz"] == pytest.approx(100.0, rel=1e-6) and summary["used"]["samples"] == n
+    assert summary["axes"]["gyro_z"]["terms"]["angle_random_walk"]["value"] == pytest.approx(n_true, rel=0.01)

@@ -321,19 +321,41 @@ def locked_period(stamp_ns: np.ndarray, nominal: float, chunk: int = _CHUNK) -> 
     windows' median (jittered_nominal) is long by about the share lost (4.8 % at 5 % lost,
     one realisation), which the phase of the gaps' detector (phase_gaps) could not
     survive. Coherence^2: |mean z_{k+1} conj(z_k)| over steps of up to 3 periods,
-    |E exp(2 pi i e/T)|^2 for jitter e (0.02 for uniform +-0.42 periods, 0 for +-0.5)."""
+    |E exp(2 pi i e/T)|^2 for jitter e (0.02 for uniform +-0.42 periods, 0 for +-0.5).
+    The period stands only when the last pass's sums stay coherent (_lock); when they do
+    not, the passes are redone with the steps' mean turn in the first, and else None."""
+    period, c2, ok = _lock(stamp_ns, nominal, False, chunk)
+    if period is not None and not ok:
+        # stamps late by a sawtooth (each sample's first message on a faster timer)
+        # mislead the phasors' first pass; the steps' mean turn does not
+        period, _, ok = _lock(stamp_ns, nominal, True, chunk)
+    return (period if ok else None), c2
+
+
+def _lock(stamp_ns: np.ndarray, nominal: float, mean_turns: bool, chunk: int = _CHUNK
+          ) -> tuple[float | None, float, bool]:
+    """locked_period's passes: (period, coherence^2, locked), period None when the phase is
+    too faint. mean_turns: single stamps' passes (three of them, as wrapped turns shrink
+    it) take the mean of the steps' phase turns, not the angle of their phasors' sum,
+    which stamps late by a sawtooth bias (a 100 Hz sample's first message on a 205 Hz
+    timer: 85 % of the steps turn by -0.44 rad, 15 % by +2.48; the angle of the sum is
+    -0.39 rad, the mean 0), but which jitter wrapping past half a period shrinks and
+    scatters (+-0.4 periods, 5 % lost: a lock 6 % off). Locked: the last pass's sums of up
+    to LATTICE_WINDOW phasors keep at least half the coherence^2 (w^2 c2 per pair; a wrong
+    lock's sums add up like noise, w per pair); longer sums lose the coherence of an offset
+    that drifts (+-3 periods three times over 10 min), and only refine the period."""
     n = stamp_ns.size
     f = 1.0 / nominal
     t0 = int(stamp_ns[0])
-    c2 = 0.0
-    for w in _LOCK_WINDOWS:
+    c2, ok = 0.0, False
+    for w in ((1, 1) if mean_turns else ()) + _LOCK_WINDOWS:
         m = n // w
         if m < 3:
             if w == 1:
-                return None, 0.0
+                return None, 0.0, False
             break
         step = max(1, chunk // w) * w
-        p, dt_sum, pairs = 0j, 0.0, 0
+        p, dt_sum, pairs, turns = 0j, 0.0, 0, 0.0
         prev = None
         limit = 3.0 * w / f
         for a in range(0, m * w, step):
@@ -345,23 +367,29 @@ def locked_period(stamp_ns: np.ndarray, nominal: float, chunk: int = _CHUNK) -> 
             if prev is not None:
                 z, tc = np.concatenate(([prev[0]], z)), np.concatenate(([prev[1]], tc))
             d = np.diff(tc)
-            ok = (d > 0) & (d <= limit)     # a repeated stamp (a coarse clock) says nothing of the phase
-            p += np.sum((z[1:] * np.conj(z[:-1]))[ok])
-            dt_sum += float(np.sum(d[ok]))
-            pairs += int(np.count_nonzero(ok))
+            ok_pairs = (d > 0) & (d <= limit)     # a repeated stamp (a coarse clock) says nothing of the phase
+            prod = (z[1:] * np.conj(z[:-1]))[ok_pairs]
+            p += np.sum(prod)
+            if w == 1 and mean_turns:
+                turns += float(np.sum(np.angle(prod)))
+            dt_sum += float(np.sum(d[ok_pairs]))
+            pairs += int(np.count_nonzero(ok_pairs))
             prev = (z[-1], tc[-1])
         if not pairs or p == 0 or dt_sum <= 0:
             if w == 1:
-                return None, 0.0
+                return None, 0.0, False
             break
-        if w == 1:
+        if w == 1 and not c2:
             # judged on the pairs it reads: under a clock coarser than the period the steps
             # are 0 or a tick (over 3 periods), and the few left (a splice) had coherence 1
             c2 = abs(p) / pairs
             if pairs < _LOCK_MIN_PAIRS * (n - 1) or c2 < _LOCK_MIN_COHERENCE2 or c2 * np.sqrt(pairs) < _LOCK_MIN_SNR:
-                return None, c2
-        f -= float(np.angle(p)) / (2.0 * np.pi * dt_sum / pairs)
-    return 1.0 / f, c2
+                return None, c2, False
+        if w <= LATTICE_WINDOW:         # longer sums also lose a drifting offset's coherence
+            ok = w == 1 or abs(p) / pairs >= 0.5 * w * w * c2
+        turn = turns / pairs if (w == 1 and mean_turns) else float(np.angle(p))
+        f -= turn / (2.0 * np.pi * dt_sum / pairs)
+    return 1.0 / f, c2, ok
 
 
 def lattice(stamp_ns: np.ndarray, period: float, w: int = LATTICE_WINDOW, chunk: int = _CHUNK
@@ -551,11 +579,13 @@ def _same_samples(channels: tuple[np.ndarray, ...] | list[np.ndarray], i: np.nda
 HELD_REGULAR = 0.9
 
 
-def held_samples(channels: tuple[np.ndarray, ...] | list[np.ndarray]) -> tuple[np.ndarray, int] | None:
+def held_samples(channels: tuple[np.ndarray, ...] | list[np.ndarray]) -> tuple[np.ndarray, float] | None:
     """(index of each new sample, p) when the record repeats every sample in every channel
     for p >= 2 messages in a row, in at least HELD_REGULAR of its runs of equal samples (a
     driver that publishes each of the sensor's samples p times, or faster than the sensor
-    samples); None otherwise. Repeats a quantised signal makes by chance come in runs of
+    samples), or for two neighbouring lengths of at least 2 in that share (a driver
+    publishing on a timer that is not a multiple of the sensor's period; p is then the
+    mean run, a float); None otherwise. Repeats a quantised signal makes by chance come in runs of
     geometric length, whose most common length is 1; a channel that never changes (a field
     the IMU does not fill) decides nothing."""
     n = channels[0].shape[0] if len(channels) and channels[0].ndim else 0
@@ -578,10 +608,21 @@ def held_samples(channels: tuple[np.ndarray, ...] | list[np.ndarray]) -> tuple[n
     if starts.size < 8:
         return None                       # a constant record: no sample to hold
     lengths = np.diff(np.r_[starts, n])
-    p = int(np.bincount(lengths).argmax())
-    if p < 2 or np.count_nonzero(lengths == p) < HELD_REGULAR * lengths.size:
+    counts = np.bincount(lengths)
+    p = int(counts.argmax())
+    if p < 2:
         return None
-    return starts, p
+    if counts[p] >= HELD_REGULAR * lengths.size:
+        return starts, p
+    # a driver publishing on a timer not a multiple of the sensor's period (250 Hz from a
+    # 100 Hz sensor: runs of 2 and 3) holds each sample for p or p + 1 messages (or p - 1
+    # and p): their mean is the ratio. Before, such a record was analysed at the messages'
+    # rate and N came out 6 % low, outside its interval (a file of 250 Hz messages from a
+    # 100 Hz sensor, by hand, once; as a bag the static check took every sample for motion)
+    q = p + 1 if counts[p + 1:p + 2].sum() >= counts[p - 1] else p - 1
+    if min(p, q) >= 2 and counts[p] + counts[q] >= HELD_REGULAR * lengths.size:
+        return starts, float(np.mean(lengths))
+    return None
 
 
 def held_text(report: dict, source: str) -> str | None:
@@ -589,9 +630,14 @@ def held_text(report: dict, source: str) -> str | None:
     h = report.get("held")
     if not h:
         return None
-    return (f"{source}: every sample repeats in every channel for {h['repeats']} messages in a row "
-            f"({h['runs_regular']:.1%} of the runs; the driver publishes each sensor sample {h['repeats']} "
-            f"times): {h['dropped']} repeats dropped, the {h['kept']} distinct samples analysed at "
+    p = h["repeats"]
+    if isinstance(p, int):
+        how = (f"for {p} messages in a row ({h['runs_regular']:.1%} of the runs; the driver publishes each "
+               f"sensor sample {p} times)")
+    else:
+        how = (f"for {int(p)} or {int(p) + 1} messages in a row ({p:.4g} on average, {h['runs_regular']:.1%} of "
+               f"the runs; the driver publishes the latest sensor sample on a timer {p:.4g} times the sensor's rate)")
+    return (f"{source}: every sample repeats in every channel {how}: {h['dropped']} repeats dropped, the {h['kept']} distinct samples analysed at "
             f"{1e9 / report['nominal_step_ns']:.6g} Hz, the sensor's rate, instead of the "
             f"{1e9 / h['published_step_ns']:.6g} Hz the messages come at — publish each sample once")
 
@@ -605,8 +651,11 @@ def drop_held(s: np.ndarray, chans: list[np.ndarray], nominal: float
         return s, chans, nominal, None
     starts, p = held
     lengths = np.diff(np.r_[starts, s.size])
-    info = {"repeats": p, "dropped": int(s.size - starts.size), "kept": int(starts.size),
-            "runs_regular": float(np.mean(lengths == p)), "published_step_ns": nominal}
+    regular = isinstance(p, int)
+    info = {"repeats": p if regular else round(p, 4), "dropped": int(s.size - starts.size), "kept": int(starts.size),
+            "runs_regular": float(np.mean(lengths == p)) if regular else
+            float(np.mean((lengths == int(p)) | (lengths == int(p) + 1))), "published_step_ns": nominal,
+            "one_length": bool(np.all(lengths[:-1] == lengths[0]))}      # the last run may be cut short
     s = s[starts]
     return s, [c[starts] for c in chans], nominal_step(s), info
 
@@ -849,6 +898,12 @@ def _rate_and_gaps(s: np.ndarray, chans: list[np.ndarray], nominal: float, other
     messages dropped at another rate, how the period was found: FROM_*)."""
     s, chans, nominal, held = drop_held(s, chans, nominal)
     windowed = jittered_nominal(s, nominal)
+    if windowed is None and held and not held["one_length"] and s.size > 2 * NOMINAL_WINDOW:
+        # runs of p and p + 1: a timer not a multiple of the sensor's period, whose first
+        # messages are late by up to one of its periods; their median step is p of those
+        # (200 Hz on a 430 Hz timer: 4.65 ms, 7 % short, taken for a grid), so they are
+        # jittered stamps, at the windows' period to begin with
+        windowed = float(np.median(np.diff(s[::NOMINAL_WINDOW]).astype(np.float64))) / NOMINAL_WINDOW
     lock = None                         # jittered stamps' locked_period, unless a stamp clock is coarse
     if windowed is not None and _repeated_share(s) <= _LOCK_MAX_REPEATED:
         lock = locked_period(s, windowed)

@@ -427,3 +427,28 @@ def test_a_minute_of_heavy_jitter_and_losses_is_not_another_rate(seed):
     locked, c2 = locked_period(st, step)
     coherence = _block_coherence(st, locked, (st.size - 1) // 4096)
     assert np.any(coherence < min(0.5 * np.sqrt(c2), 0.14))
+
+
+@pytest.mark.parametrize("sensor_hz, published_hz", [(100.0, 250.0), (100.0, 350.0), (200.0, 430.0)])
+def test_the_latest_sample_published_on_a_faster_timer_is_held_and_analysed_at_the_sensors_rate(sensor_hz, published_hz):
+    # a driver that publishes the latest 100 Hz sample on a 250 Hz timer holds each for 2 or
+    # 3 messages: not one length, so it was not held, and the record was analysed at 250 Hz
+    # (a file: N 6 % low, outside its interval; a bag: every sample taken for motion)
+    from gyro_allan.io.timing import held_samples, held_text
+    rng = np.random.default_rng(37)
+    n = int(600 * sensor_hz)
+    y = rng.standard_normal((n, 3))
+    m = int(600 * published_hz)
+    t_pub = np.arange(m) / published_hz
+    idx = np.floor(t_pub * sensor_hz + 1e-9).astype(int)
+    starts, p = held_samples([y[idx]])
+    assert p == pytest.approx(published_hz / sensor_hz, rel=1e-3) and np.array_equal(idx[starts], np.arange(n))
+    st = (10**18 + t_pub * 1e9).astype(np.int64)
+    s, v, tm = check_timing(st, y[idx])
+    assert np.array_equal(v, y) and tm["held_dropped"] == m - n
+    assert abs(tm["nominal_step_ns"] * sensor_hz / 1e9 - 1) < 1e-6, tm["nominal_step_ns"]
+    text = held_text(tm, "imu")
+    assert f"for {int(p)} or {int(p) + 1} messages in a row" in text and f"analysed at {sensor_hz:g} Hz" in text
+    # chance repeats of a quantised signal come in runs of geometric length, most often 1
+    coarse = np.round(rng.standard_normal(50_000) / 3.0)
+    assert np.mean(coarse[1:] == coarse[:-1]) > 0.6 and held_samples([coarse]) is None
