@@ -302,7 +302,8 @@ _LOCK_MAX_REPEATED = 0.1
 def _repeated_share(stamp_ns: np.ndarray, chunk: int = _CHUNK) -> float:
     """The share of steps that repeat the stamp before (a stamp clock coarser than the
     period repeats 1 - period/tick of them), in chunks."""
-    same = sum(int(np.count_nonzero(np.diff(stamp_ns[a:a + chunk + 1]) == 0)) for a in range(0, stamp_ns.size - 1, chunk))
+    same = sum(int(np.count_nonzero(np.diff(stamp_ns[a:a + chunk + 1]) == 0))
+               for a in range(0, stamp_ns.size - 1, chunk))
     return same / max(stamp_ns.size - 1, 1)
 
 
@@ -465,10 +466,10 @@ def _gaps_and_jitter(stamp_ns: np.ndarray, nominal: float, jittered: bool = Fals
     """(gap positions, gap seconds, relative jitter of the steps that are not gaps, their
     mean step in ns, for jittered stamps SegmentSlope's period) of ordered stamps, in
     chunks. Stamps on a clock's grid: every step over GAP_FACTOR periods is a gap;
-    jittered stamps: where the phase steps
-    (phase_gaps), or ``indexed``: lattice()'s (gaps, period). The jitter is that of the steps between gaps: a gap is reported as a
-    gap, and the analysed segments lie between gaps, so their steps are what the Allan
-    estimator sees."""
+    jittered stamps: where the phase steps (phase_gaps), or ``indexed``: lattice()'s (gaps,
+    period). The jitter is that of the steps between gaps: a gap is reported as a gap, and
+    the analysed segments lie between gaps, so their steps are what the Allan estimator
+    sees."""
     if indexed is not None:
         gap_at = indexed[0]
     elif jittered:
@@ -637,7 +638,8 @@ def held_text(report: dict, source: str) -> str | None:
     else:
         how = (f"for {int(p)} or {int(p) + 1} messages in a row ({p:.4g} on average, {h['runs_regular']:.1%} of "
                f"the runs; the driver publishes the latest sensor sample on a timer {p:.4g} times the sensor's rate)")
-    return (f"{source}: every sample repeats in every channel {how}: {h['dropped']} repeats dropped, the {h['kept']} distinct samples analysed at "
+    return (f"{source}: every sample repeats in every channel {how}: {h['dropped']} repeats dropped, the "
+            f"{h['kept']} distinct samples analysed at "
             f"{1e9 / report['nominal_step_ns']:.6g} Hz, the sensor's rate, instead of the "
             f"{1e9 / h['published_step_ns']:.6g} Hz the messages come at — publish each sample once")
 
