@@ -757,7 +757,7 @@ def other_periods(s: np.ndarray, nominal: float, tick_ns: float = 0.0, grid: boo
         if grid:
             # one cheap pass (a step within GRID_TOLERANCE of nominal: d - lo, as unsigned, at
             # most the band's width) finds the few blocks whose steps are mostly off nominal
-            # (check_timing +0.09 s on 36 M stamps, by hand); their median, gaps left out, decides
+            # (check_timing +0.02-0.09 s on 36 M stamps, by hand); their median, gaps left out, decides
             lo = int(np.ceil((1.0 - GRID_TOLERANCE) * nominal))
             width = np.uint64(int((1.0 + GRID_TOLERANCE) * nominal) - lo)
             near = np.count_nonzero((d - lo).view(np.uint64) <= width, axis=1)
