@@ -218,3 +218,17 @@ def test_an_axis_the_imu_does_not_fill_is_left_out_of_the_live_fits_and_the_targ
     assert list(snap) == ["gyro_z"]
     doc, _ = evaluate(snap, live.targets, 600.0, 3600.0)
     assert doc["targets_reached"]
+
+
+def test_an_empty_batch_of_jittered_stamps_changes_nothing_once_the_phase_is_locked():
+    # the live index reads the batch's last stamp: an empty flush must pass through
+    from gyro_allan.io.timing import StampStream
+
+    rng = np.random.default_rng(46)
+    st = 10**18 + 2_500_000 * np.arange(20_000, dtype=np.int64)
+    st += np.round(rng.uniform(-0.3, 0.3, 20_000) * 2.5e6).astype(np.int64)
+    ss, found = StampStream(), 0
+    for a in range(0, st.size, 400):
+        found += int(ss.gaps(st[a:a + 400], None).sum())
+        assert ss.gaps(st[:0], None).size == 0
+    assert ss._locked is not None and abs(ss.nominal_ns / 2.5e6 - 1) < 1e-6 and found == 0

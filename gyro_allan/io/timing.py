@@ -1086,6 +1086,8 @@ class StampStream:
     def _index_gaps(self, stamps: np.ndarray) -> np.ndarray | None:
         """True before each stamp of a jittered batch whose sample index skips, or None when
         the phase is not locked or over 1 % of the batch's indices do not advance."""
+        if not stamps.size:
+            return np.zeros(0, bool)
         self._history = np.concatenate((self._history, stamps))[-self.LIVE_HISTORY:]
         self._since_lock += stamps.size
         if self._since_lock >= max(self.RELOCK, self._history.size // 16):
