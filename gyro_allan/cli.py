@@ -239,7 +239,7 @@ def _load_rate(args: argparse.Namespace) -> tuple[np.ndarray, float, str, dict |
                       nominal_step_ns=1e9 / rate, median_step_ns=1e9 / rate, span_ns=timing["span_ns"] * 1e9 / rate)
     elif timing is None:
         # no time column: the samples' index is their stamp (held samples are found the same way)
-        _, (values,), step, held = drop_held(np.arange(values.shape[0]), [values], 1.0)
+        _, (values,), _, held = drop_held(np.arange(values.shape[0]), [values], 1.0)
         if held:
             held["published_step_ns"] = 1e9 / rate
             rate /= held["repeats"]           # the mean run (the median step, 2 or 3, for runs of 2 and 3)

@@ -138,18 +138,26 @@ def _assert_the_live_curve_is_the_analysis(live: LiveAxes, y: np.ndarray, tm: di
     assert r.tau_s[-1] == pytest.approx(ref.tau_s[-1], rel=1e-3)      # its longest tau: whole segments, not bits
 
 
+def _arrival_stamped(seed: int, jitter_periods: float, lost: float, n: int = 240_000, step: int = 2_500_000):
+    """400 Hz stamped on arrival (uniform +-jitter_periods) with a share ``lost`` of the
+    messages lost: (white samples, the recorder's live curve and quality count,
+    check_timing's report)."""
+    from gyro_allan.io.timing import check_timing
+
+    rng = np.random.default_rng(seed)
+    stamps = 10**18 + step * np.arange(n, dtype=np.int64)
+    stamps += np.round(rng.uniform(-jitter_periods, jitter_periods, n) * step).astype(np.int64)
+    kept = rng.random(n) >= lost
+    stamps, y = stamps[kept], rng.standard_normal(n)[kept] * 1e-3
+    live, q = _live_and_quality(stamps, y)
+    return y, live, q, check_timing(stamps)[-1]
+
+
 def test_jittered_stamps_give_the_live_curve_and_quality_count_the_analysis_gives():
     # a driver stamping on arrival (+-0.4 periods) at 400 Hz, 0.1 % lost, 1 s batches: the live
     # curves split at every long step (about 1 in 10) and quality.json counted each as a gap
-    from gyro_allan.io.timing import check_timing
-
-    rng = np.random.default_rng(9)
-    n, step = 240_000, 2_500_000
-    stamps = 10**18 + step * np.arange(n, dtype=np.int64) + np.round(rng.uniform(-0.4, 0.4, n) * step).astype(np.int64)
-    kept = rng.random(n) >= 0.001
-    stamps, y = stamps[kept], rng.standard_normal(n)[kept] * 1e-3
-    live, q = _live_and_quality(stamps, y)
-    _, tm = check_timing(stamps)
+    step = 2_500_000
+    y, live, q, tm = _arrival_stamped(9, 0.4, 0.001)
     assert q.stream.jittered and abs(q.nominal_step_ns / step - 1) < 5e-4
     assert abs(q.gaps - tm["gaps"]) <= 0.05 * tm["gaps"] and q.out_of_order == 0
     _assert_the_live_curve_is_the_analysis(live, y, tm)
@@ -159,17 +167,10 @@ def test_jittered_stamps_that_lost_5_percent_give_the_live_rate_and_gaps_the_ana
     # +-0.3 periods at 400 Hz, 5 % lost, 1 s batches: the live gaps (phase steps) merged two
     # losses within 16 stamps, and the live period between them was 2.8 % long: the live
     # curves' taus, the stop targets and quality.json's period, unsaid. Now each stamp's
-    # sample index at the period locked onto the last 2^18 stamps (the first 4096 stamps by
-    # phase steps, before the lock)
-    from gyro_allan.io.timing import check_timing
-
-    rng = np.random.default_rng(43)
-    n, step = 240_000, 2_500_000
-    stamps = 10**18 + step * np.arange(n, dtype=np.int64) + np.round(rng.uniform(-0.3, 0.3, n) * step).astype(np.int64)
-    kept = rng.random(n) >= 0.05
-    stamps, y = stamps[kept], rng.standard_normal(n)[kept] * 1e-3
-    live, q = _live_and_quality(stamps, y)
-    _, tm = check_timing(stamps)
+    # sample index at the period locked onto the last 2^18 stamps (phase steps until the
+    # lock: the first 8800 stamps, seed 9, by hand)
+    step = 2_500_000
+    y, live, q, tm = _arrival_stamped(43, 0.3, 0.05)
     assert q.stream.jittered and abs(q.nominal_step_ns / step - 1) < 1e-6, q.nominal_step_ns
     assert abs(q.gaps - tm["gaps"]) <= 0.05 * tm["gaps"], (q.gaps, tm["gaps"])
     # segments of 20 samples on average: the curves agree where most of them give terms

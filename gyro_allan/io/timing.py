@@ -281,9 +281,9 @@ def _segment_period(stamp_ns: np.ndarray, gaps: np.ndarray, chunk: int = _CHUNK)
 #: stamps summed per phasor in each pass of locked_period: each pass needs the last one's
 #: period within 1/(2 w (1 + share lost)) and leaves it ~16x closer
 _LOCK_WINDOWS = (1, 16, 256, 4096)
-#: the phase lock needs coherence^2 sqrt(pairs read) over this (its first pass's phase then scatters
-#: by ~1/20 rad, where the second pass tolerates ~1/4; a wrong lock is caught by lattice's
-#: collisions) ...
+#: the phase lock needs coherence^2 sqrt(pairs read) over this (its first pass's phase then
+#: scatters by ~1/20 rad by the estimator's variance, where the second pass tolerates ~1/4;
+#: a wrong lock fails _lock's coherence test, or lattice's collisions) ...
 _LOCK_MIN_SNR = 20.0
 #: ... and a coherence^2 over this (jitter of sd ~0.25 period or less), read on at least
 #: this share of the steps (steps forward by up to 3 periods)
@@ -338,9 +338,9 @@ def _lock(stamp_ns: np.ndarray, nominal: float, mean_turns: bool, chunk: int = _
     """locked_period's passes: (period, coherence^2, locked), period None when the phase is
     too faint. mean_turns: single stamps' passes (three of them, as wrapped turns shrink
     it) take the mean of the steps' phase turns, not the angle of their phasors' sum,
-    which stamps late by a sawtooth bias (a 100 Hz sample's first message on a 205 Hz
+    which stamps late by a sawtooth bias (a 200 Hz sample's first message on a 430 Hz
     timer: 85 % of the steps turn by -0.44 rad, 15 % by +2.48; the angle of the sum is
-    -0.39 rad, the mean 0), but which jitter wrapping past half a period shrinks and
+    -0.39 rad, the mean 0; by hand), but which jitter wrapping past half a period shrinks and
     scatters (+-0.4 periods, 5 % lost: a lock 6 % off). Locked: the last pass's sums of up
     to LATTICE_WINDOW phasors keep at least half the coherence^2 (w^2 c2 per pair; a wrong
     lock's sums add up like noise, w per pair); longer sums lose the coherence of an offset
@@ -462,16 +462,16 @@ def _index_chunks(stamp_ns: np.ndarray, period: float, w: int = LATTICE_WINDOW, 
 
 
 def _gaps_and_jitter(stamp_ns: np.ndarray, nominal: float, jittered: bool = False, chunk: int = _CHUNK,
-                     indexed: tuple[np.ndarray, float] | None = None) -> tuple[np.ndarray, float, float, float]:
+                     known: tuple[np.ndarray, float] | None = None) -> tuple[np.ndarray, float, float, float]:
     """(gap positions, gap seconds, relative jitter of the steps that are not gaps, their
     mean step in ns, for jittered stamps SegmentSlope's period) of ordered stamps, in
     chunks. Stamps on a clock's grid: every step over GAP_FACTOR periods is a gap;
-    jittered stamps: where the phase steps (phase_gaps), or ``indexed``: lattice()'s (gaps,
-    period). The jitter is that of the steps between gaps: a gap is reported as a gap, and
+    jittered stamps: where the phase steps (phase_gaps), or ``known``: (gaps, period) the
+    caller found (lattice(), or phase_gaps at a locked period). The jitter is that of the steps between gaps: a gap is reported as a gap, and
     the analysed segments lie between gaps, so their steps are what the Allan estimator
     sees."""
-    if indexed is not None:
-        gap_at = indexed[0]
+    if known is not None:
+        gap_at = known[0]
     elif jittered:
         gap_at = phase_gaps(stamp_ns, nominal)
     else:
@@ -486,7 +486,7 @@ def _gaps_and_jitter(stamp_ns: np.ndarray, nominal: float, jittered: bool = Fals
     total = float(stamp_ns[-1] - stamp_ns[0]) - float(np.sum(gap_step)) if stamp_ns.size > 1 else 0.0
     if not count or nominal <= 0:
         return gap_at, gap_ns * 1e-9, 0.0, nominal
-    mean = indexed[1] if indexed is not None else _segment_period(stamp_ns, gap_at) if jittered else total / count
+    mean = known[1] if known is not None else _segment_period(stamp_ns, gap_at) if jittered else total / count
     ss = 0.0
     for a in range(0, stamp_ns.size - 1, chunk):
         d = np.diff(stamp_ns[a:a + chunk + 1]).astype(np.float64)
@@ -531,13 +531,13 @@ def _nominal_and_gaps(s: np.ndarray, median_step: float, windowed: float | None 
     if locked is not None:
         indexed = lattice(s, locked)
         if indexed is not None:
-            gaps, gap_s, jitter, mean = _gaps_and_jitter(s, indexed[1], indexed=indexed)
+            gaps, gap_s, jitter, mean = _gaps_and_jitter(s, indexed[1], known=indexed)
             return mean, gaps, gap_s, jitter, FROM_INDEX
         # late stamps in runs (a queue's bursts) keep an index from being read off each
         # stamp, but not the phase: the locked period stands, the gaps are phase steps at it
         # (latency of mean 0.25 periods through a queue, 2 % lost: the slope between those
         # gaps was 0.43 % long, the locked period 1e-8; bench_timing, seeds 0-4)
-        gaps, gap_s, jitter, _ = _gaps_and_jitter(s, locked, jittered=True)
+        gaps, gap_s, jitter, _ = _gaps_and_jitter(s, locked, known=(phase_gaps(s, locked), locked))
         return locked, gaps, gap_s, jitter, FROM_LOCK
     return (*phase_step_period(s, windowed), FROM_PHASE_STEPS)
 
