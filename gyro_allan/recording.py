@@ -199,10 +199,19 @@ class StaticCheck:
         moving = self._long_runs(over, dev)
         clean = rate[~over]
         if clean.size and t_s.size > 1:
-            span = float(t_s[-1] - t_s[0]) or 1.0
-            w = min(1.0, span / self.follow_s)
-            self.reference += w * (float(np.median(clean)) - self.reference)
+            self.follow(float(np.median(clean)), float(t_s[-1] - t_s[0]))
         return moving
+
+    def quiet(self, lo: float, hi: float) -> bool:
+        """Whether update() would find nothing in a batch whose rates lie within [lo, hi], with
+        nothing carried in: max |rate - reference| is max(hi - ref, ref - lo), rounding being
+        monotonic, so this is update()'s own comparison. Then follow() is all it would do."""
+        return (self.sigma is not None and not self._run
+                and max(hi - self.reference, self.reference - lo) / self.sigma <= self.k_sigma)
+
+    def follow(self, median: float, span_s: float) -> None:
+        """The reference follows a batch's median of clean samples, with time constant follow_s."""
+        self.reference += min(1.0, (span_s or 1.0) / self.follow_s) * (median - self.reference)
 
     def _long_runs(self, over: np.ndarray, dev: np.ndarray) -> np.ndarray:
         """The samples of ``over`` in a run of min_run or more (the run so far, across batches);
@@ -434,7 +443,21 @@ def find_motion(stamp_ns: np.ndarray, gyro: np.ndarray, rate_hz: float, k_sigma:
     checks = {k: StaticCheck(k_sigma=k_sigma) for k in range(3)}
     step = max(1, int(round(batch_s * rate_hz)))
     peak = {k: 0.0 for k in checks}
-    for a in range(0, stamp_ns.size, step):
+    # the full batches' extremes and medians in one pass each: a static batch then costs a few
+    # scalar operations (StaticCheck.quiet and follow) where update() takes a dozen array ones
+    # per axis, 0.45 s of a 3 h, 200 Hz bag's analysis; batches with a departure, a motion or a
+    # run carried in still go through update()
+    # (float64 rates only: update() compares a float32 batch in float32)
+    full = stamp_ns.size // step if step > 1 and gyro.dtype == np.float64 else 0
+    rows = gyro[:full * step].reshape(full, step, gyro.shape[1])
+    lo, hi, med = rows.min(axis=1).tolist(), rows.max(axis=1).tolist(), np.median(rows, axis=1).tolist()
+    span_s = (stamp_ns[step - 1:full * step:step] * 1e-9 - stamp_ns[:full * step:step] * 1e-9).tolist()
+    for j, a in enumerate(range(0, stamp_ns.size, step)):
+        if j < full and q.motion_since_ns is None and all(c.quiet(lo[j][k], hi[j][k]) for k, c in checks.items()):
+            for k, c in checks.items():
+                peak[k] = max(peak[k], max(hi[j][k] - c.reference, c.reference - lo[j][k]) / c.sigma)
+                c.follow(med[j][k], span_s[j])
+            continue
         st, g = stamp_ns[a:a + step], gyro[a:a + step]
         known = {k: (c.sigma, c.reference) for k, c in checks.items() if c.sigma is not None}
         q.track_motion(st, g, checks)

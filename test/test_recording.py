@@ -254,3 +254,52 @@ def test_departures_shorter_than_three_samples_are_spikes_kept_and_counted_in_an
     assert "gyro_z 3 (up to" in spike_warning(series)
     c.close()                                       # the record's end: the last sample's spike counts
     assert c.spikes == 4
+
+
+def _find_motion_batch_by_batch(st, g, rate_hz, batch_s=10.0):
+    """recording.find_motion as it was before its quiet batches were skipped: every batch
+    through Quality.track_motion and StaticCheck.update."""
+    q, checks = Quality(), {k: StaticCheck() for k in range(3)}
+    step, peak = max(1, int(round(batch_s * rate_hz))), {k: 0.0 for k in range(3)}
+    for a in range(0, st.size, step):
+        known = {k: (c.sigma, c.reference) for k, c in checks.items() if c.sigma is not None}
+        q.track_motion(st[a:a + step], g[a:a + step], checks)
+        for k, (sigma, ref) in known.items():
+            peak[k] = max(peak[k], float(np.max(np.abs(g[a:a + step, k] - ref))) / sigma)
+    if q.motion_since_ns is not None:
+        q.motion_intervals_ns.append([q.motion_since_ns, int(st[-1]) + 1])
+    for c in checks.values():
+        c.close()
+    return (q.motion_intervals_ns, {"xyz"[k]: v for k, v in peak.items()},
+            {"xyz"[k]: {"spikes": c.spikes, "peak_sigma": c.spike_peak_sigma} for k, c in checks.items() if c.spikes},
+            [(c.sigma, c.reference) for c in checks.values()])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_motion_check_skipping_quiet_batches_finds_exactly_what_judging_every_batch_finds(seed, monkeypatch):
+    """find_motion judges a batch with no sample over k sigma by its extremes and median
+    alone (0.45 s of a 3 h bag's analysis): motions, spikes (also across batch ends), peaks
+    and the followed references are the same to the last bit as judging every sample."""
+    from gyro_allan.recording import find_motion
+
+    rng = np.random.default_rng(seed)
+    n, rate = 200_000 + int(rng.integers(0, 999)), 100.0          # a partial last batch
+    st = 1_000_000_000_000 + STEP * np.arange(n, dtype=np.int64)
+    g = 1e-3 * rng.standard_normal((n, 3)) + np.array([0.5, -3.0, 0.02]) + np.cumsum(
+        1e-6 * rng.standard_normal((n, 3)), axis=0)                # a bias that drifts: the reference follows
+    for at in rng.integers(1000, n - 10, 40):                      # spikes of 1-2 samples, some on batch ends
+        g[at:at + int(rng.integers(1, 3)), int(rng.integers(0, 3))] += 0.05 * rng.choice([-1, 1])
+    g[[999, 1000, 49_999, 50_000], 2] += 0.03                      # two-sample spikes across batch ends
+    g[30_000:30_500, 0] += 0.5                                     # a turn inside a batch
+    g[79_990:81_300, 1] -= 0.2                                     # one across two batch ends
+    g[-2:, 2] += 0.05                                              # a departure at the record's end
+    seen = []
+    monkeypatch.setattr(StaticCheck, "close", lambda self, f=StaticCheck.close: (f(self), seen.append(
+        (self.sigma, self.reference)))[0])
+    got = find_motion(st, g, rate)
+    want = _find_motion_batch_by_batch(st, g, rate)
+    assert got == want[:3] and seen[-3:] == want[3]
+    assert len(got[0]) == 2 and got[2]["x"]["spikes"] + got[2]["y"]["spikes"] + got[2]["z"]["spikes"] >= 40
+    # float32 rates are judged in float32 by update(): they take the batch-by-batch path
+    g32 = g.astype(np.float32)
+    assert find_motion(st, g32, rate)[:2] == _find_motion_batch_by_batch(st, g32, rate)[:2]
