@@ -449,8 +449,11 @@ def find_motion(stamp_ns: np.ndarray, gyro: np.ndarray, rate_hz: float, k_sigma:
     # run carried in still go through update()
     # (float64 rates only: update() compares a float32 batch in float32)
     full = stamp_ns.size // step if step > 1 and gyro.dtype == np.float64 else 0
-    rows = gyro[:full * step].reshape(full, step, gyro.shape[1])
-    lo, hi, med = rows.min(axis=1).tolist(), rows.max(axis=1).tolist(), np.median(rows, axis=1).tolist()
+    # per axis: a bag's column-major column reshapes without a copy (the median's is one axis')
+    cols = [gyro[:full * step, k].reshape(full, step) for k in range(gyro.shape[1])]
+    lo = np.column_stack([c.min(axis=1) for c in cols]).tolist()
+    hi = np.column_stack([c.max(axis=1) for c in cols]).tolist()
+    med = np.column_stack([np.median(c, axis=1) for c in cols]).tolist()
     span_s = (stamp_ns[step - 1:full * step:step] * 1e-9 - stamp_ns[:full * step:step] * 1e-9).tolist()
     for j, a in enumerate(range(0, stamp_ns.size, step)):
         if j < full and q.motion_since_ns is None and all(c.quiet(lo[j][k], hi[j][k]) for k, c in checks.items()):
