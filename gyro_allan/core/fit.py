@@ -967,9 +967,7 @@ def select_model(res: AllanResult, candidates: tuple[str, ...] = TERM_NAMES, par
     runner = eligible[1] if len(eligible) > 1 else None
     pool = names + (tuple(t.name for t in PARAMETRIC_TERMS) if parametric else ())
     tried = any(s.params for s in fits)
-    omitted = {n: (_omit_reason(n, chosen, fits) if n in names or tried else
-                   f"{n.replace('_', ' ')}: not needed, a subset of the five IEEE terms fits (the "
-                   "annex-C terms are tried only when none does)")
+    omitted = {n: (_omit_reason(n, chosen, fits) if n in names or tried else _annex_c_reason(n, floor, unfloored))
                for n in pool if n not in chosen.names}
     same = unfloored.get((chosen.names, tuple(sorted(chosen.params.items()))))
     if same is None:
@@ -978,6 +976,23 @@ def select_model(res: AllanResult, candidates: tuple[str, ...] = TERM_NAMES, par
     # always comes with the statement (the GLS chi2 in AVAR is heavy-tailed at edf ~ 1)
     raw = same.chi2 / same.dof
     return Selection(tuple(fits), chosen, runner, ok, floor, statement, omitted, raw)
+
+
+def _annex_c_reason(name: str, floor: float, unfloored: Mapping[tuple, SubsetFit]) -> str:
+    """Why an annex-C term that the chosen selection did not try is left out: a subset of the
+    IEEE terms fits; or, with the model-error floor, the term was tried without it and no
+    subset with it fitted either (the floor's own selection tries the IEEE terms first)."""
+    label = name.replace("_", " ")
+    if not floor:
+        return f"{label}: not needed, a subset of the five IEEE terms fits (the annex-C terms are tried only when none does)"
+    with_it = sorted((s for s in unfloored.values() if name in s.names), key=lambda s: s.score)
+    if not with_it:
+        return (f"{label}: not tried: no subset of the five IEEE terms was identifiable to add it to, and with the "
+                "model-error floor a subset of them fits (the annex-C terms are tried only when none does)")
+    best = with_it[0]
+    return (f"{label}: tried without the model-error floor, where no subset with it fits either (the best, "
+            f"{best.label}, has chi2/dof = {best.chi2 / best.dof:.3g}, p = {best.p_value:.2g}); with the floor a "
+            "subset of the five IEEE terms fits, and the annex-C terms are tried only when none does")
 
 
 def model_error_floor(res: AllanResult, names: tuple[str, ...]) -> float:

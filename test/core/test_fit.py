@@ -103,6 +103,8 @@ def test_adis16405_real_recording_every_axis(adis_path):
         assert fit.chi2_per_dof > 3
         assert not fit.selection.fits and fit.selection.statement.startswith("no subset")
         assert 0.0 < fit.model_error_floor < 0.5
+        # the annex-C terms were tried without the floor and fitted no better: said so, not "not needed"
+        assert all("tried without the model-error floor" in fit.omitted[n] for n in ("markov_1", "sinusoid"))
         assert not fit.adequate and fit.inadequate_taus_s and fit.adequacy_statement
         doc = model_dict(fit, "xyz"[axis])
         assert doc["fit_adequate"] is False and doc["fit_statement"]
@@ -292,6 +294,32 @@ class TestSelection:
                     assert bic[0] > bic[1]      # adding it does not pay for its parameter
                 else:
                     assert "would no longer be identifiable" in why and not plus.identifiable
+
+    def test_an_annex_c_term_left_out_under_the_floor_says_it_was_tried_without_it(self):
+        # white noise plus two sinusoids (0.02 and 0.7 Hz): one sinusoid term cannot follow both
+        # bumps, so no subset fits even with the annex-C terms, and the floor's selection tries
+        # only the IEEE terms. Their reason read "not needed, a subset of the five IEEE terms
+        # fits", beside the statement that none does (so did every axis of the real ADIS16405)
+        from gyro_allan.core.fit import TERM_NAMES, _select
+
+        rng = np.random.default_rng(21)
+        t = np.arange(360_000) / 100.0
+        y = (5e-3 * rng.standard_normal(t.size) + 2e-3 * np.sin(2 * np.pi * 0.02 * t)
+             + 3e-3 * np.sin(2 * np.pi * 0.7 * t + 1))
+        res = allan_deviation(y, 100.0, "octave")
+        fit = fit_noise_model(res)
+        assert not fit.selection.fits and fit.model_error_floor > 0
+        unfloored = _select(res, TERM_NAMES, 0.0, True)[0]
+        for name in ("markov_1", "markov_2", "sinusoid"):
+            why = fit.omitted[name]
+            assert "not needed" not in why and "tried without the model-error floor" in why, why
+            label, ratio = re.search(r"the best, (\S+), has chi2/dof = (\S+),", why).groups()
+            best = min((s for s in unfloored if name in s.names), key=lambda s: s.score)
+            assert label == best.label and float(ratio) == pytest.approx(best.chi2 / best.dof, rel=5e-3)
+            assert not any(s.fits for s in unfloored if name in s.names)
+        # a curve an IEEE subset fits keeps the old reason, which is then true
+        quiet = fit_noise_model(allan_deviation(5e-3 * rng.standard_normal(t.size), 100.0, "octave"))
+        assert quiet.selection.fits and quiet.omitted["sinusoid"].startswith("sinusoid: not needed")
 
     def test_a_curve_no_subset_describes_is_said_and_only_then_floored(self):
         # white noise plus a 0.02 Hz sinusoid: no subset of the five IEEE terms follows its
