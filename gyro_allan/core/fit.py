@@ -1022,13 +1022,21 @@ def _local_slopes(res: AllanResult) -> np.ndarray:
 
 def readoff(res: AllanResult, tolerance: float = 0.15) -> tuple[dict[str, float | None],
                                                                dict[str, tuple[float, float]]]:
-    """Slope read-off: a term is read where the local ADEV slope is nearest its own.
+    """Slope read-off: a term is read where the local ADEV slope is nearest its own, on its
+    part of the curve (IEEE Std 952 fig. C.8). Q and N on the curve's first descent (from the
+    shortest tau to where it first stops falling), in the first stretch of it whose slopes lie
+    within ``tolerance`` of the term's; K and R after that descent. Read anywhere, the -1/2 of
+    the sparse longest taus falling again gave N 37x the fit's on the real ADIS16405's z
+    accelerometer, and N's 90th-percentile error in 100 half-hour CRM100-like recordings
+    was 588 %, now 1.6 % (bench_readoff.py).
 
-    Returns None for a term whose slope the curve never comes within ``tolerance`` of.
+    Returns None for a term whose slope the curve never comes within ``tolerance`` of there.
     """
     slopes = _local_slopes(res)
     values: dict[str, float | None] = {}
     points: dict[str, tuple[float, float]] = {}
+    rising = np.flatnonzero(slopes >= 0)
+    end = max(1, int(rising[0])) if rising.size else slopes.size       # the first descent: [0, end)
     for term in (TERM_BY_NAME[n] for n in TERM_NAMES):
         if term.name == "bias_instability":
             # as the classic tools do: the global minimum, even at the end of the curve
@@ -1036,7 +1044,15 @@ def readoff(res: AllanResult, tolerance: float = 0.15) -> tuple[dict[str, float 
             values[term.name] = float(res.adev[i] / FLICKER_ADEV_FACTOR)
             points[term.name] = (float(res.tau_s[i]), float(res.adev[i]))
             continue
-        i = int(np.argmin(np.abs(slopes - term.slope)))
+        if term.slope < 0:
+            near = np.flatnonzero(np.abs(slopes[:end] - term.slope) <= tolerance)
+            # the first stretch at this slope (consecutive taus), not a later one the noise made
+            breaks = np.flatnonzero(np.diff(near) > 1)
+            run = near[:breaks[0] + 1] if breaks.size else near
+            lo, hi = (int(run[0]), int(run[-1]) + 1) if run.size else (0, end)
+        else:
+            lo, hi = min(end, slopes.size - 1), slopes.size
+        i = lo + int(np.argmin(np.abs(slopes[lo:hi] - term.slope)))
         if abs(slopes[i] - term.slope) > tolerance:
             values[term.name] = None
             continue

@@ -546,3 +546,40 @@ def test_sinusoid_avar_scatter_is_its_cross_term_with_the_noise():
     i, j = dominated[0], dominated[1]
     assert np.corrcoef(avar[:, i], avar[:, j])[0, 1] > 0.85
     assert cov[i, j] / math.sqrt(cov[i, i] * cov[j, j]) > 0.85
+
+
+def test_the_read_off_reads_n_on_the_first_descent_and_k_where_the_curve_rises_from_its_minimum():
+    """The slope read-off took each term where the slope was nearest its own anywhere: the
+    sparse longest taus of a half-hour N+B record fell again at -1/2 and gave N 14x the truth
+    (bench_readoff.py; on the real ADIS16405's z accelerometer 37x the fit's). N is read on
+    the curve's first descent now, K and R where it rises from its minimum."""
+    import dataclasses
+
+    from gyro_allan.core.fit import _local_slopes, readoff
+
+    n, b, k = 6.4e-5, 1.2e-4, 1e-5
+    res = allan_deviation(np.random.default_rng(3).standard_normal(180_000), 100.0, "log:10")
+    tau = res.tau_s
+    curve = NoiseModel({"angle_random_walk": n, "bias_instability": b, "rate_random_walk": k}).avar(tau) ** 0.5
+    tail = tau > tau[-1] / 2                         # the last octave falls at -1/2 from a bump
+    curve[tail] = curve[tail][0] * 1.3 * (tau[tail] / tau[tail][0]) ** -0.5
+    res = dataclasses.replace(res, adev=curve)
+    slopes = _local_slopes(res)
+    # the tail's slopes are nearer -1/2 than any of the first descent's: read anywhere, N came from there
+    assert np.min(np.abs(slopes[tail] + 0.5)) < np.min(np.abs(slopes[tau < 1.0] + 0.5))
+    got, points = readoff(res)
+    assert got["angle_random_walk"] == pytest.approx(n, rel=0.02)
+    assert points["angle_random_walk"][0] == 1.0
+    # K rises after the minimum, before the bump: read there, within the slope's tolerance
+    assert got["rate_random_walk"] is not None and got["rate_random_walk"] == pytest.approx(k, rel=0.6)
+    # a plateau that never rises and whose last octave falls at -1/2 again (a half-hour N+B
+    # record's sparse longest taus): the whole curve is one descent; N comes from its first
+    # stretch at -1/2, not from the last
+    flat = NoiseModel({"angle_random_walk": n, "bias_instability": b}).avar(tau) ** 0.5
+    flat[tail] = flat[tail][0] * (tau[tail] / tau[tail][0]) ** -0.5
+    flat_res = dataclasses.replace(res, adev=flat)
+    assert np.all(_local_slopes(flat_res) < 0)
+    assert readoff(flat_res)[0]["angle_random_walk"] == pytest.approx(n, rel=0.02)
+    # a curve that rises from its first tau has no descent to read N on
+    rising = dataclasses.replace(res, adev=NoiseModel({"rate_random_walk": k}).avar(tau) ** 0.5)
+    assert readoff(rising)[0]["angle_random_walk"] is None
