@@ -942,9 +942,11 @@ def finite_messages(channels: tuple[np.ndarray, ...] | list[np.ndarray]) -> np.n
         c2 = c.reshape(n, -1)
         if not np.issubdtype(c2.dtype, np.floating):
             continue
-        # one flat sum (a sum along axis 0 of an (n, 3) array took 10x longer: 0.6 s on 36 M rows)
+        # one flat sum (a sum along axis 0 of an (n, 3) array took 10x longer: 0.6 s on 36 M rows),
+        # in memory order: a bag's column-major channels were copied by a C-order ravel (52 MB of
+        # the 3 h bag's peak); a NaN or inf anywhere makes the sum non-finite in any order
         with np.errstate(invalid="ignore", over="ignore"):      # inf - inf, or a sum past 1e308
-            if np.isfinite(np.add.reduce(c2.ravel())):
+            if np.isfinite(np.add.reduce(c2.ravel(order="K"))):
                 continue
         for j in range(c2.shape[1]):
             fin = np.isfinite(c2[:, j])

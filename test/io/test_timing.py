@@ -452,3 +452,24 @@ def test_the_latest_sample_published_on_a_faster_timer_is_held_and_analysed_at_t
     # chance repeats of a quantised signal come in runs of geometric length, most often 1
     coarse = np.round(rng.standard_normal(50_000) / 3.0)
     assert np.mean(coarse[1:] == coarse[:-1]) > 0.6 and held_samples([coarse]) is None
+
+
+def test_the_finite_check_reads_a_bags_column_major_channels_without_copying_them():
+    """finite_messages' flat sum raveled a column-major (n, 3) channel in C order: a copy of
+    it, 52 MB of a 3 h 200 Hz bag's peak for gyro and accel. In memory order it is a view."""
+    import tracemalloc
+
+    from gyro_allan.io.timing import finite_messages
+
+    n = 400_000
+    g = np.asfortranarray(np.random.default_rng(0).standard_normal((n, 3)))
+    tracemalloc.start()
+    try:
+        assert finite_messages((g, g)) is None
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 0.1 * g.nbytes, peak
+    g[7, 1] = np.nan                                  # and the check still finds a non-finite value
+    mask = finite_messages((g,))
+    assert mask is not None and not mask[7] and mask.sum() == n - 1
