@@ -321,12 +321,16 @@ def write_kalibr_yaml(path: Path, fits: dict[tuple[str, str], FitResult], rostop
     Each field is the worst (largest) axis, every axis is listed in a comment: a kept N is
     the noise density, else sqrt(per-sample variance / rate); a kept K is the random walk,
     else the conservative bound K = sqrt(3 adev_hi(tau_max)^2 / tau_max) (rrw_bound), said so.
+    An axis whose model does not describe its curve (FitResult.adequate) gets a WARNING
+    comment with its adequacy_statement, and its values point to it.
     A quantity with no fitted axis (a gyro-only recording) has no fields.
     """
     rate = next(iter(fits.values())).allan.sample_rate_hz
     lines = ["# Kalibr IMU noise parameters written by gyro_allan (IEEE Std 952 Allan fit); each field is",
              "# the worst (largest) axis; an omitted rate random walk is replaced by its conservative bound",
              f"# recording: {source}"]
+    # an axis whose model does not describe its curve says so here too, not only in its model.json
+    lines += [f"# WARNING {q}_{a}: {fit.adequacy_statement}" for (q, a), fit in fits.items() if not fit.adequate]
     values = {}
     for (quantity, term), (key, unit) in KALIBR_FIELDS.items():
         per_axis = {}
@@ -341,6 +345,8 @@ def write_kalibr_yaml(path: Path, fits: dict[tuple[str, str], FitResult], rostop
                 per_axis[a] = (rrw_bound(fit.allan), f"bound; omitted: {why}")
             else:
                 per_axis[a] = (math.sqrt(fit.model.imu_rate_variance(rate) / rate), "from the per-sample variance")
+            if not fit.adequate:
+                per_axis[a] = (per_axis[a][0], f"{per_axis[a][1]}; see the WARNING above")
         if per_axis:
             worst = max(per_axis, key=lambda k: per_axis[k][0])
             values[key] = (per_axis[worst][0], unit)

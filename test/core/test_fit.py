@@ -583,3 +583,26 @@ def test_the_read_off_reads_n_on_the_first_descent_and_k_where_the_curve_rises_f
     # a curve that rises from its first tau has no descent to read N on
     rising = dataclasses.replace(res, adev=NoiseModel({"rate_random_walk": k}).avar(tau) ** 0.5)
     assert readoff(rising)[0]["angle_random_walk"] is None
+
+
+def test_kalibr_yaml_says_which_axis_model_does_not_describe_its_curve(tmp_path):
+    """imu.yaml carried the fields of a floored model as plain "(fit)": a Kalibr user never
+    saw the statement that no subset of the terms fits that axis' curve."""
+    import yaml
+
+    rng = np.random.default_rng(21)
+    t = np.arange(360_000) / 100.0
+    bumpy = (5e-3 * rng.standard_normal(t.size) + 2e-3 * np.sin(2 * np.pi * 0.02 * t)
+             + 3e-3 * np.sin(2 * np.pi * 0.7 * t + 1))
+    fits = {("gyro", "x"): fit_noise_model(allan_deviation(5e-3 * rng.standard_normal(t.size), 100.0, "octave")),
+            ("gyro", "y"): fit_noise_model(allan_deviation(bumpy, 100.0, "octave"))}
+    assert fits[("gyro", "x")].adequate and not fits[("gyro", "y")].adequate
+    text = report.write_kalibr_yaml(tmp_path / "imu.yaml", fits, "/imu", "two axes").read_text()
+    warnings = [line for line in text.splitlines() if line.startswith("# WARNING")]
+    assert warnings == [f"# WARNING gyro_y: {fits[('gyro', 'y')].adequacy_statement}"]
+    assert "no subset of the terms fits" in warnings[0]
+    density = next(line for line in text.splitlines() if line.startswith("# gyroscope_noise_density per axis"))
+    # the adequate axis stays plain "(fit)"; the other points to its warning
+    assert re.search(r"x \S+ \(fit\), y \S+ \(fit; see the WARNING above\)$", density), density
+    doc = yaml.safe_load(text)                                  # still a Kalibr file: the fields parse
+    assert doc["gyroscope_noise_density"] > 0 and doc["rostopic"] == "/imu"
