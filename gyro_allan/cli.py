@@ -647,7 +647,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="bags: only the messages of this header.frame_id (a topic that carries several IMUs)")
     a.add_argument("--keep-motion", action="store_true",
                    help="bags: analyse every sample (motion is cut out by default, as the recorder cuts it)")
-    a.add_argument("--taus", default="log:10", help="octave, decade, log:K or a comma list of seconds (default log:10)")
+    a.add_argument("--taus", default="log:10", help="octave, decade, log:K or a comma list of seconds, each rounded to whole samples (default log:10)")
     a.add_argument("--overlap", dest="overlap", action="store_true", default=True, help="overlapping estimator (default)")
     a.add_argument("--no-overlap", dest="overlap", action="store_false", help="non-overlapping estimator")
     a.add_argument("--ci", type=float, default=0.68, help="confidence level of the intervals (default 0.68)")

@@ -1028,3 +1028,22 @@ def test_samples_published_on_a_faster_timer_are_analysed_at_the_sensors_rate(tm
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert summary["sample_rate_hz"] == pytest.approx(100.0, rel=1e-6) and summary["used"]["samples"] == n
     assert summary["axes"]["gyro_z"]["terms"]["angle_random_walk"]["value"] == pytest.approx(n_true, rel=0.01)
+
+
+def test_explicit_taus_shorter_than_one_sample_or_beyond_the_record_are_refused(tmp_path):
+    # --taus 0.001 at 100 Hz was raised to one sample and written as a 0.01 s row, unsaid
+    np.save(tmp_path / "y.npy", 1e-3 * np.random.default_rng(0).standard_normal(20_000))
+    for taus, said in [("0.001,1", "tau 0.001 s is shorter than this record's sample period 0.01 s"),
+                       ("0.005,1", "tau 0.005 s is shorter than this record's sample period 0.01 s"),
+                       ("1,150", "tau 150 s is beyond the longest tau 100 s")]:
+        out = tmp_path / taus.replace(",", "_")
+        line = one_error_line(run("analyze", tmp_path / "y.npy", "--units", "rad/s", "--rate", 100, "--taus", taus,
+                                  "--out", out, "--no-plot"))
+        assert said in line, line
+        assert not out.exists() or not any(out.iterdir())
+    # a tau of one sample or more is rounded to whole samples, as the help says
+    r = run("analyze", tmp_path / "y.npy", "--units", "rad/s", "--rate", 100, "--taus", "0.013,0.5",
+            "--out", tmp_path / "ok", "--no-plot")
+    assert r.returncode == 0, r.stderr
+    rows = np.loadtxt(tmp_path / "ok" / "allan.csv", delimiter=",", skiprows=1)
+    assert list(rows[:, 0]) == [0.01, 0.5]

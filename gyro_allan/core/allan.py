@@ -214,7 +214,12 @@ def tau_grid(spec: str | Sequence[float], n_samples: int, sample_rate_hz: float,
         taus = np.asarray(list(spec), dtype=float)
         if taus.size == 0 or not np.all(np.isfinite(taus)) or np.any(taus <= 0):
             raise InputError("explicit taus must be positive finite seconds — e.g. --taus 0.1,1,10")
-        ms = np.unique(np.maximum(1, np.round(taus * sample_rate_hz)).astype(np.int64))
+        ms = np.round(taus * sample_rate_hz)
+        if ms.min() < 1:
+            # it was raised to one sample quietly: 0.001 s at 100 Hz came out as a 0.01 s row
+            raise InputError(f"tau {np.min(taus):g} s is shorter than this record's sample period "
+                             f"{1.0 / sample_rate_hz:g} s, the shortest tau — drop it")
+        ms = np.unique(ms.astype(np.int64))
         if ms[-1] > m_max:
             raise InputError(f"tau {ms[-1] / sample_rate_hz:g} s is beyond the longest tau "
                              f"{m_max / sample_rate_hz:g} s this record allows — drop it or record longer")
