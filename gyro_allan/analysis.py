@@ -26,7 +26,7 @@ import numpy as np
 from gyro_allan.axes import AXES, parse_axes
 from gyro_allan.errors import GyroAllanError, InputError
 from gyro_allan.io.bag import ImuSeries, read_imu
-from gyro_allan.io.timing import held_text, period_text, usable_samples
+from gyro_allan.io.timing import held_text, period_text, stuck_text, usable_samples
 from gyro_allan.outputs import Outputs
 
 if TYPE_CHECKING:
@@ -173,7 +173,8 @@ def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, 
         raise InputError(f"{series.topic}: the longest gap-free stretch has only {longest} samples "
                          f"({len(segs)} segments between gaps) — record longer without interruption")
     n_used = usable_samples(segs)
-    warnings = [w for w in [held_text(series.timing, series.topic), period_text(series.timing, series.topic),
+    warnings = [w for w in [held_text(series.timing, series.topic), stuck_text(series.timing, series.topic),
+                            period_text(series.timing, series.topic),
                             motion_warning(series), spike_warning(series)] if w]
     warnings += [w for w in [gravity_warning(series)] if w] if any(q == "accel" for q, _ in axes) else []
     t0 = time.perf_counter()
@@ -280,7 +281,8 @@ def read_source(path: str | Path, topic: str | None, stamps: str = "header", pro
 #: the timing report's counts of what the first check found, kept when motion is cut
 _FIRST_CHECK = ("messages", "out_of_order", "out_of_order_at", "duplicates_dropped", "duplicates_at",
                 "jittered_back", "jittered_back_at", "repeated_stamps", "repeated_stamps_at",
-                "corrupt_messages", "corrupt_at", "held", "held_dropped", "non_finite_dropped", "non_finite_at")
+                "corrupt_messages", "corrupt_at", "held", "held_dropped", "non_finite_dropped", "non_finite_at",
+                "stuck_dropped", "stuck_at", "stuck_runs", "stuck_longest")
 #: ... and what it found that the re-check adds to (its stretches at another period were cut)
 _FIRST_FOUND = ("other_periods", "other_rate_dropped")
 
@@ -367,7 +369,7 @@ def used_summary(series: ImuSeries) -> dict:
             "gap_s": tm["gap_seconds"], "messages": tm["messages"],
             "duplicates_dropped": tm["duplicates_dropped"], "held_dropped": tm.get("held_dropped", 0),
             "other_rate_dropped": tm.get("other_rate_dropped", 0), "non_finite_dropped": tm.get("non_finite_dropped", 0),
-            "corrupt_messages": tm.get("corrupt_messages", 0),
+            "stuck_dropped": tm.get("stuck_dropped", 0), "corrupt_messages": tm.get("corrupt_messages", 0),
             "lone_samples": sum(b - a for a, b in segs) - n_used,
             "motion_samples_excluded": tm.get("motion_samples_excluded", 0), "files": tm.get("files", 1),
             "empty_files": tm.get("empty_files", 0)}
@@ -384,6 +386,7 @@ def used_line(used: dict) -> str:
             + (f"{used['held_dropped']} held repeats, " if used.get("held_dropped") else "")
             + (f"{used['other_rate_dropped']} messages at another sample rate, " if used.get("other_rate_dropped") else "")
             + (f"{used['non_finite_dropped']} messages with non-finite values, " if used.get("non_finite_dropped") else "")
+            + (f"{used['stuck_dropped']} repeats of a stuck output, " if used.get("stuck_dropped") else "")
             + (f"{used['lone_samples']} lone samples between two gaps, " if used.get("lone_samples") else "")
             + f"{used['corrupt_messages']} corrupt messages")
 

@@ -159,6 +159,8 @@ def timing_line(tm: dict) -> str:
         parts.append(f"{tm['held_dropped']} held repeats dropped (each sample published {tm['held']['repeats']} times)")
     if tm.get("non_finite_dropped"):
         parts.append(f"{tm['non_finite_dropped']} messages with non-finite values dropped as gaps{where('non_finite_at')}")
+    if tm.get("stuck_dropped"):
+        parts.append(f"{tm['stuck_dropped']} repeats of a stuck output dropped as gaps{where('stuck_at')}")
     if tm.get("other_rate_dropped"):
         parts.append(f"{tm['other_rate_dropped']} messages at another sample rate left out")
     parts.append(f"{tm['gaps']} gaps ({tm['gap_seconds']:.3f} s"
@@ -182,7 +184,8 @@ def _load_rate(args: argparse.Namespace) -> tuple[np.ndarray, float, str, dict |
     fs_hz, or a text file's time column (its nominal step, io.timing, which also sorts the
     samples, drops duplicate stamps and finds the gaps)."""
     from gyro_allan.io.series import load_series
-    from gyro_allan.io.timing import check_timing, drop_held, finite_messages, held_text, period_text
+    from gyro_allan.io.timing import (check_timing, drop_held, finite_messages, held_text, period_text,
+                                      stuck_messages, stuck_text)
     from gyro_allan.units import sample_unit
 
     if args.units == "counts":
@@ -222,9 +225,10 @@ def _load_rate(args: argparse.Namespace) -> tuple[np.ndarray, float, str, dict |
     rate = stated if stated is not None else given
     if rate is None:
         raise InputError(f"{args.input} does not state its sample rate — pass --rate HZ")
-    if timing is None and finite_messages([values]) is not None:
-        # no time column, and samples that are not numbers: the row is the clock, so each is a
-        # gap at its row (check_timing on row numbers, its times then scaled to the rate)
+    if timing is None and (finite_messages([values]) is not None or stuck_messages([values]) is not None):
+        # no time column, and samples that are not numbers or repeat a stuck value: the row is
+        # the clock, so each is a gap at its row (check_timing on row numbers, its times then
+        # scaled to the rate)
         _, values, timing = check_timing(np.arange(values.shape[0], dtype=np.int64), values,
                                          source=f"{series.source}: its rows")
         held = timing.get("held")
@@ -245,6 +249,7 @@ def _load_rate(args: argparse.Namespace) -> tuple[np.ndarray, float, str, dict |
             rate /= held["repeats"]           # the mean run (the median step, 2 or 3, for runs of 2 and 3)
     name = Path(series.source).name
     for notice in (held_text({"held": held, "nominal_step_ns": 1e9 / rate} if held else {}, name),
+                   stuck_text(timing, name) if timing is not None else None,
                    period_text(timing, name) if timing is not None else None):
         if notice:
             print(f"warning: {notice}", file=sys.stderr)

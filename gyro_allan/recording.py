@@ -134,6 +134,9 @@ def read_recording(output_dir: str | Path, topic: str | None, stamps: str = "hea
     timing["other_periods"] = [{**r, "from_s": (r["from_ns"] - t0) * 1e-9} for r in timing["other_periods"]]
     timing["non_finite_dropped"] = sum(p.timing.get("non_finite_dropped", 0) for p in parts)
     timing["non_finite_at"] = next((p.timing["non_finite_at"] for p in parts if p.timing.get("non_finite_dropped")), [])
+    for key, add in (("stuck_dropped", sum), ("stuck_runs", sum), ("stuck_longest", max)):
+        timing[key] = add([p.timing.get(key, 0) for p in parts])
+    timing["stuck_at"] = next((p.timing["stuck_at"] for p in parts if p.timing.get("stuck_dropped")), [])
     timing["motion_samples_excluded"] = excluded
     spikes = {a: {"spikes": int(c["spikes"]), "peak_sigma": float(c.get("spike_peak_sigma", 0.0))}
               for a, c in quality.get("static_check", {}).items() if c.get("spikes")}

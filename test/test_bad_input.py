@@ -1047,3 +1047,33 @@ def test_explicit_taus_shorter_than_one_sample_or_beyond_the_record_are_refused(
     assert r.returncode == 0, r.stderr
     rows = np.loadtxt(tmp_path / "ok" / "allan.csv", delimiter=",", skiprows=1)
     assert list(rows[:, 0]) == [0.01, 0.5]
+
+
+def test_a_stuck_output_in_a_bag_and_a_file_is_a_gap_said_in_one_warning(tmp_path):
+    # a serial link that stalled for 20 s while the driver republished its last sample, and a
+    # driver that zero-filled the last 200 s of a file: analysed as samples, N came out 8.7 %
+    # low with an interval 0.3 % wide (the file, by hand)
+    n, dens = 120_000, 0.05 / np.sqrt(100.0)
+    st, g, a = six_axis(n, seed=41)
+    g, a = g * (dens * 10.0 / 0.01), a + [0.0, 0.0, 9.81]
+    g[60_001:62_000], a[60_001:62_000] = g[60_000], a[60_000]
+    write_imu_bag(tmp_path / "b", "/imu/data_raw", st, g, a)
+    r = run("analyze", tmp_path / "b", "--axes", "z", "--out", tmp_path / "o", "--no-plot")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    said = [w for w in summary["warnings"] if "stayed at one value in every channel" in w]
+    assert len(said) == 1 and "1999 repeats were dropped as gaps" in said[0], summary["warnings"]
+    assert summary["used"]["stuck_dropped"] == 1999 and summary["timing_check"]["gaps"] == 1
+    assert "1999 repeats of a stuck output" in r.stdout
+    assert n_of(tmp_path / "o" / "gyro_z") == pytest.approx(dens, rel=0.02)
+    # a file whose last sixth is zeros
+    y = np.random.default_rng(42).standard_normal(n) * dens * 10.0
+    y[100_000:] = 0.0
+    np.save(tmp_path / "y.npy", y)
+    r = run("analyze", tmp_path / "y.npy", "--units", "rad/s", "--rate", 100, "--out", tmp_path / "f", "--no-plot")
+    assert r.returncode == 0, r.stderr
+    assert "19999 repeats were dropped as gaps" in r.stderr and r.stderr.count("warning:") == 1, r.stderr
+    doc = json.loads((tmp_path / "f" / "model.json").read_text())
+    assert doc["n_samples"] == 100_001
+    lo, hi = doc["terms"]["angle_random_walk"]["ci68"]
+    assert lo * 0.99 < dens < hi * 1.01

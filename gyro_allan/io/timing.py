@@ -27,6 +27,8 @@ stretches that are merely stored out of order are sorted.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from gyro_allan.errors import InputError
@@ -930,6 +932,91 @@ def _rate_and_gaps(s: np.ndarray, chans: list[np.ndarray], nominal: float, other
     return s, chans, median_step, nominal, gaps, gap_s, jitter, held, periods, dropped, how
 
 
+#: a run of messages equal in every channel is a stuck output (a serial link that stalled while
+#: the driver republished its last sample, a zero-filling driver) from this many messages on ...
+STUCK_MIN_MESSAGES = 50
+#: ... and once a quantised signal's own repeats would make a run that long less likely than
+#: this over the whole record (geometric runs, at the record's share of equal neighbours)
+STUCK_FALSE_ALARM = 1e-6
+#: ... judged on the messages around the run, this many times its length on each side, and on
+#: the whole record's share; ...
+STUCK_CONTEXT = 10
+#: ... and only where at most this share of neighbouring messages are equal outside long runs (an
+#: LSB up to about the noise's sd), and at most half of them in all. A coarser quantiser's runs
+#: are no geometric runs: they hold for long where its level lies mid-step, and a test at 1e-6
+#: took them for stuck in 1-9 of 20 records of 1e6 samples at LSB/sd 3-10 (a drifting bias,
+#: by hand); with both limits, in none of 20 at LSB/sd 0.1-20
+STUCK_MAX_EQUAL = 1 / 3
+
+
+def stuck_messages(channels: tuple[np.ndarray, ...] | list[np.ndarray]
+                   ) -> tuple[np.ndarray, np.ndarray, int] | None:
+    """(the messages to drop, the first repeat of each run, the longest run) of an output stuck
+    at one value in every channel, or None. A stuck run is STUCK_MIN_MESSAGES or more equal messages in a row, and longer
+    than chance repeats of a quantised signal make: with a share p of equal neighbours outside such
+    runs, a run of L is chance about n p^(L-1) times, which must be under STUCK_FALSE_ALARM. The
+    run's first message is the last sample read and is kept; its repeats are dropped, so the run
+    is a gap. Before, 200 s of a driver's zeros after 1000 s of 100 Hz noise were analysed as
+    samples: N 8.7 % low, its interval 0.3 % wide (by hand). A channel that never changes, or is
+    NaN throughout, decides nothing; a record whose output moves in steps coarser than its noise
+    (over STUCK_MAX_EQUAL of its neighbours equal outside long runs), or that is more than half
+    repeats, is not judged."""
+    n = channels[0].shape[0] if len(channels) and channels[0].ndim else 0
+    if n < STUCK_MIN_MESSAGES:
+        return None
+    same, varying = None, False
+    for c in (c.reshape(n, -1) for c in channels):
+        for j in range(c.shape[1]):
+            col = c[:, j]
+            eq = col[1:] == col[:-1]
+            if eq.all() or (np.issubdtype(col.dtype, np.floating) and not np.isfinite(col).any()):
+                continue                  # constant or NaN throughout: it decides nothing
+            varying = True
+            same = eq if same is None else same & eq
+            if np.count_nonzero(same) < STUCK_MIN_MESSAGES - 1:
+                return None               # the usual case, after one channel of a float record
+    if not varying:
+        return None
+    starts = np.flatnonzero(np.r_[True, ~same])
+    lengths = np.diff(np.r_[starts, n])
+    long = np.flatnonzero(lengths >= STUCK_MIN_MESSAGES)
+    if not long.size:
+        return None
+    outside = n - int(lengths[long].sum())
+    p_record = float(np.sum(lengths - 1) - np.sum(lengths[long] - 1)) / max(outside - 1, 1)
+    if p_record > STUCK_MAX_EQUAL or np.count_nonzero(same) > (n - 1) / 2:
+        return None                   # a coarse quantiser's: its runs cannot tell a stuck output
+    # each long run against the share p of equal neighbours around it (STUCK_CONTEXT times its
+    # length on each side, the run itself left out): a coarse quantiser whose level sits still
+    # holds for long where it lies mid-step, and its neighbourhood shows it; a stuck output in a
+    # finely quantised record stands out from its
+    eq_before = np.r_[0, np.cumsum(same)]           # equal pairs among the first i messages' pairs
+    a, k = starts[long], lengths[long]
+    lo, hi = np.maximum(a - STUCK_CONTEXT * k, 0), np.minimum(a + k + STUCK_CONTEXT * k, n)
+    pairs = (hi - lo - 1) - (k - 1)
+    equal = (eq_before[hi - 1] - eq_before[lo]) - (k - 1)
+    p = np.maximum(equal / np.maximum(pairs, 1), p_record)
+    # n p^(L-1) < STUCK_FALSE_ALARM; none for p = 1 (a neighbourhood as still: nothing to tell)
+    with np.errstate(divide="ignore"):
+        need = np.where(p <= 0, 0.0, 1 + math.log(STUCK_FALSE_ALARM / n) / np.log(np.clip(p, 1e-300, 1.0)))
+    stuck = (k >= np.maximum(need, STUCK_MIN_MESSAGES)) & (pairs >= STUCK_MIN_MESSAGES)
+    if not stuck.any():
+        return None
+    first, size = a[stuck], k[stuck]
+    drop = np.concatenate([np.arange(a + 1, a + k) for a, k in zip(first.tolist(), size.tolist())])
+    return drop, first + 1, int(size.max())
+
+
+def stuck_text(report: dict, source: str) -> str | None:
+    """One line on the stuck output check_timing dropped (report["stuck_dropped"]), or None."""
+    if not report.get("stuck_dropped"):
+        return None
+    return (f"{source}: the output stayed at one value in every channel for up to {report['stuck_longest']} "
+            f"messages in a row ({report['stuck_runs']} run(s), repeating from message(s) {report['stuck_at']}), far longer than "
+            f"its quantisation repeats: a stuck or zero-filled output, not noise; its {report['stuck_dropped']} "
+            f"repeats were dropped as gaps — check the sensor link and the driver's timeout")
+
+
 def finite_messages(channels: tuple[np.ndarray, ...] | list[np.ndarray]) -> np.ndarray | None:
     """True for each message whose every value is finite, or None when all are (the usual
     case: one sum per channel decides it). A column that is non-finite in every
@@ -975,7 +1062,8 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
 
     A message with a value that is not finite (NaN, inf: a driver's "no reading") is dropped,
     so it is a gap (finite_messages); before, one NaN in a 3 h bag refused that axis with
-    "remove or interpolate them", which a bag's user cannot do.
+    "remove or interpolate them", which a bag's user cannot do. So are the repeats of an output
+    stuck at one value (stuck_messages, stuck_text).
 
     Returns (stamp_ns, *channels, report): report holds counts and the first ``show``
     positions (indices into the record as stored) of each finding, and ``segments``, the
@@ -987,6 +1075,15 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
     if finite is not None:          # a sample that is not a number is a sample missing: a gap
         non_finite = np.flatnonzero(~finite)
         stamp_ns, channels = stamp_ns[finite], tuple(c[finite] for c in channels)
+    stuck = stuck_messages(channels)
+    stuck_at, stuck_runs, stuck_longest = np.zeros(0, np.int64), 0, 0
+    if stuck is not None:           # a stuck output's repeats are no samples either: a gap
+        drop, repeats, stuck_longest = stuck
+        keep = np.ones(stamp_ns.size, bool)
+        keep[drop] = False
+        stored = np.flatnonzero(finite) if finite is not None else np.arange(n_in)
+        stuck_at, stuck_runs = stored[repeats], int(repeats.size)
+        stamp_ns, channels = stamp_ns[keep], tuple(c[keep] for c in channels)
     n = stamp_ns.size
     ordered, nominal = _ordered_steps(stamp_ns)
     back_kept = repeated = repeated_at = np.zeros(0, np.int64)    # repeated: kept samples, stored positions
@@ -1050,6 +1147,8 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
         "held_dropped": held["dropped"] if held else 0,
         "other_periods": periods, "other_rate_dropped": other_rate,
         "non_finite_dropped": int(non_finite.size), "non_finite_at": non_finite[:show].tolist(),
+        "stuck_dropped": int(stuck[0].size) if stuck else 0, "stuck_at": stuck_at[:show].tolist(), "stuck_runs": stuck_runs,
+        "stuck_longest": stuck_longest,
     }
     if held:
         report["held"] = held

@@ -473,3 +473,53 @@ def test_the_finite_check_reads_a_bags_column_major_channels_without_copying_the
     g[7, 1] = np.nan                                  # and the check still finds a non-finite value
     mask = finite_messages((g,))
     assert mask is not None and not mask[7] and mask.sum() == n - 1
+
+
+def _quantised(n, lsb_over_sd, seed):
+    rng = np.random.default_rng(seed)
+    y = rng.standard_normal(n) + np.cumsum(rng.standard_normal(n)) * 1e-3 + rng.uniform()
+    return np.round(y / lsb_over_sd)
+
+
+def test_a_stuck_output_is_dropped_as_a_gap_and_a_quantisers_own_repeats_are_not():
+    """A serial link that stalls while the driver republishes its last sample, or a driver
+    that zero-fills, repeats one value in every channel: those repeats were analysed as
+    samples. They are gaps now (stuck_messages); a quantised output's chance repeats are not
+    (thresholds chosen on seeds 0-19 by hand, these are fresh ones)."""
+    from gyro_allan.io.timing import stuck_messages, stuck_text
+
+    rng = np.random.default_rng(40)
+    n = 200_000
+    st = 1_700_000_000_000_000_000 + np.arange(n, dtype=np.int64) * 10_000_000
+    g, a = rng.standard_normal((n, 3)) * 0.01, rng.standard_normal((n, 3)) * 0.02 + [0, 0, 9.8]
+    g[50_001:50_300], a[50_001:50_300] = g[50_000], a[50_000]          # the last sample republished
+    g[120_000:122_000], a[120_000:122_000] = 0.0, 0.0                  # zero-filled
+    g[180_001:180_060], a[180_001:180_060] = g[180_000], a[180_000]    # 60 messages: just over the minimum
+    s, g2, a2, rep = check_timing(st, g, a)
+    assert rep["stuck_dropped"] == 299 + 1999 + 59 and rep["stuck_runs"] == 3 and rep["stuck_longest"] == 2000
+    assert rep["stuck_at"] == [50_001, 120_001, 180_001]
+    assert rep["gaps"] == 3 and [b for _, b in rep["segments"]][:3] == [50_001, 120_001 - 299, 180_001 - 299 - 1999]
+    assert "up to 2000 messages in a row (3 run(s)" in stuck_text(rep, "/imu")
+    assert s.size == n - rep["stuck_dropped"] and not np.any(np.all(np.diff(g2, axis=0) == 0, axis=1)[:-1] &
+                                                              np.all(np.diff(g2, axis=0)[1:] == 0, axis=1))
+    # 49 repeats are no stall; a channel that never changes (an axis the IMU does not fill) decides nothing
+    quiet = rng.standard_normal((n, 3)) * 0.01
+    quiet[:, 0] = 0.0
+    quiet[7_001:7_049] = quiet[7_000]
+    assert stuck_messages((quiet,)) is None
+    # quantised outputs, fine to 20x coarser than their noise, with a drifting bias: no stall
+    for ratio in (0.1, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0):
+        for seed in range(100, 105):
+            assert stuck_messages((_quantised(400_000, ratio, seed),)) is None, (ratio, seed)
+    # a stall in a finely quantised output is found
+    q = _quantised(400_000, 0.5, 105)
+    q[300_001:300_400] = q[300_000]
+    assert stuck_messages((q,))[1].tolist() == [300_001]
+    # held samples (each published twice) are more than half repeats and are not judged: a stall
+    # among them is one long run of the held sample, whose repeats the held step drops, so it is
+    # a gap there, counted among the held repeats
+    held = np.repeat(rng.standard_normal((n // 2, 3)) * 0.01, 2, axis=0)
+    held[100_000:100_800] = held[99_999]
+    s, h2, rep = check_timing(st, held)
+    assert rep["stuck_dropped"] == 0 and rep["held"]["repeats"] == 2 and rep["nominal_step_ns"] == 20_000_000
+    assert rep["gaps"] == 1 and rep["gaps_at"] == [49_999] and rep["held_dropped"] == 100_400   # 99 600 samples kept
