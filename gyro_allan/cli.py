@@ -402,8 +402,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
         raise InputError(f"compare models a gyro's rate; --units {args.units} is an accelerometer's — "
                          f"analyze it instead (gyro-allan analyze {args.input} --units {args.units})")
     if timing is not None and len(timing["segments"]) > 1:
+        dropped = " and ".join(f"{k} {what}" for k, what in ((timing["non_finite_dropped"], "non-finite sample(s)"),
+                                                           (timing.get("stuck_dropped", 0), "repeats of a stuck output"))
+                               if k)
         shows = (f"its time column shows {timing['gaps']} gap(s)" if timing["column"] else
-                 f"its {timing['non_finite_dropped']} non-finite sample(s) leave {timing['gaps']} gap(s)")
+                 f"its {dropped} leave {timing['gaps']} gap(s)")
         raise InputError(f"{args.input}: {shows}, and the ARMA fit needs "
                          f"gap-free samples — compare a gap-free stretch, or use analyze (it pools the segments)")
     out = _out_dir(args.out)

@@ -1077,3 +1077,10 @@ def test_a_stuck_output_in_a_bag_and_a_file_is_a_gap_said_in_one_warning(tmp_pat
     assert doc["n_samples"] == 100_001
     lo, hi = doc["terms"]["angle_random_walk"]["ci68"]
     assert lo * 0.99 < dens < hi * 1.01
+    # compare needs gap-free samples: it names what made the gap (it said "0 non-finite sample(s)")
+    y[100_000:] = np.random.default_rng(43).standard_normal(n - 100_000) * dens * 10.0
+    y[50_000:52_000] = 0.0
+    np.save(tmp_path / "m.npy", y)
+    line = one_error_line(run("compare", tmp_path / "m.npy", "--units", "rad/s", "--rate", 100, "--out",
+                              tmp_path / "c", "--no-plot"))
+    assert "its 1999 repeats of a stuck output leave 1 gap(s)" in line, line
