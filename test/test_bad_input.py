@@ -1081,6 +1081,7 @@ def test_a_stuck_output_in_a_bag_and_a_file_is_a_gap_said_in_one_warning(tmp_pat
     y[100_000:] = np.random.default_rng(43).standard_normal(n - 100_000) * dens * 10.0
     y[50_000:52_000] = 0.0
     np.save(tmp_path / "m.npy", y)
-    line = one_error_line(run("compare", tmp_path / "m.npy", "--units", "rad/s", "--rate", 100, "--out",
-                              tmp_path / "c", "--no-plot"))
-    assert "its 1999 repeats of a stuck output leave 1 gap(s)" in line, line
+    r = run("compare", tmp_path / "m.npy", "--units", "rad/s", "--rate", 100, "--out", tmp_path / "c", "--no-plot")
+    lines = r.stderr.splitlines()         # the stuck output's warning, then the refusal
+    assert r.returncode == 2 and len(lines) == 2 and lines[0].startswith("warning: ") and "Traceback" not in r.stderr
+    assert lines[1].startswith("error: ") and "its 1999 repeats of a stuck output leave 1 gap(s)" in lines[1], r.stderr
