@@ -102,11 +102,17 @@ def dominant_terms(truth: NoiseModel, tau_s: np.ndarray) -> dict[str, bool]:
     return out
 
 
+def recording(case: str, hours: float, seed: int) -> tuple[np.ndarray, float]:
+    """One recording of a case (its samples and rate), the same for every bench that asks."""
+    truth, rate, _ = CASES[case]
+    return simulate(truth, hours * 3600.0, rate,
+                    np.random.default_rng([seed, int(round(hours * 3600)), list(CASES).index(case), 952])), rate
+
+
 def one_run(task: tuple[str, float, int]) -> dict:
     case, hours, seed = task
-    truth, rate, _ = CASES[case]
-    y = simulate(truth, hours * 3600.0, rate,
-                 np.random.default_rng([seed, int(round(hours * 3600)), list(CASES).index(case), 952]))
+    truth = CASES[case][0]
+    y, rate = recording(case, hours, seed)
     t0 = time.perf_counter()
     res = allan_deviation(y, rate, "log:10", with_octaves=True)
     t_allan = time.perf_counter() - t0

@@ -27,12 +27,11 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_fit_accuracy import CASES, SYM  # noqa: E402  (the same recordings)
+from bench_fit_accuracy import CASES, SYM, recording  # noqa: E402  (the same recordings)
 
 from gyro_allan.core.allan import allan_deviation  # noqa: E402
 from gyro_allan.core.fit import _local_slopes, readoff  # noqa: E402
 from gyro_allan.core.model import FLICKER_ADEV_FACTOR, TERM_BY_NAME, TERM_NAMES  # noqa: E402
-from gyro_allan.core.simulate import simulate  # noqa: E402
 
 
 def readoff_anywhere(res, tolerance: float = 0.15) -> dict[str, float | None]:
@@ -51,10 +50,7 @@ def readoff_anywhere(res, tolerance: float = 0.15) -> dict[str, float | None]:
 
 def one_run(task: tuple[str, float, int]) -> dict:
     case, hours, seed = task
-    truth, rate, _ = CASES[case]
-    # bench_fit_accuracy.one_run's generator, so these are its recordings
-    y = simulate(truth, hours * 3600.0, rate,
-                 np.random.default_rng([seed, int(round(hours * 3600)), list(CASES).index(case), 952]))
+    y, rate = recording(case, hours, seed)           # bench_fit_accuracy's recordings
     res = allan_deviation(y, rate, "log:10", with_octaves=True)
     return {"case": case, "hours": hours, "readoff": readoff(res)[0], "anywhere": readoff_anywhere(res)}
 
