@@ -933,28 +933,29 @@ def _rate_and_gaps(s: np.ndarray, chans: list[np.ndarray], nominal: float, other
 
 
 #: a run of messages equal in every channel is a stuck output (a serial link that stalled while
-#: the driver republished its last sample, a zero-filling driver) from this many messages on ...
+#: the driver republished its last sample, a zero-filling driver) from this many messages on,
 STUCK_MIN_MESSAGES = 50
-#: ... and once a quantised signal's own repeats would make a run that long less likely than
-#: this over the whole record (geometric runs, at the record's share of equal neighbours)
+#: once a quantised signal's own repeats would make a run that long less often than this over
+#: the whole record (geometric runs) ...
 STUCK_FALSE_ALARM = 1e-6
-#: ... judged on the messages around the run, this many times its length on each side, and on
-#: the whole record's share; ...
+#: ... at the share of equal neighbours within this many run lengths on each side of it, or the
+#: record's, whichever is larger;
 STUCK_CONTEXT = 10
-#: ... and only where at most this share of neighbouring messages are equal outside long runs (an
-#: LSB up to about the noise's sd), and at most half of them in all. A coarser quantiser's runs
-#: are no geometric runs: they hold for long where its level lies mid-step, and a test at 1e-6
-#: took them for stuck in 1-9 of 20 records of 1e6 samples at LSB/sd 3-10 (a drifting bias,
-#: by hand); with both limits, in none of 20 at LSB/sd 0.1-20
+#: and only in a record with at most this share of equal neighbours outside long runs (an LSB up
+#: to about the noise's sd) and at most half of them equal in all. A coarser quantiser's runs are
+#: no geometric runs: they hold for long where its level lies mid-step, and a test at 1e-6 took
+#: them for stuck in 1-9 of 20 records of 1e6 samples at LSB/sd 3-10 (a drifting bias, by
+#: hand); with both limits, in none of 20 at LSB/sd 0.1-20 (seeds 0-19)
 STUCK_MAX_EQUAL = 1 / 3
 
 
 def stuck_messages(channels: tuple[np.ndarray, ...] | list[np.ndarray]
                    ) -> tuple[np.ndarray, np.ndarray, int] | None:
     """(the messages to drop, the first repeat of each run, the longest run) of an output stuck
-    at one value in every channel, or None. A stuck run is STUCK_MIN_MESSAGES or more equal messages in a row, and longer
-    than chance repeats of a quantised signal make: with a share p of equal neighbours outside such
-    runs, a run of L is chance about n p^(L-1) times, which must be under STUCK_FALSE_ALARM. The
+    at one value in every channel, or None. A stuck run is STUCK_MIN_MESSAGES or more equal
+    messages in a row, longer than chance repeats of a quantised signal make: with a share p of
+    equal neighbours (STUCK_CONTEXT), n messages hold a run of L by chance about n p^(L-1) times,
+    which must be under STUCK_FALSE_ALARM (runs of independent trials; Feller 1968, XIII.7). The
     run's first message is the last sample read and is kept; its repeats are dropped, so the run
     is a gap. Before, 200 s of a driver's zeros after 1000 s of 100 Hz noise were analysed as
     samples: N 8.7 % low, its interval 0.3 % wide (by hand). A channel that never changes, or is
@@ -987,9 +988,8 @@ def stuck_messages(channels: tuple[np.ndarray, ...] | list[np.ndarray]
     if p_record > STUCK_MAX_EQUAL or np.count_nonzero(same) > (n - 1) / 2:
         return None                   # a coarse quantiser's: its runs cannot tell a stuck output
     # each long run against the share p of equal neighbours around it (STUCK_CONTEXT times its
-    # length on each side, the run itself left out): a coarse quantiser whose level sits still
-    # holds for long where it lies mid-step, and its neighbourhood shows it; a stuck output in a
-    # finely quantised record stands out from its
+    # length on each side, the run itself left out): where an output's own repeats cluster, its
+    # neighbourhood shows it; a stuck output in a finely quantised record stands out from its own
     eq_before = np.r_[0, np.cumsum(same)]           # equal pairs among the first i messages' pairs
     a, k = starts[long], lengths[long]
     lo, hi = np.maximum(a - STUCK_CONTEXT * k, 0), np.minimum(a + k + STUCK_CONTEXT * k, n)
@@ -1003,7 +1003,7 @@ def stuck_messages(channels: tuple[np.ndarray, ...] | list[np.ndarray]
     if not stuck.any():
         return None
     first, size = a[stuck], k[stuck]
-    drop = np.concatenate([np.arange(a + 1, a + k) for a, k in zip(first.tolist(), size.tolist())])
+    drop = np.concatenate([np.arange(s + 1, s + m) for s, m in zip(first.tolist(), size.tolist())])
     return drop, first + 1, int(size.max())
 
 
@@ -1012,9 +1012,9 @@ def stuck_text(report: dict, source: str) -> str | None:
     if not report.get("stuck_dropped"):
         return None
     return (f"{source}: the output stayed at one value in every channel for up to {report['stuck_longest']} "
-            f"messages in a row ({report['stuck_runs']} run(s), repeating from message(s) {report['stuck_at']}), far longer than "
-            f"its quantisation repeats: a stuck or zero-filled output, not noise; its {report['stuck_dropped']} "
-            f"repeats were dropped as gaps — check the sensor link and the driver's timeout")
+            f"messages in a row ({report['stuck_runs']} run(s), repeating from message(s) {report['stuck_at']}), "
+            f"far longer than its quantisation repeats: a stuck or zero-filled output, not noise; its "
+            f"{report['stuck_dropped']} repeats were dropped as gaps — check the sensor link and the driver's timeout")
 
 
 def finite_messages(channels: tuple[np.ndarray, ...] | list[np.ndarray]) -> np.ndarray | None:
@@ -1147,8 +1147,8 @@ def check_timing(stamp_ns: np.ndarray, *channels: np.ndarray, show: int = 5, sou
         "held_dropped": held["dropped"] if held else 0,
         "other_periods": periods, "other_rate_dropped": other_rate,
         "non_finite_dropped": int(non_finite.size), "non_finite_at": non_finite[:show].tolist(),
-        "stuck_dropped": int(stuck[0].size) if stuck else 0, "stuck_at": stuck_at[:show].tolist(), "stuck_runs": stuck_runs,
-        "stuck_longest": stuck_longest,
+        "stuck_dropped": int(stuck[0].size) if stuck else 0, "stuck_at": stuck_at[:show].tolist(),
+        "stuck_runs": stuck_runs, "stuck_longest": stuck_longest,
     }
     if held:
         report["held"] = held
