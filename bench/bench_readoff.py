@@ -5,8 +5,8 @@
 The very recordings of bench_fit_accuracy.py (its cases, lengths and seed scheme, so the
 baseline column reproduces that bench's "readoff" rows), each on its log:10 Allan curve:
 
-- readoff: this package's read-off, each sloped term read on its side of the curve's
-  minimum (IEEE Std 952 fig. C.8: Q and N where the curve falls, K and R where it rises);
+- readoff: this package's read-off (IEEE Std 952 fig. C.8): Q and N in the first stretch
+  at their slope of the curve's first descent, K and R after that descent;
 - baseline "anywhere": the read-off before that restriction, each term where the local
   slope is nearest its own anywhere on the curve (written out below).
 
