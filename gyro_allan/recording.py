@@ -205,12 +205,16 @@ class StaticCheck:
             self.follow(float(np.median(clean)), float(t_s[-1] - t_s[0]))
         return moving
 
+    def departure(self, lo: float, hi: float) -> float:
+        """The largest departure from the reference, in sigma, of rates within [lo, hi]:
+        max |rate - reference| is max(hi - ref, ref - lo), rounding being monotonic."""
+        return max(hi - self.reference, self.reference - lo) / self.sigma
+
     def quiet(self, lo: float, hi: float) -> bool:
         """Whether update() would find nothing in a batch whose rates lie within [lo, hi], with
-        nothing carried in: max |rate - reference| is max(hi - ref, ref - lo), rounding being
-        monotonic, so this is update()'s own comparison. Then follow() is all it would do."""
-        return (self.sigma is not None and not self._run
-                and max(hi - self.reference, self.reference - lo) / self.sigma <= self.k_sigma)
+        nothing carried in (update()'s own comparison, on departure()); then follow() is all it
+        would do."""
+        return self.sigma is not None and not self._run and self.departure(lo, hi) <= self.k_sigma
 
     def follow(self, median: float, span_s: float) -> None:
         """The reference follows a batch's median of clean samples, with time constant follow_s."""
@@ -461,7 +465,7 @@ def find_motion(stamp_ns: np.ndarray, gyro: np.ndarray, rate_hz: float, k_sigma:
     for j, a in enumerate(range(0, stamp_ns.size, step)):
         if j < full and q.motion_since_ns is None and all(c.quiet(lo[j][k], hi[j][k]) for k, c in checks.items()):
             for k, c in checks.items():
-                peak[k] = max(peak[k], max(hi[j][k] - c.reference, c.reference - lo[j][k]) / c.sigma)
+                peak[k] = max(peak[k], c.departure(lo[j][k], hi[j][k]))
                 c.follow(med[j][k], span_s[j])
             continue
         st, g = stamp_ns[a:a + step], gyro[a:a + step]

@@ -582,6 +582,24 @@ def _same_samples(channels: tuple[np.ndarray, ...] | list[np.ndarray], i: np.nda
 HELD_REGULAR = 0.9
 
 
+def _equal_neighbours(channels: tuple[np.ndarray, ...] | list[np.ndarray], at_least: float) -> np.ndarray | None:
+    """True where a message repeats the one before in every channel (held_samples,
+    stuck_messages), or None when fewer than ``at_least`` do or no channel is read. A channel
+    NaN throughout (finite_messages kept it) decides nothing; one column at a time, so a
+    record with few repeats is done after its first."""
+    n = channels[0].shape[0]
+    same = None
+    for c in (c.reshape(n, -1) for c in channels):
+        for j in range(c.shape[1]):
+            if np.issubdtype(c.dtype, np.floating) and not np.isfinite(c[0, j]) and not np.isfinite(c[:, j]).any():
+                continue
+            eq = c[1:, j] == c[:-1, j]
+            same = eq if same is None else same & eq
+            if np.count_nonzero(same) < at_least:
+                return None
+    return same
+
+
 def held_samples(channels: tuple[np.ndarray, ...] | list[np.ndarray]) -> tuple[np.ndarray, float] | None:
     """(index of each new sample, p) when the record repeats every sample in every channel
     for p >= 2 messages in a row, in at least HELD_REGULAR of its runs of equal samples (a
@@ -594,19 +612,10 @@ def held_samples(channels: tuple[np.ndarray, ...] | list[np.ndarray]) -> tuple[n
     n = channels[0].shape[0] if len(channels) and channels[0].ndim else 0
     if n < 8:
         return None                       # also an empty record (no shape to reshape to)
-    cols = [c.reshape(n, -1) for c in channels]
-    same = None
-    for c in cols:
-        for j in range(c.shape[1]):
-            if np.issubdtype(c.dtype, np.floating) and not np.isfinite(c[0, j]) and not np.isfinite(c[:, j]).any():
-                continue                  # NaN throughout (finite_messages kept it): it decides nothing
-            eq = c[1:, j] == c[:-1, j]
-            same = eq if same is None else same & eq
-            # p >= 2 in HELD_REGULAR of the runs repeats at least HELD_REGULAR / 2 of the samples
-            if np.count_nonzero(same) < HELD_REGULAR / 2 * (n - 1):
-                return None
+    # p >= 2 in HELD_REGULAR of the runs repeats at least HELD_REGULAR / 2 of the samples
+    same = _equal_neighbours(channels, HELD_REGULAR / 2 * (n - 1))
     if same is None:
-        return None                       # every channel NaN throughout: nothing held
+        return None
     starts = np.flatnonzero(np.r_[True, ~same])
     if starts.size < 8:
         return None                       # a constant record: no sample to hold
@@ -965,19 +974,9 @@ def stuck_messages(channels: tuple[np.ndarray, ...] | list[np.ndarray]
     n = channels[0].shape[0] if len(channels) and channels[0].ndim else 0
     if n < STUCK_MIN_MESSAGES:
         return None
-    same, varying = None, False
-    for c in (c.reshape(n, -1) for c in channels):
-        for j in range(c.shape[1]):
-            col = c[:, j]
-            eq = col[1:] == col[:-1]
-            if eq.all() or (np.issubdtype(col.dtype, np.floating) and not np.isfinite(col).any()):
-                continue                  # constant or NaN throughout: it decides nothing
-            varying = True
-            same = eq if same is None else same & eq
-            if np.count_nonzero(same) < STUCK_MIN_MESSAGES - 1:
-                return None               # the usual case, after one channel of a float record
-    if not varying:
-        return None
+    same = _equal_neighbours(channels, STUCK_MIN_MESSAGES - 1)    # a float record: done after one channel
+    if same is None or same.all():
+        return None                   # no stall, or nothing varies (a channel that never changes decides nothing)
     starts = np.flatnonzero(np.r_[True, ~same])
     lengths = np.diff(np.r_[starts, n])
     long = np.flatnonzero(lengths >= STUCK_MIN_MESSAGES)

@@ -606,3 +606,17 @@ def test_kalibr_yaml_says_which_axis_model_does_not_describe_its_curve(tmp_path)
     assert re.search(r"x \S+ \(fit\), y \S+ \(fit; see the WARNING above\)$", density), density
     doc = yaml.safe_load(text)                                  # still a Kalibr file: the fields parse
     assert doc["gyroscope_noise_density"] > 0 and doc["rostopic"] == "/imu"
+
+
+def test_the_read_off_of_the_real_adis16405_z_accelerometer_stays_near_its_fit(adis_path):
+    # its longest taus fall at -1/2 after a hump: read anywhere, N came out 37x the fit's
+    d = np.load(adis_path)
+    a = d["accel_g"][:, 2] * 9.80665
+    # (its octave curve, as analyze fits it and reads it off)
+    fit = fit_noise_model(allan_deviation(a, float(d["fs_hz"]), "log:10", with_octaves=True).octave())
+    n = fit.estimates["angle_random_walk"].value
+    ratio = fit.readoff["angle_random_walk"] / n
+    assert 0.5 < ratio < 2.0, ratio
+    from gyro_allan.core.fit import _local_slopes
+    i = int(np.argmin(np.abs(_local_slopes(fit.allan) + 0.5)))          # the rule before: anywhere
+    assert fit.allan.adev[i] * math.sqrt(fit.allan.tau_s[i]) > 30 * n
