@@ -1,7 +1,7 @@
-"""What the full data can tell: K against B and R in a short N+K recording.
+"""What the full data can tell: K against B and R in a short N+K recording, R in 10 h.
 
-    python bench/bench_selection_limit.py [--seeds 100] [--seed-base 30000] [--jobs 2]
-        [--hours 0.3333,0.6667,1,3] [--out bench/results]
+    python bench/bench_selection_limit.py [--case N+K|N+K+R|N+B+K+R] [--seeds 100]
+        [--seed-base 30000] [--jobs 2] [--hours 0.3333,0.6667,1,3] [--out bench/results]
 
 The fit's selection sees only the octave Allan variance. When it loses rate random walk K
 to bias instability B or rate ramp R in a short recording, is that the Allan variance's
@@ -21,10 +21,16 @@ AVAR R^2 tau^2 / 2 is the same. The likelihood is evaluated by Durbin-Levinson, 
 over the log coefficients (Nelder-Mead), and the subsets of {N, B, K} with and without R
 are ranked by BIC, as the fit ranks them.
 
-Per length: how often each selector keeps K (the truth is N + K, 200 Hz, the Kalibr-like
-case of bench_fit_accuracy.py), how often the reference's best model without K is within
-2 of the best with K in -2 ln L (the data barely tell them apart), and the reference's K
-median |error| beside the Cramer-Rao bound. Writes selection_limit.{md,json} into --out.
+Per length: how often each selector keeps the disputed term (--case N+K, the Kalibr-like
+case of bench_fit_accuracy.py at 200 Hz: K; --case N+K+R or N+B+K+R, the 10 h rows: R), how
+often the reference's best model without it is within 2 of the best with it in -2 ln L
+(the data barely tell them apart), and the reference's median |error| of it beside the
+Cramer-Rao bound. Writes selection_limit.{md,json} (N+K) or selection_limit_<case>.{md,json}
+into --out.
+
+The bound for R: the rate of N + K + R is a random walk with drift R, whose drift an
+observer of the whole rate path estimates at best with sd K / sqrt(T) (the Brownian drift's
+Fisher information T / K^2; N and B only add to it), so R / sd(R) = R sqrt(T) / K.
 """
 
 from __future__ import annotations
@@ -49,6 +55,7 @@ from scipy.optimize import minimize
 from bench_fit_accuracy import CASES, crb_median_rel_err_k
 from gyro_allan.core.allan import allan_deviation
 from gyro_allan.core.fit import gls_fit, select_model
+from gyro_allan.core.model import TERM_BY_NAME
 from gyro_allan.core.simulate import simulate
 
 #: block means per record: enough for the taus where K, B and R compete, few enough for
@@ -56,6 +63,8 @@ from gyro_allan.core.simulate import simulate
 BLOCKS = 1200
 REFERENCE_TERMS = ("angle_random_walk", "bias_instability", "rate_random_walk")
 SYMBOL = {"angle_random_walk": "N", "bias_instability": "B", "rate_random_walk": "K"}
+#: the cases of bench_fit_accuracy.CASES this bench studies, and the term disputed in each
+DISPUTED = {"N+K": "rate_random_walk", "N+K+R": "rate_ramp", "N+B+K+R": "rate_ramp"}
 
 
 # by hand: statsmodels.tsa.stattools.levinson_durbin steps in Python and returns no
@@ -114,8 +123,20 @@ def neg2_log_l(log_c: np.ndarray, bases: list[np.ndarray], d: np.ndarray, ramp: 
     if not np.all(v > 0):
         return math.inf
     if ramp:  # the mean R tau_b at its GLS value
-        ed = ed - float(np.sum(ed * e1 / v) / np.sum(e1 * e1 / v)) * e1
+        ed = ed - _gls_mean(v, ed, e1) * e1
     return float(np.sum(np.log(v)) + np.sum(ed * ed / v))
+
+
+def _gls_mean(v: np.ndarray, ed: np.ndarray, e1: np.ndarray) -> float:
+    """GLS mean of d from its innovations and those of the ones vector (R tau_b)."""
+    return float(np.sum(ed * e1 / v) / np.sum(e1 * e1 / v))
+
+
+def ramp_estimate(log_c: np.ndarray, bases: list[np.ndarray], d: np.ndarray, tau_b: float) -> float:
+    """R, rad/s^2, at the coefficients exp(log_c): the GLS mean of d over tau_b."""
+    gamma = sum(math.exp(2.0 * lc) * b for lc, b in zip(log_c, bases))
+    v, ed, e1 = _durbin_levinson(gamma, d)
+    return _gls_mean(v, ed, e1) / tau_b
 
 
 def reference_select(y: np.ndarray, rate_hz: float, octave) -> dict:
@@ -136,14 +157,22 @@ def reference_select(y: np.ndarray, rate_hz: float, octave) -> dict:
                            options={"xatol": 1e-4, "fatol": 1e-3, "maxiter": 4000})
             label = "+".join([SYMBOL[n] for n in names] + (["R"] if ramp else []))
             k = len(names) + ramp
+            coefficients = {SYMBOL[n]: float(math.exp(v)) for n, v in zip(names, sol.x)}
+            if ramp:
+                coefficients["R"] = ramp_estimate(sol.x, [bases[n] for n in names], d, tau_b)
             out[label] = {"neg2_log_l": float(sol.fun), "bic": float(sol.fun + k * math.log(d.size)),
-                          "coefficients": {SYMBOL[n]: float(math.exp(v)) for n, v in zip(names, sol.x)}}
+                          "coefficients": coefficients}
     return out
 
 
-def one_run(task: tuple[float, int]) -> dict:
-    hours, seed = task
-    truth, rate, _ = CASES["N+K"]
+def _has(label: str, symbol: str) -> bool:
+    return symbol in label.split("+")
+
+
+def one_run(task: tuple[str, float, int]) -> dict:
+    case, hours, seed = task
+    truth, rate, _ = CASES[case]
+    sym = TERM_BY_NAME[DISPUTED[case]].symbol
     y = simulate(truth, hours * 3600.0, rate, np.random.default_rng([seed, int(round(hours * 3600)), 0, 952]))
     octave = allan_deviation(y, rate, "octave")
     sel = select_model(octave)
@@ -151,76 +180,95 @@ def one_run(task: tuple[float, int]) -> dict:
     ref = reference_select(y, rate, octave)
     t_ref = time.perf_counter() - t0
     best = min(ref, key=lambda k: ref[k]["bic"])
-    with_k = min((k for k in ref if "K" in k.split("+")), key=lambda k: ref[k]["neg2_log_l"])
-    without = min((k for k in ref if "K" not in k.split("+")), key=lambda k: ref[k]["neg2_log_l"])
-    return {"hours": hours, "seed": seed, "avar_chosen": sel.chosen.label, "reference_chosen": best,
-            "reference_k": ref[best]["coefficients"].get("K"),
-            "reference_gap_without_k": ref[without]["neg2_log_l"] - ref[with_k]["neg2_log_l"],
-            "reference_best_without_k": without, "reference_s": t_ref}
+    with_it = min((k for k in ref if _has(k, sym)), key=lambda k: ref[k]["neg2_log_l"])
+    without = min((k for k in ref if not _has(k, sym)), key=lambda k: ref[k]["neg2_log_l"])
+    return {"case": case, "hours": hours, "seed": seed, "avar_chosen": sel.chosen.label, "reference_chosen": best,
+            "reference_value": ref[best]["coefficients"].get(sym),
+            "reference_gap_without": ref[without]["neg2_log_l"] - ref[with_it]["neg2_log_l"],
+            "reference_best_without": without, "reference_s": t_ref}
 
 
-def summarise(runs: list[dict]) -> list[dict]:
-    k_true = CASES["N+K"][0].coefficients["rate_random_walk"]
+def crb_median_rel_err(case: str, hours: float) -> float:
+    """Median |relative error| at the Cramer-Rao bound of the disputed term (module docstring)."""
+    if case == "N+K":
+        return crb_median_rel_err_k(hours)
+    c = CASES[case][0].coefficients
+    return 0.674 * c["rate_random_walk"] / (c["rate_ramp"] * math.sqrt(hours * 3600.0))
+
+
+def summarise(runs: list[dict], case: str) -> list[dict]:
+    name = DISPUTED[case]
+    sym, true_value = TERM_BY_NAME[name].symbol, CASES[case][0].coefficients[name]
     rows = []
     for hours in sorted({r["hours"] for r in runs}):
         sub = [r for r in runs if r["hours"] == hours]
-        kept_ref = [r for r in sub if r["reference_k"] is not None]
-        err = [abs(r["reference_k"] / k_true - 1.0) for r in kept_ref]
-        rows.append({"hours": hours, "runs": len(sub),
-                     "avar_k_omitted": float(np.mean(["K" not in r["avar_chosen"].split("+") for r in sub])),
-                     "reference_k_omitted": float(np.mean([r["reference_k"] is None for r in sub])),
-                     "reference_close_call": float(np.mean([r["reference_gap_without_k"] < 2.0 for r in sub])),
-                     "both_omit": float(np.mean([r["reference_k"] is None and "K" not in r["avar_chosen"].split("+")
+        kept_ref = [r for r in sub if r["reference_value"] is not None]
+        err = [abs(r["reference_value"] / true_value - 1.0) for r in kept_ref]
+        rows.append({"case": case, "term": sym, "hours": hours, "runs": len(sub),
+                     "avar_omitted": float(np.mean([not _has(r["avar_chosen"], sym) for r in sub])),
+                     "reference_omitted": float(np.mean([r["reference_value"] is None for r in sub])),
+                     "reference_close_call": float(np.mean([r["reference_gap_without"] < 2.0 for r in sub])),
+                     "both_omit": float(np.mean([r["reference_value"] is None and not _has(r["avar_chosen"], sym)
                                                  for r in sub])),
-                     "reference_k_median_abs_err": float(np.median(err)) if err else None,
-                     "crb_k_median_abs_err": crb_median_rel_err_k(hours),
+                     "reference_median_abs_err": float(np.median(err)) if err else None,
+                     "crb_median_abs_err": crb_median_rel_err(case, hours),
                      "reference_chosen": dict(Counter(r["reference_chosen"] for r in sub).most_common()),
                      "avar_chosen": dict(Counter(r["avar_chosen"] for r in sub).most_common()),
                      "reference_s_median": float(np.median([r["reference_s"] for r in sub]))})
     return rows
 
 
-def markdown(rows: list[dict], seeds: int, seed_base: int) -> str:
-    lines = [f"N + K at 200 Hz (N = 1e-3 rad/s/sqrt(Hz), K = 2e-5 rad/s^2/sqrt(Hz)), {seeds} recordings per "
-             f"length, seeds {seed_base}..{seed_base + seeds - 1}.", "",
-             "| length | K omitted: Allan selection | K omitted: exact likelihood of the full data | "
-             "both omit it | data barely tell (best model without K within 2 in -2 ln L) | "
-             "K median abs err, exact likelihood (runs that kept K) | Cramer-Rao bound | chosen by the exact likelihood | "
-             "time per recording (reference) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+def markdown(rows: list[dict], case: str, seeds: int, seed_base: int) -> str:
+    truth, rate, _ = CASES[case]
+    given = ", ".join(f"{TERM_BY_NAME[n].symbol} = {v:.3g} {TERM_BY_NAME[n].unit}" for n, v in truth.coefficients.items())
+    t = TERM_BY_NAME[DISPUTED[case]].symbol
+    lines = [f"{case} at {rate:.0f} Hz ({given}), {seeds} recordings per length, seeds {seed_base}..{seed_base + seeds - 1}.",
+             "",
+             f"| length | {t} omitted: Allan selection | {t} omitted: exact likelihood of the full data | "
+             f"both omit it | data barely tell (best model without {t} within 2 in -2 ln L) | "
+             f"{t} median abs err, exact likelihood (runs that kept {t}) | Cramer-Rao bound | "
+             "chosen by the exact likelihood | chosen by the Allan selection | time per recording (reference) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        chosen = ", ".join(f"{k} {100 * v / r['runs']:.0f} %" for k, v in list(r["reference_chosen"].items())[:4])
-        err = "—" if r["reference_k_median_abs_err"] is None else f"{100 * r['reference_k_median_abs_err']:.1f} %"
-        lines.append(f"| {60 * r['hours']:.0f} min | {100 * r['avar_k_omitted']:.0f} % | "
-                     f"{100 * r['reference_k_omitted']:.0f} % | {100 * r['both_omit']:.0f} % | "
-                     f"{100 * r['reference_close_call']:.0f} % | {err} | {100 * r['crb_k_median_abs_err']:.1f} % | "
-                     f"{chosen} | {r['reference_s_median']:.1f} s |")
+        chosen = {k: ", ".join(f"{m} {100 * v / r['runs']:.0f} %" for m, v in list(r[k].items())[:4])
+                  for k in ("reference_chosen", "avar_chosen")}
+        err = "—" if r["reference_median_abs_err"] is None else f"{100 * r['reference_median_abs_err']:.1f} %"
+        lines.append(f"| {60 * r['hours']:.0f} min | {100 * r['avar_omitted']:.0f} % | "
+                     f"{100 * r['reference_omitted']:.0f} % | {100 * r['both_omit']:.0f} % | "
+                     f"{100 * r['reference_close_call']:.0f} % | {err} | {100 * r['crb_median_abs_err']:.1f} % | "
+                     f"{chosen['reference_chosen']} | {chosen['avar_chosen']} | {r['reference_s_median']:.1f} s |")
     return "\n".join(lines)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--case", default="N+K", choices=sorted(DISPUTED))
     ap.add_argument("--seeds", type=int, default=100)
     ap.add_argument("--seed-base", type=int, default=30000)
     ap.add_argument("--jobs", type=int, default=mp.cpu_count())
-    ap.add_argument("--hours", default="0.3333333333,0.6666666667,1,3")
+    ap.add_argument("--hours", default=None, help="lengths, h (default: N+K 0.3333,0.6667,1,3; "
+                                                  "the others their bench_fit_accuracy length)")
     ap.add_argument("--out", default="bench/results")
     args = ap.parse_args()
-    hours = [float(h) for h in args.hours.split(",")]
-    tasks = [(h, s) for h in hours for s in range(args.seed_base, args.seed_base + args.seeds)]
+    if args.hours is None:
+        hours = [1 / 3, 2 / 3, 1.0, 3.0] if args.case == "N+K" else list(CASES[args.case][2])
+    else:
+        hours = [float(h) for h in args.hours.split(",")]
+    tasks = [(args.case, h, s) for h in hours for s in range(args.seed_base, args.seed_base + args.seeds)]
     t0 = time.perf_counter()
     with mp.get_context("spawn").Pool(args.jobs) as pool:
-        runs = pool.map(one_run, sorted(tasks, key=lambda t: -t[0]), chunksize=1)
-    rows = summarise(runs)
+        runs = pool.map(one_run, sorted(tasks, key=lambda t: -t[1]), chunksize=1)
+    rows = summarise(runs, args.case)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    table = markdown(rows, args.seeds, args.seed_base)
-    (out / "selection_limit.md").write_text(table + "\n")
-    (out / "selection_limit.json").write_text(json.dumps({"seeds": args.seeds, "seed_base": args.seed_base,
-                                                          "wall_s": time.perf_counter() - t0, "rows": rows,
-                                                          "runs": runs}, indent=1))
+    stem = "selection_limit" if args.case == "N+K" else f"selection_limit_{args.case}"
+    table = markdown(rows, args.case, args.seeds, args.seed_base)
+    (out / f"{stem}.md").write_text(table + "\n")
+    (out / f"{stem}.json").write_text(json.dumps({"case": args.case, "seeds": args.seeds, "seed_base": args.seed_base,
+                                                  "wall_s": time.perf_counter() - t0, "rows": rows,
+                                                  "runs": runs}, indent=1))
     print(table)
-    print(f"{len(runs)} recordings in {time.perf_counter() - t0:.0f} s; wrote {out}/selection_limit.{{md,json}}")
+    print(f"{len(runs)} recordings in {time.perf_counter() - t0:.0f} s; wrote {out}/{stem}.{{md,json}}")
 
 
 if __name__ == "__main__":

@@ -658,7 +658,9 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--taus", default="log:10", help="octave, decade, log:K or a comma list of seconds, each rounded to whole samples (default log:10)")
     a.add_argument("--overlap", dest="overlap", action="store_true", default=True, help="overlapping estimator (default)")
     a.add_argument("--no-overlap", dest="overlap", action="store_false", help="non-overlapping estimator")
-    a.add_argument("--ci", type=float, default=0.68, help="confidence level of the intervals (default 0.68)")
+    a.add_argument("--ci", type=float, default=0.68,
+                   help="confidence level of the Allan curve's band (allan.csv's adev_lo/hi columns, allan.png; "
+                        "default 0.68); the terms' intervals are 68 %% whatever it is (ci68 in model.json)")
     a.add_argument("--axis", default="z", help="axis label written to model.json (default z)")
     a.add_argument("--rostopic", default="/imu/data_raw", help="topic written to imu.yaml")
     a.add_argument("--no-plot", action="store_true", help="skip allan.png (no matplotlib needed)")

@@ -11,7 +11,8 @@ as described in NIST SP 1065 sec. 5.6.
 
 Power-law exponent alpha of the *rate* (frequency) PSD S_y(f) ~ f^alpha, mapped to IEEE
 Std 952 gyro terms: +2 quantization, 0 angle random walk, -1 bias instability (flicker),
--2 rate random walk (rate ramp has no stationary alpha; it is treated as -2).
+-2 rate random walk (a rate ramp has no stationary alpha: the fit takes it as deterministic,
+its AVAR scattering only through its cross term with the noise, core.fit._ramp_cross).
 
 Written by hand: allantools is only a test dependency here (its values are the
 reference in test_edf.py), and for rate noises this version takes F = inf on purpose

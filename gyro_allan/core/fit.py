@@ -41,7 +41,12 @@ from gyro_allan.core.model import (ALL_TERM_NAMES, FLICKER_ADEV_FACTOR, PARAMETR
                                    TERM_NAMES, NoiseModel, avar_basis, markov_g)
 from gyro_allan.errors import FitError
 
-#: power-law alpha of the rate PSD per term (rate ramp has none; treated as -2)
+#: the terms whose own AVAR does not scatter: a sinusoid and a rate ramp R t (IEEE Std 952
+#: C.1.5, "more of a deterministic error than a random noise"); what scatters is their
+#: cross term with the noise (_sinusoid_cross, _ramp_cross)
+DETERMINISTIC = ("sinusoid", "rate_ramp")
+#: power-law alpha of the rate PSD per term (rate ramp has none; deterministic, it lends no
+#: chi-square share, and -2 only labels it)
 TERM_ALPHA = {"quantization": 2, "angle_random_walk": 0, "bias_instability": -1,
               "rate_random_walk": -2, "rate_ramp": -2,
               # a Markov term's alpha depends on tau/T_c (_term_alphas); a sinusoid's own AVAR
@@ -240,7 +245,9 @@ def _model_stats(c2: np.ndarray, names: tuple[str, ...], res: AllanResult,
     variance this EDF carries, 1/edf = (1 - p_s)^2 / edf_rest + p_s^2 c / (2 span). Counted
     as white noise, as before, its amplitude's 68 % intervals covered 86 % and its f0's
     100 %; with only edf / (1 - p_s^2) (a cross term independent between taus) 55 %
-    (bench/results/sinusoid_edf_reverted): the cross term is one random factor at every tau."""
+    (bench/results/sinusoid_edf_reverted): the cross term is one random factor at every tau.
+    A rate ramp's the same, with its cross term's variance (_ramp_cross); as a random walk's
+    chi-square share its sd was 2-22x too large where it dominates (test_fit.py)."""
     g = avar_basis(res.tau_s, names, params) if design is None else design
     parts = g * c2[None, :]
     total = parts.sum(axis=1)
@@ -256,6 +263,10 @@ def _model_stats(c2: np.ndarray, names: tuple[str, ...], res: AllanResult,
         # share) plus its cross term's S^2 c / span, S = p_s total; at most 1e16 (a sinusoid alone)
         c, span = cross
         inv = np.maximum(inv + 0.5 * shares[:, names.index("sinusoid")] ** 2 * c / span, 1e-16)
+    ramp = _ramp_cross(c2, names, res)
+    if ramp is not None:
+        # the same for a ramp: the other terms' chi-square part plus its cross term's S_R^2 var(eps)
+        inv = np.maximum(inv + 0.5 * shares[:, names.index("rate_ramp")] ** 2 * np.diag(ramp), 1e-16)
     ok = np.isfinite(inv) & (inv > 0)
     if ok.all():
         edf = 1.0 / inv
@@ -290,8 +301,8 @@ def _alpha_columns(names: tuple[str, ...], tau_s: tuple[float, ...], params: tup
     out = np.zeros((len(tau_s), len(names), len(MIX_ALPHAS)))
     rows = np.arange(len(tau_s))
     for t in range(len(names)):
-        if names[t] == "sinusoid":
-            continue   # deterministic: no chi-square share (_sinusoid_cross)
+        if names[t] in DETERMINISTIC:
+            continue   # no chi-square share (_sinusoid_cross, _ramp_cross)
         out[rows, t, _MIX_COLUMN[lo[:, t] + 2]] += 1.0 - w[:, t]
         if np.any(w[:, t]):
             # only a Markov term has a fractional alpha, and it lies in -2..0
@@ -323,6 +334,103 @@ def _sinusoid_cross(c2: np.ndarray | None, names: tuple[str, ...], res: AllanRes
     s_n = sum(float(c2[t]) * TERM_BY_NAME[n].psd(f0, dt, params.get(n) if params else None)
               for t, n in enumerate(names) if t != s)
     return 8.0 * s_n / float(c2[s]), _difference_span(res.grid_key[0], res.segment_samples, dt)
+
+
+def _ramp_cross(c2: np.ndarray | None, names: tuple[str, ...], res: AllanResult) -> np.ndarray | None:
+    """cov(eps_i, eps_j): a rate ramp's AVAR S_i scatters as S_i eps_i; None without a ramp
+    (or without c2).
+
+    A ramp R t adds R tau to every Allan difference e_k of the noise, so the overlapping AVAR
+    estimate is S + (noise AVAR) + X with X = (R tau / M) sum_k e_k, and the sum telescopes:
+    sum_k e_k = m (W_end - W_start), W the triangular-weighted means of the rate over the
+    first and the last 2 tau of a segment (derived here). So eps_i = X_i / S_i =
+    2 D_i / (R T_i), T_i the differences' span (_difference_span) and D_i the sum of
+    W_end - W_start over the segments; cov(D_i, D_j) is _ramp_unit_cov per unit coefficient
+    of each noise term. For N + K it is 4 K^2 / (R^2 T) (K's walk over the record), the
+    same at every tau; test_fit.py checks it by Monte Carlo. Quantization's, the Markov
+    terms' and the sinusoid's cross terms with the ramp are left out.
+    """
+    if c2 is None or "rate_ramp" not in names:
+        return None
+    r = names.index("rate_ramp")
+    if c2[r] <= 0:
+        return None
+    dt = 1.0 / res.sample_rate_hz
+    ms = res.grid_key[0]
+    v = sum(float(c2[t]) * _ramp_unit_cov(n, ms, res.segment_samples, dt)
+            for t, n in enumerate(names) if n in _RAMP_CROSS_TERMS and c2[t] > 0)
+    if isinstance(v, int):   # no noise term: the ramp alone does not scatter
+        return np.zeros((len(ms), len(ms)))
+    span = _difference_span(ms, res.segment_samples, dt)
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        out = 4.0 * v / (float(c2[r]) * np.outer(span, span))
+    # a ramp so small that 1 / R^2 overflows carries no share for its cross term to matter
+    return out if np.all(np.isfinite(out)) else None
+
+
+#: the noise terms whose cross term with a ramp _ramp_unit_cov knows, and the fourth
+#: antiderivative G of their rate's generalised covariance C (Matheron 1973; N: delta(h),
+#: B: -ln|h| / pi, K: -|h| / 2, each reproducing its AVAR of IEEE Std 952 C.1; the n-th
+#: antiderivative of ln x is x^n (ln x - H_n) / n!)
+_RAMP_CROSS_G4 = {
+    "angle_random_walk": lambda x: np.maximum(x, 0.0) ** 3 / 6.0,
+    "bias_instability": lambda x: -x**4 * (np.log(np.maximum(np.abs(x), 1e-300)) - 25.0 / 12.0) / (24.0 * math.pi),
+    "rate_random_walk": lambda x: -np.abs(x) ** 5 / 240.0,
+}
+_RAMP_CROSS_TERMS = tuple(_RAMP_CROSS_G4)
+
+
+def _uniform_sum_expect(g4, widths: tuple[np.ndarray, ...], shift: np.ndarray) -> np.ndarray:
+    """E C(shift + sum_k U_k), U_k uniform on [0, widths[k]], from C's fourth antiderivative
+    g4: the fourth divided difference, sum over subsets S of (-1)^(4 - |S|) g4(shift + sum_S w)
+    over prod w (exact; a sum of uniforms' density is a B-spline)."""
+    total = np.zeros_like(shift)
+    for mask in range(16):
+        x = shift.copy()
+        for k in range(4):
+            if mask >> k & 1:
+                x = x + widths[k]
+        total += (-1.0) ** (4 - bin(mask).count("1")) * g4(x)
+    return total / (widths[0] * widths[1] * widths[2] * widths[3])
+
+
+@lru_cache(maxsize=64)
+def _ramp_unit_cov(name: str, ms: tuple[int, ...], segment_samples: tuple[int, ...], dt: float) -> np.ndarray:
+    """sum over segments of (l_i l_j / (tau_i tau_j)) cov(D_i, D_j), _ramp_cross' D for a
+    unit coefficient of one noise term, (rad/s)^2.
+
+    In a segment of n samples tau's M = n - 2m + 1 Allan differences telescope to the
+    difference of two windows of L = min(M, m) cluster means at its start and its end
+    (triangles of 2 tau when L = m, else trapezoids: a tau and an l = L dt boxcar
+    convolved), weighted l / tau against the triangle's. cov(D_i, D_j) = 2 E C(s - t)
+    over the two start windows (_uniform_sum_expect, exact) minus twice E C over a start
+    and an end window: C at their centres' distance h0 plus half its curvature times their
+    variances (tau^2 + l^2) / 12 (exact for N and K; for B to O(tau^4 / h0^4)). Cached per grid.
+    """
+    m = np.array(ms, dtype=float)
+    tau = m * dt
+    g4 = _RAMP_CROSS_G4[name]
+    out = np.zeros((m.size, m.size))
+    for n_seg in segment_samples:
+        big_m = n_seg - 2.0 * m + 1.0
+        ell = np.where(big_m >= 1.0, np.minimum(big_m, m), 0.0) * dt
+        if not np.any(ell > 0):
+            continue
+        ti, tj = np.meshgrid(tau, tau, indexing="ij")
+        li, lj = np.meshgrid(np.maximum(ell, dt), np.maximum(ell, dt), indexing="ij")
+        start = _uniform_sum_expect(g4, (ti, li, tj, lj), -(tj + lj))
+        h0 = np.maximum(n_seg * dt - (ti + li) / 2.0 - (tj + lj) / 2.0, dt)
+        v = (ti**2 + li**2 + tj**2 + lj**2) / 12.0
+        if name == "angle_random_walk":
+            far = np.zeros_like(h0)
+        elif name == "rate_random_walk":
+            far = -0.5 * h0
+        else:
+            far = -np.log(h0) / math.pi + v / (2.0 * math.pi * h0**2)
+        weight = np.outer(ell / tau, ell / tau)
+        out += weight * (2.0 * start - 2.0 * far)
+    out.flags.writeable = False
+    return out
 
 
 @lru_cache(maxsize=64)
@@ -402,19 +510,24 @@ def avar_covariance(model_avar: np.ndarray, edf: np.ndarray, shares: np.ndarray,
     rho_ij = sum_t sqrt(p_it p_jt) rho_t(m_i, m_j); plus an independent relative model
     error (floor * model)^2 on the diagonal. A term whose alpha changes with tau (a Markov
     term) takes, for each pair of taus, the alpha halfway between theirs, its correlation
-    linear between those of the integer alphas around it. A sinusoid (with c2, the squared
-    coefficients of names) adds no chi-square share: its cross term with the other noise
-    (_sinusoid_cross) is S_i S_j c / max(span_i, span_j), and the other terms' mixture, by
-    their shares among themselves, has the rest of the variance.
+    linear between those of the integer alphas around it. A sinusoid and a rate ramp (with
+    c2, the squared coefficients of names) add no chi-square share: their cross terms with
+    the other noise are S_i S_j c / max(span_i, span_j) (_sinusoid_cross) and
+    S_i S_j cov(eps_i, eps_j) (_ramp_cross), and the other terms' mixture, by their shares
+    among themselves, has the rest of the variance.
     """
     n = model_avar.size
     cross = _sinusoid_cross(c2, names, res, params)
-    if cross is not None:
-        s = names.index("sinusoid")
-        p_s = shares[:, s]
+    ramp = _ramp_cross(c2, names, res)
+    det = [names.index(d) for d in DETERMINISTIC if d in names
+           and (cross is not None if d == "sinusoid" else ramp is not None)]
+    if det:
+        p_det = shares[:, det].sum(axis=1)
+        p_ramp = shares[:, names.index("rate_ramp")] if ramp is not None else None
+        p_s = shares[:, names.index("sinusoid")] if cross is not None else None
         shares = shares.copy()
-        shares[:, s] = 0.0
-        shares /= np.where(p_s < 1.0, 1.0 - p_s, 1.0)[:, None]
+        shares[:, det] = 0.0
+        shares /= np.where(p_det < 1.0, 1.0 - p_det, 1.0)[:, None]
     if not res.overlapping_octaves:
         rho = np.eye(n)  # correlations are tabulated for overlapping octave estimates only
     else:
@@ -423,12 +536,17 @@ def avar_covariance(model_avar: np.ndarray, edf: np.ndarray, shares: np.ndarray,
         rho = np.einsum("it,tij,jt->ij", w, stack, w)
         np.fill_diagonal(rho, 1.0)
     sd = _chi2_sd(model_avar, edf)
-    if cross is None:
+    if not det:
         cov = rho * np.outer(sd, sd)
     else:
-        c, span = cross
-        sin_avar = p_s * model_avar
-        x = np.outer(sin_avar, sin_avar) * (c / np.maximum.outer(span, span))
+        x = np.zeros((n, n))
+        if cross is not None:
+            c, span = cross
+            sin_avar = p_s * model_avar
+            x += np.outer(sin_avar, sin_avar) * (c / np.maximum.outer(span, span))
+        if ramp is not None:
+            ramp_avar = p_ramp * model_avar
+            x += np.outer(ramp_avar, ramp_avar) * ramp
         sd_rest = np.sqrt(np.maximum(sd**2 - np.diag(x), 0.0))
         cov = rho * np.outer(sd_rest, sd_rest) + x
     cov[np.diag_indices(n)] += (floor * model_avar) ** 2

@@ -548,6 +548,38 @@ def test_sinusoid_avar_scatter_is_its_cross_term_with_the_noise():
     assert cov[i, j] / math.sqrt(cov[i, i] * cov[j, j]) > 0.85
 
 
+@pytest.mark.parametrize("truth, duration_s", [
+    (NoiseModel({"angle_random_walk": 1e-3, "rate_random_walk": 4e-5, "rate_ramp": 3e-6}), 7200.0),
+    (NoiseModel({"angle_random_walk": 6.4e-5, "bias_instability": 1.19e-4, "rate_ramp": 2e-6}), 3600.0),
+], ids=["N+K+R", "N+B+R"])
+def test_a_rate_ramps_avar_scatters_as_its_cross_term_with_the_noise(truth, duration_s):
+    """Monte Carlo (seeds [r, 4244], r < 120, 20 Hz): the AVAR of a deterministic ramp R t in
+    noise scatters only through its cross term with the noise (fit._ramp_cross: K's walk,
+    B's flicker and N over the record), one factor nearly common to the last taus. Where R
+    carries > 85 % of the AVAR the predicted sd is within 25 % of the Monte Carlo's (within
+    16 % by hand), the first two such taus' correlation within 0.15 (0.94 against 0.95 for
+    N+K+R, 0.81 against 0.70 for N+B+R: 2 standard errors); counted as a random walk's
+    chi-square share, as before, it was 1.8-3.9x (N+K+R) and 6-22x (N+B+R) too large."""
+    from gyro_allan.core.fit import _model_stats, avar_covariance
+    rate, reps = 20.0, 120
+    avar = np.array([allan_deviation(simulate(truth, duration_s, rate, np.random.default_rng([r, 4244])), rate,
+                                     "octave").avar for r in range(reps)])
+    res = allan_deviation(simulate(truth, duration_s, rate, np.random.default_rng(0)), rate, "octave")
+    names, model = truth.names, truth.avar(res.tau_s)
+    c2 = np.array([truth.coefficients[n] ** 2 for n in names])
+    edf, shares = _model_stats(c2, names, res, truth.parameters)
+    cov = avar_covariance(model, edf, shares, names, res, 0.0, truth.parameters, c2)
+    dominated = np.flatnonzero(shares[:, names.index("rate_ramp")] > 0.85)
+    assert dominated.size >= 2
+    emp_sd = avar[:, dominated].std(axis=0, ddof=1)
+    np.testing.assert_allclose(np.sqrt(np.diag(cov))[dominated], emp_sd, rtol=0.25)
+    edf_walk = _model_stats(np.ones(1), ("rate_random_walk",), res)[0]
+    assert np.all((model * np.sqrt(2.0 / edf_walk))[dominated] > 1.5 * emp_sd)
+    i, j = dominated[0], dominated[1]
+    assert cov[i, j] / math.sqrt(cov[i, i] * cov[j, j]) == pytest.approx(np.corrcoef(avar[:, i], avar[:, j])[0, 1],
+                                                                         abs=0.15)
+
+
 def test_the_read_off_reads_n_on_the_first_descent_and_k_where_the_curve_rises_from_its_minimum():
     """The slope read-off took each term where the slope was nearest its own anywhere: the
     sparse longest taus of a half-hour N+B record fell again at -1/2 and gave N 14x the truth
