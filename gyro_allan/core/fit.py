@@ -404,8 +404,10 @@ def _ramp_unit_cov(name: str, ms: tuple[int, ...], segment_samples: tuple[int, .
     (triangles of 2 tau when L = m, else trapezoids: a tau and an l = L dt boxcar
     convolved), weighted l / tau against the triangle's. cov(D_i, D_j) = 2 E C(s - t)
     over the two start windows (_uniform_sum_expect, exact) minus twice E C over a start
-    and an end window: C at their centres' distance h0 plus half its curvature times their
-    variances (tau^2 + l^2) / 12 (exact for N and K; for B to O(tau^4 / h0^4)). Cached per grid.
+    and an end window: exact too where they are within 8 widths (or overlap, at the last
+    taus); farther, where the exact sum would cancel away float64's digits, C at their
+    centres' distance h0 plus half its curvature times their variances (tau^2 + l^2) / 12
+    (exact for N and K; for B to O(tau^4 / h0^4) < 3e-4). Cached per grid.
     """
     m = np.array(ms, dtype=float)
     tau = m * dt
@@ -418,15 +420,21 @@ def _ramp_unit_cov(name: str, ms: tuple[int, ...], segment_samples: tuple[int, .
             continue
         ti, tj = np.meshgrid(tau, tau, indexing="ij")
         li, lj = np.meshgrid(np.maximum(ell, dt), np.maximum(ell, dt), indexing="ij")
-        start = _uniform_sum_expect(g4, (ti, li, tj, lj), -(tj + lj))
-        h0 = np.maximum(n_seg * dt - (ti + li) / 2.0 - (tj + lj) / 2.0, dt)
-        v = (ti**2 + li**2 + tj**2 + lj**2) / 12.0
+        widths = (ti, li, tj, lj)
+        start = _uniform_sum_expect(g4, widths, -(tj + lj))
+        h0 = n_seg * dt - (ti + li) / 2.0 - (tj + lj) / 2.0
+        near = h0 < 8.0 * np.maximum(ti + li, tj + lj)
         if name == "angle_random_walk":
             far = np.zeros_like(h0)
         elif name == "rate_random_walk":
             far = -0.5 * h0
         else:
-            far = -np.log(h0) / math.pi + v / (2.0 * math.pi * h0**2)
+            v = (ti**2 + li**2 + tj**2 + lj**2) / 12.0
+            far = -np.log(np.maximum(h0, dt)) / math.pi + v / (2.0 * math.pi * np.maximum(h0, dt) ** 2)
+        if near.any():
+            # windows that are near or overlap (the last taus): the exact sum, whose
+            # cancellation costs at most (16)^4 ~ 1e5 of float64's 1e16 there
+            far = np.where(near, _uniform_sum_expect(g4, widths, np.full_like(h0, -n_seg * dt)), far)
         weight = np.outer(ell / tau, ell / tau)
         out += weight * (2.0 * start - 2.0 * far)
     out.flags.writeable = False
