@@ -41,12 +41,8 @@ from gyro_allan.core.model import (ALL_TERM_NAMES, FLICKER_ADEV_FACTOR, PARAMETR
                                    TERM_NAMES, NoiseModel, avar_basis, markov_g)
 from gyro_allan.errors import FitError
 
-#: the terms whose own AVAR does not scatter: a sinusoid and a rate ramp R t (IEEE Std 952
-#: C.1.5, "more of a deterministic error than a random noise"); what scatters is their
-#: cross term with the noise (_sinusoid_cross, _ramp_cross)
-DETERMINISTIC = ("sinusoid", "rate_ramp")
-#: power-law alpha of the rate PSD per term (rate ramp has none; deterministic, it lends no
-#: chi-square share, and -2 only labels it)
+#: power-law alpha of the rate PSD per term (rate ramp has none: the weights treat it as
+#: -2, the intervals as deterministic, coefficient_covariance)
 TERM_ALPHA = {"quantization": 2, "angle_random_walk": 0, "bias_instability": -1,
               "rate_random_walk": -2, "rate_ramp": -2,
               # a Markov term's alpha depends on tau/T_c (_term_alphas); a sinusoid's own AVAR
@@ -229,8 +225,8 @@ def _markov_alpha(tau_s: tuple[float, ...], correlation_time_s: float) -> np.nda
 
 
 def _model_stats(c2: np.ndarray, names: tuple[str, ...], res: AllanResult,
-                 params: Mapping[str, float] | None = None, design: np.ndarray | None = None
-                 ) -> tuple[np.ndarray, np.ndarray]:
+                 params: Mapping[str, float] | None = None, design: np.ndarray | None = None,
+                 ramp_cross: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """EDF per tau, and each term's share of the model AVAR (design: avar_basis of names,
     when the caller has it).
 
@@ -246,15 +242,16 @@ def _model_stats(c2: np.ndarray, names: tuple[str, ...], res: AllanResult,
     as white noise, as before, its amplitude's 68 % intervals covered 86 % and its f0's
     100 %; with only edf / (1 - p_s^2) (a cross term independent between taus) 55 %
     (bench/results/sinusoid_edf_reverted): the cross term is one random factor at every tau.
-    A rate ramp's the same, with its cross term's variance (_ramp_cross); as a random walk's
-    chi-square share its sd was 2-22x too large where it dominates (test_fit.py)."""
+    With ramp_cross, a rate ramp's the same, with its cross term's variance (_ramp_cross);
+    without, as the fit's weights take it, a random walk's chi-square share, whose sd is
+    2-22x the ramp's where it dominates (test_fit.py; coefficient_covariance says why)."""
     g = avar_basis(res.tau_s, names, params) if design is None else design
     parts = g * c2[None, :]
     total = parts.sum(axis=1)
     shares = parts / np.where(total > 0, total, 1.0)[:, None]
     ms, segs, taus = res.grid_key
     table = _mix_table(ms, segs, res.overlapping)
-    lend = _alpha_columns(names, taus, _param_key(names, params))
+    lend = _alpha_columns(names, taus, _param_key(names, params), ramp_cross)
     by_alpha = np.einsum("tk,tka->ta", shares, lend)
     inv = np.einsum("ta,abt,tb->t", by_alpha, table, by_alpha)
     cross = _sinusoid_cross(c2, names, res, params)
@@ -263,7 +260,7 @@ def _model_stats(c2: np.ndarray, names: tuple[str, ...], res: AllanResult,
         # share) plus its cross term's S^2 c / span, S = p_s total; at most 1e16 (a sinusoid alone)
         c, span = cross
         inv = np.maximum(inv + 0.5 * shares[:, names.index("sinusoid")] ** 2 * c / span, 1e-16)
-    ramp = _ramp_cross(c2, names, res)
+    ramp = _ramp_cross(c2, names, res) if ramp_cross else None
     if ramp is not None:
         # the same for a ramp: the other terms' chi-square part plus its cross term's S_R^2 var(eps)
         inv = np.maximum(inv + 0.5 * shares[:, names.index("rate_ramp")] ** 2 * np.diag(ramp), 1e-16)
@@ -290,8 +287,8 @@ def _param_key(names: tuple[str, ...], params: Mapping[str, float] | None) -> tu
 
 
 @lru_cache(maxsize=512)
-def _alpha_columns(names: tuple[str, ...], tau_s: tuple[float, ...], params: tuple[tuple[str, float], ...]
-                   ) -> np.ndarray:
+def _alpha_columns(names: tuple[str, ...], tau_s: tuple[float, ...], params: tuple[tuple[str, float], ...],
+                   ramp_cross: bool = False) -> np.ndarray:
     """How each term lends its AVAR share to the columns of edf.MIX_ALPHAS, (n_tau, n_terms,
     n_alphas): an IEEE term all to its alpha's; a Markov term, whose alpha moves with tau/T_c,
     to the two integer alphas around it, linearly (cached per tau grid and T_c)."""
@@ -301,8 +298,8 @@ def _alpha_columns(names: tuple[str, ...], tau_s: tuple[float, ...], params: tup
     out = np.zeros((len(tau_s), len(names), len(MIX_ALPHAS)))
     rows = np.arange(len(tau_s))
     for t in range(len(names)):
-        if names[t] in DETERMINISTIC:
-            continue   # no chi-square share (_sinusoid_cross, _ramp_cross)
+        if names[t] == "sinusoid" or (ramp_cross and names[t] == "rate_ramp"):
+            continue   # deterministic: no chi-square share (_sinusoid_cross, _ramp_cross)
         out[rows, t, _MIX_COLUMN[lo[:, t] + 2]] += 1.0 - w[:, t]
         if np.any(w[:, t]):
             # only a Markov term has a fractional alpha, and it lies in -2..0
@@ -509,7 +506,8 @@ def _close(new: np.ndarray, old: np.ndarray, rtol: float) -> bool:
 
 def avar_covariance(model_avar: np.ndarray, edf: np.ndarray, shares: np.ndarray,
                     names: tuple[str, ...], res: AllanResult, floor: float = 0.0,
-                    params: Mapping[str, float] | None = None, c2: np.ndarray | None = None) -> np.ndarray:
+                    params: Mapping[str, float] | None = None, c2: np.ndarray | None = None,
+                    ramp_cross: bool = False) -> np.ndarray:
     """Covariance of the AVAR estimates on an octave grid, (rad/s)^4.
 
     Variances 2 model^2 / edf (NIST SP 1065 sec. 5.3); correlations between taus from
@@ -518,17 +516,17 @@ def avar_covariance(model_avar: np.ndarray, edf: np.ndarray, shares: np.ndarray,
     rho_ij = sum_t sqrt(p_it p_jt) rho_t(m_i, m_j); plus an independent relative model
     error (floor * model)^2 on the diagonal. A term whose alpha changes with tau (a Markov
     term) takes, for each pair of taus, the alpha halfway between theirs, its correlation
-    linear between those of the integer alphas around it. A sinusoid and a rate ramp (with
-    c2, the squared coefficients of names) add no chi-square share: their cross terms with
-    the other noise are S_i S_j c / max(span_i, span_j) (_sinusoid_cross) and
-    S_i S_j cov(eps_i, eps_j) (_ramp_cross), and the other terms' mixture, by their shares
-    among themselves, has the rest of the variance.
+    linear between those of the integer alphas around it. A sinusoid (with c2, the squared
+    coefficients of names), and with ramp_cross a rate ramp, add no chi-square share: their
+    cross terms with the other noise are S_i S_j c / max(span_i, span_j) (_sinusoid_cross)
+    and S_i S_j cov(eps_i, eps_j) (_ramp_cross), and the other terms' mixture, by their
+    shares among themselves, has the rest of the variance (edf and shares from
+    _model_stats with the same ramp_cross).
     """
     n = model_avar.size
     cross = _sinusoid_cross(c2, names, res, params)
-    ramp = _ramp_cross(c2, names, res)
-    det = [names.index(d) for d in DETERMINISTIC if d in names
-           and (cross is not None if d == "sinusoid" else ramp is not None)]
+    ramp = _ramp_cross(c2, names, res) if ramp_cross else None
+    det = [names.index(d) for d, x in (("sinusoid", cross), ("rate_ramp", ramp)) if x is not None]
     if det:
         p_det = shares[:, det].sum(axis=1)
         p_ramp = shares[:, names.index("rate_ramp")] if ramp is not None else None
@@ -610,11 +608,21 @@ def coefficient_covariance(res: AllanResult, names: tuple[str, ...], c2: np.ndar
     C is the AVAR covariance (avar_covariance) of the model c2 on res's taus, with sigma_avar
     its AVAR; the same covariance a fit reports and the planner (core.plan) predicts from.
     Columns are scaled to unit norm before the pseudo-inverse, so 1e-15..1e3 stay conditioned.
+
+    With a rate ramp the weights C (and the EDF the selection's likelihood uses) take R's
+    share as a random walk's, and the covariance is the sandwich
+    (G^T C^-1 G)^-1 G^T C^-1 C_R C^-1 G (G^T C^-1 G)^-1 (White 1982) with C_R the AVAR
+    covariance of a deterministic ramp (avar_covariance with ramp_cross): the estimate's
+    own covariance under weights that are not the data's. Weighted by C_R instead, the
+    selection lost K to N + R in 48 % of 20-min N+K records (24 % now) and kept R where
+    there is none in 24 % (0 %), and no extra R prior fixed both (tuning seeds 0..99, the
+    README's "Rate ramps"); as R's own, C overstates R's AVAR sd 2-22x where R dominates,
+    and its 68 % interval covered 97 % (N+B+R, 1 h).
     """
     g = avar_basis(res.tau_s, names, params) if design is None else design
     edf, shares = _model_stats(c2, names, res, params, g)
-    cov = avar_covariance(np.maximum(sigma_avar, np.finfo(float).tiny), edf, shares, names, res, floor, params,
-                          c2)
+    sigma = np.maximum(sigma_avar, np.finfo(float).tiny)
+    cov = avar_covariance(sigma, edf, shares, names, res, floor, params, c2)
     if not correlated:
         cov = np.diag(np.diag(cov))
     chol = _whitener(cov)
@@ -622,7 +630,15 @@ def coefficient_covariance(res: AllanResult, names: tuple[str, ...], c2: np.ndar
     col = np.linalg.norm(a, axis=0)
     col[col == 0] = 1.0
     an = a / col
-    return np.linalg.pinv(an.T @ an) / np.outer(col, col), chol, edf
+    bread = np.linalg.pinv(an.T @ an)
+    if _ramp_cross(c2, names, res) is not None:
+        edf_r, shares_r = _model_stats(c2, names, res, params, g, ramp_cross=True)
+        cov_r = avar_covariance(sigma, edf_r, shares_r, names, res, floor, params, c2, ramp_cross=True)
+        if not correlated:
+            cov_r = np.diag(np.diag(cov_r))
+        half = _lower_solve(chol, _lower_solve(chol, cov_r).T)      # L^-1 C_R L^-T
+        bread = bread @ (an.T @ half @ an) @ bread
+    return bread / np.outer(col, col), chol, edf
 
 
 @dataclass(frozen=True)

@@ -557,18 +557,20 @@ def test_a_rate_ramps_avar_scatters_as_its_cross_term_with_the_noise(truth, dura
     noise scatters only through its cross term with the noise (fit._ramp_cross: K's walk,
     B's flicker and N over the record), one factor nearly common to the last taus. Where R
     carries > 85 % of the AVAR the predicted sd is within 25 % of the Monte Carlo's (within
-    16 % by hand), the first two such taus' correlation within 0.15 (0.94 against 0.95 for
-    N+K+R, 0.81 against 0.70 for N+B+R: 2 standard errors); counted as a random walk's
-    chi-square share, as before, it was 1.8-3.9x (N+K+R) and 6-22x (N+B+R) too large."""
-    from gyro_allan.core.fit import _model_stats, avar_covariance
+    6 % by hand; 19 % at every tau), the first two such taus' correlation within 0.15 (0.94 against 0.95 for
+    N+K+R, 0.81 against 0.70 for N+B+R: 2 standard errors); a random walk's chi-square
+    share, as the fit's weights count it, is 1.8-3.9x (N+K+R) and 6-22x (N+B+R) too large
+    there. The R^2 a fit reports scatters as its sandwich covariance says."""
+    from gyro_allan.core.fit import _model_stats, avar_covariance, gls_fit
     rate, reps = 20.0, 120
-    avar = np.array([allan_deviation(simulate(truth, duration_s, rate, np.random.default_rng([r, 4244])), rate,
-                                     "octave").avar for r in range(reps)])
+    curves = [allan_deviation(simulate(truth, duration_s, rate, np.random.default_rng([r, 4244])), rate, "octave")
+              for r in range(reps)]
+    avar = np.array([c.avar for c in curves])
     res = allan_deviation(simulate(truth, duration_s, rate, np.random.default_rng(0)), rate, "octave")
     names, model = truth.names, truth.avar(res.tau_s)
     c2 = np.array([truth.coefficients[n] ** 2 for n in names])
-    edf, shares = _model_stats(c2, names, res, truth.parameters)
-    cov = avar_covariance(model, edf, shares, names, res, 0.0, truth.parameters, c2)
+    edf, shares = _model_stats(c2, names, res, truth.parameters, ramp_cross=True)
+    cov = avar_covariance(model, edf, shares, names, res, 0.0, truth.parameters, c2, ramp_cross=True)
     dominated = np.flatnonzero(shares[:, names.index("rate_ramp")] > 0.85)
     assert dominated.size >= 2
     emp_sd = avar[:, dominated].std(axis=0, ddof=1)
@@ -578,6 +580,14 @@ def test_a_rate_ramps_avar_scatters_as_its_cross_term_with_the_noise(truth, dura
     i, j = dominated[0], dominated[1]
     assert cov[i, j] / math.sqrt(cov[i, i] * cov[j, j]) == pytest.approx(np.corrcoef(avar[:, i], avar[:, j])[0, 1],
                                                                          abs=0.15)
+    # the fit's weights keep R as a random walk's share (coefficient_covariance says why);
+    # the R^2 it reports scatters as its sandwich says (median sd 1.03x and 0.93x the
+    # scatter, by hand), where the weights' own (G^T C^-1 G)^-1 was 1.19x and 2.59x
+    r = names.index("rate_ramp")
+    fits = [gls_fit(c, names) for c in curves]
+    emp = np.std([f.c2[r] for f in fits], ddof=1)
+    reported = np.median([math.sqrt(f.cov[r, r]) for f in fits])
+    assert reported == pytest.approx(emp, rel=0.25)
 
 
 def test_the_read_off_reads_n_on_the_first_descent_and_k_where_the_curve_rises_from_its_minimum():
