@@ -520,22 +520,29 @@ class TestFastPaths:
             np.testing.assert_allclose(avar_sd(model, edf, floor), np.sqrt(np.diag(cov)), rtol=1e-14)
 
 
+def _truth_avar_covariance(truth: NoiseModel, res, ramp_cross: bool = False):
+    """(names, model AVAR, shares, AVAR covariance) of the true model on res's taus."""
+    from gyro_allan.core.fit import _model_stats, avar_covariance
+    names, model = truth.names, truth.avar(res.tau_s)
+    c2 = np.array([truth.coefficients[n] ** 2 for n in names])
+    edf, shares = _model_stats(c2, names, res, truth.parameters, ramp_cross=ramp_cross)
+    return names, model, shares, avar_covariance(model, edf, shares, names, res, 0.0, truth.parameters, c2,
+                                                 ramp_cross=ramp_cross)
+
+
 def test_sinusoid_avar_scatter_is_its_cross_term_with_the_noise():
     """Monte Carlo (seeds [r, 4243], r < 120): an AVAR estimate of a sinusoid in white noise
     scatters as the noise's chi-square part plus one cross-term factor common to every tau
     (fit._sinusoid_cross), not as white noise of the sinusoid's share. Where the sinusoid
     carries > 80 % of the AVAR, the predicted sd is within 20 % of the Monte Carlo's
     (counted as white noise it was 2-3x too large) and neighbouring taus correlate > 0.85."""
-    from gyro_allan.core.fit import _model_stats, avar_covariance
+    from gyro_allan.core.fit import _model_stats
     truth = NoiseModel({"angle_random_walk": 1e-4, "sinusoid": 4e-4}, parameters={"sinusoid": 0.1})
     rate, reps = 100.0, 120
     avar = np.array([allan_deviation(simulate(truth, 1200.0, rate, np.random.default_rng([r, 4243])), rate,
                                      "octave").avar for r in range(reps)])
     res = allan_deviation(simulate(truth, 1200.0, rate, np.random.default_rng(0)), rate, "octave")
-    names, model = truth.names, truth.avar(res.tau_s)
-    c2 = np.array([truth.coefficients[n] ** 2 for n in names])
-    edf, shares = _model_stats(c2, names, res, truth.parameters)
-    cov = avar_covariance(model, edf, shares, names, res, 0.0, truth.parameters, c2)
+    names, model, shares, cov = _truth_avar_covariance(truth, res)
     dominated = np.flatnonzero(shares[:, names.index("sinusoid")] > 0.8)
     assert dominated.size >= 2
     emp_sd = avar[:, dominated].std(axis=0, ddof=1)
@@ -561,16 +568,13 @@ def test_a_rate_ramps_avar_scatters_as_its_cross_term_with_the_noise(truth, dura
     N+K+R, 0.81 against 0.70 for N+B+R: 2 standard errors); a random walk's chi-square
     share, as the fit's weights count it, is 1.8-3.9x (N+K+R) and 6-22x (N+B+R) too large
     there. The R^2 a fit reports scatters as its sandwich covariance says."""
-    from gyro_allan.core.fit import _model_stats, avar_covariance, gls_fit
+    from gyro_allan.core.fit import _model_stats, gls_fit
     rate, reps = 20.0, 120
     curves = [allan_deviation(simulate(truth, duration_s, rate, np.random.default_rng([r, 4244])), rate, "octave")
               for r in range(reps)]
     avar = np.array([c.avar for c in curves])
     res = allan_deviation(simulate(truth, duration_s, rate, np.random.default_rng(0)), rate, "octave")
-    names, model = truth.names, truth.avar(res.tau_s)
-    c2 = np.array([truth.coefficients[n] ** 2 for n in names])
-    edf, shares = _model_stats(c2, names, res, truth.parameters, ramp_cross=True)
-    cov = avar_covariance(model, edf, shares, names, res, 0.0, truth.parameters, c2, ramp_cross=True)
+    names, model, shares, cov = _truth_avar_covariance(truth, res, ramp_cross=True)
     dominated = np.flatnonzero(shares[:, names.index("rate_ramp")] > 0.85)
     assert dominated.size >= 2
     emp_sd = avar[:, dominated].std(axis=0, ddof=1)
