@@ -614,10 +614,10 @@ def coefficient_covariance(res: AllanResult, names: tuple[str, ...], c2: np.ndar
     (G^T C^-1 G)^-1 G^T C^-1 C_R C^-1 G (G^T C^-1 G)^-1 (White 1982) with C_R the AVAR
     covariance of a deterministic ramp (avar_covariance with ramp_cross): the estimate's
     own covariance under weights that are not the data's. Weighted by C_R instead, the
-    selection lost K to N + R in 48 % of 20-min N+K records (24 % now) and kept R where
-    there is none in 24 % (0 %), and no extra R prior fixed both (tuning seeds 0..99, the
-    README's "Rate ramps"); as R's own, C overstates R's AVAR sd 2-22x where R dominates,
-    and its 68 % interval covered 97 % (N+B+R, 1 h).
+    selection omitted K in 48 % of 20-min N+K records (24 % as shipped) and kept an absent
+    R in 24 % (0 %), and no extra R prior fixed both (tuning seeds 0..99,
+    bench_ramp_prior.py, the README's "Rate ramps"); as R's own, C overstates R's AVAR sd
+    2-22x where R dominates, and (G^T C^-1 G)^-1's 68 % interval covered 97 % (N+B+R, 1 h).
     """
     g = avar_basis(res.tau_s, names, params) if design is None else design
     edf, shares = _model_stats(c2, names, res, params, g)
