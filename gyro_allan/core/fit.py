@@ -354,10 +354,9 @@ def _ramp_cross(c2: np.ndarray | None, names: tuple[str, ...], res: AllanResult)
         return None
     dt = 1.0 / res.sample_rate_hz
     ms = res.grid_key[0]
-    v = sum(float(c2[t]) * _ramp_unit_cov(n, ms, res.segment_samples, dt)
-            for t, n in enumerate(names) if n in _RAMP_CROSS_TERMS and c2[t] > 0)
-    if isinstance(v, int):   # no noise term: the ramp alone does not scatter
-        return np.zeros((len(ms), len(ms)))
+    # no noise term: the ramp alone does not scatter (zeros)
+    v = sum((float(c2[t]) * _ramp_unit_cov(n, ms, res.segment_samples, dt)
+             for t, n in enumerate(names) if n in _RAMP_CROSS_TERMS and c2[t] > 0), np.zeros((len(ms), len(ms))))
     span = _difference_span(ms, res.segment_samples, dt)
     with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
         out = 4.0 * v / (float(c2[r]) * np.outer(span, span))

@@ -530,26 +530,35 @@ def _truth_avar_covariance(truth: NoiseModel, res, ramp_cross: bool = False):
                                                  ramp_cross=ramp_cross)
 
 
+def _assert_dominated_scatter(avar: np.ndarray, res, truth: NoiseModel, term: str, share: float, rtol: float,
+                              naive_term: str, ramp_cross: bool = False):
+    """Where term carries > share of the true model's AVAR (at least two taus): the
+    predicted sd matches the recordings' within rtol, and naive_term's chi-square sd alone
+    is > 1.5x theirs. Returns (names, dominated taus, the predicted covariance)."""
+    names, model, shares, cov = _truth_avar_covariance(truth, res, ramp_cross=ramp_cross)
+    dominated = np.flatnonzero(shares[:, names.index(term)] > share)
+    assert dominated.size >= 2
+    emp_sd = avar[:, dominated].std(axis=0, ddof=1)
+    np.testing.assert_allclose(np.sqrt(np.diag(cov))[dominated], emp_sd, rtol=rtol)
+    from gyro_allan.core.fit import _model_stats
+    edf_naive = _model_stats(np.ones(1), (naive_term,), res)[0]
+    assert np.all((model * np.sqrt(2.0 / edf_naive))[dominated] > 1.5 * emp_sd)
+    return names, dominated, cov
+
+
 def test_sinusoid_avar_scatter_is_its_cross_term_with_the_noise():
     """Monte Carlo (seeds [r, 4243], r < 120): an AVAR estimate of a sinusoid in white noise
     scatters as the noise's chi-square part plus one cross-term factor common to every tau
     (fit._sinusoid_cross), not as white noise of the sinusoid's share. Where the sinusoid
     carries > 80 % of the AVAR, the predicted sd is within 20 % of the Monte Carlo's
     (counted as white noise it was 2-3x too large) and neighbouring taus correlate > 0.85."""
-    from gyro_allan.core.fit import _model_stats
     truth = NoiseModel({"angle_random_walk": 1e-4, "sinusoid": 4e-4}, parameters={"sinusoid": 0.1})
     rate, reps = 100.0, 120
     avar = np.array([allan_deviation(simulate(truth, 1200.0, rate, np.random.default_rng([r, 4243])), rate,
                                      "octave").avar for r in range(reps)])
     res = allan_deviation(simulate(truth, 1200.0, rate, np.random.default_rng(0)), rate, "octave")
-    names, model, shares, cov = _truth_avar_covariance(truth, res)
-    dominated = np.flatnonzero(shares[:, names.index("sinusoid")] > 0.8)
-    assert dominated.size >= 2
-    emp_sd = avar[:, dominated].std(axis=0, ddof=1)
-    np.testing.assert_allclose(np.sqrt(np.diag(cov))[dominated], emp_sd, rtol=0.2)
     # the sinusoid counted as white noise: the EDF of white noise alone at every tau
-    edf_white = _model_stats(np.ones(1), ("angle_random_walk",), res)[0]
-    assert np.all((model * np.sqrt(2.0 / edf_white))[dominated] > 1.5 * emp_sd)
+    _, dominated, cov = _assert_dominated_scatter(avar, res, truth, "sinusoid", 0.8, 0.2, "angle_random_walk")
     i, j = dominated[0], dominated[1]
     assert np.corrcoef(avar[:, i], avar[:, j])[0, 1] > 0.85
     assert cov[i, j] / math.sqrt(cov[i, i] * cov[j, j]) > 0.85
@@ -568,19 +577,14 @@ def test_a_rate_ramps_avar_scatters_as_its_cross_term_with_the_noise(truth, dura
     N+K+R, 0.81 against 0.70 for N+B+R: 2 standard errors); a random walk's chi-square
     share, as the fit's weights count it, is 1.8-3.9x (N+K+R) and 6-22x (N+B+R) too large
     there. The R^2 a fit reports scatters as its sandwich covariance says."""
-    from gyro_allan.core.fit import _model_stats, gls_fit
+    from gyro_allan.core.fit import gls_fit
     rate, reps = 20.0, 120
     curves = [allan_deviation(simulate(truth, duration_s, rate, np.random.default_rng([r, 4244])), rate, "octave")
               for r in range(reps)]
     avar = np.array([c.avar for c in curves])
     res = allan_deviation(simulate(truth, duration_s, rate, np.random.default_rng(0)), rate, "octave")
-    names, model, shares, cov = _truth_avar_covariance(truth, res, ramp_cross=True)
-    dominated = np.flatnonzero(shares[:, names.index("rate_ramp")] > 0.85)
-    assert dominated.size >= 2
-    emp_sd = avar[:, dominated].std(axis=0, ddof=1)
-    np.testing.assert_allclose(np.sqrt(np.diag(cov))[dominated], emp_sd, rtol=0.25)
-    edf_walk = _model_stats(np.ones(1), ("rate_random_walk",), res)[0]
-    assert np.all((model * np.sqrt(2.0 / edf_walk))[dominated] > 1.5 * emp_sd)
+    names, dominated, cov = _assert_dominated_scatter(avar, res, truth, "rate_ramp", 0.85, 0.25, "rate_random_walk",
+                                                      ramp_cross=True)
     i, j = dominated[0], dominated[1]
     assert cov[i, j] / math.sqrt(cov[i, i] * cov[j, j]) == pytest.approx(np.corrcoef(avar[:, i], avar[:, j])[0, 1],
                                                                          abs=0.15)
