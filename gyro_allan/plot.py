@@ -353,6 +353,7 @@ class PlotProcess:
 
 def _serve() -> None:
     """PlotProcess' child: import matplotlib now, draw each panel as it comes, then compose."""
+    import os
     import pickle
     import sys
 
@@ -380,7 +381,11 @@ def _serve() -> None:
             return
         compose(path, [images[i] for i in order], title)
         sys.stdout.write(str(path))
-        return
+        sys.stdout.flush()
+        # the PNG is written and closed: end without the interpreter's teardown of
+        # matplotlib's modules, 0.13-0.20 s the parent's wait() spent on every run (three
+        # runs by hand against 0.007-0.009 s, as gyro-allan's own os._exit)
+        os._exit(0)
 
 
 def plot_plan(path: Path, plan, model, names: dict[str, str] | None = None) -> Path:
