@@ -57,23 +57,23 @@ def norm_ppf(p):
 def _sw(t: np.ndarray, alpha: int) -> np.ndarray:
     """Greenhall & Riley (2003) eq. (7): generalised autocovariance kernel sw(t)."""
     t = np.abs(np.asarray(t, dtype=float))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        logt = np.where(t > 0, np.log(np.where(t > 0, t, 1.0)), 0.0)
     if alpha == 2:
         return -t
-    if alpha == 1:
-        return t**2 * logt
     if alpha == 0:
         return t**3
-    if alpha == -1:
-        return -(t**4) * logt
     if alpha == -2:
         return -(t**5)
-    if alpha == -3:
-        return t**6 * logt
     if alpha == -4:
         return t**7
-    raise ValueError(f"{alpha=} must be an integer in -4..2")
+    if alpha not in (1, -1, -3):
+        raise ValueError(f"{alpha=} must be an integer in -4..2")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        logt = np.where(t > 0, np.log(np.where(t > 0, t, 1.0)), 0.0)
+    if alpha == 1:
+        return t**2 * logt
+    if alpha == -1:
+        return -(t**4) * logt
+    return t**6 * logt
 
 
 def _sx(t: np.ndarray, f: float, alpha: int) -> np.ndarray:
@@ -400,19 +400,25 @@ _RHO_NODES = np.polynomial.legendre.leggauss(4)
 _SECOND_DIFFERENCE = (1.0, -2.0, 1.0)
 
 
-def _kernels_squared(alpha: int, d: int, u: np.ndarray) -> np.ndarray:
-    """c12^2, c11^2, c22^2 at lags u (units of m1, m2 = 2^d m1), shape (3, u.size).
+#: the nine (i, j) terms of two second differences: their weights w_i w_j and, per kernel
+#: of _kernels_squared, (i, j) as the multiples of m1 and m2 in the lag u + j m_b - i m_a
+_PAIR_WEIGHTS = np.outer(_SECOND_DIFFERENCE, _SECOND_DIFFERENCE).ravel()
+_PAIR_I, _PAIR_J = np.divmod(np.arange(9), 3)
+
+
+def _kernels_squared(alpha: int, d: int, u: np.ndarray, which: tuple[int, ...] = (0, 1, 2)) -> np.ndarray:
+    """c12^2, c11^2, c22^2 at lags u (units of m1, m2 = 2^d m1), shape (len(which), u.size).
 
     c_ab(u) = sum_ij w_i w_j G(u + j m_b - i m_a) is the covariance of the second
     differences z_a(n) and z_b(n + u m1), with G(t) = sw(t, alpha + 2) the angle's
-    generalised autocovariance (Greenhall & Riley 2003 eq. 8 at F = inf)."""
+    generalised autocovariance (Greenhall & Riley 2003 eq. 8 at F = inf). The nine terms
+    of every asked kernel in one _sw call: the per-term calls were most of a first fit's
+    correlation matrices (0.095 s of its 0.13 s of per-grid set-up, by hand)."""
     big = 2**d
-
-    def kernel(ma: int, mb: int) -> np.ndarray:
-        return sum(wi * wj * _sw(u + j * mb - i * ma, alpha + 2)
-                   for i, wi in enumerate(_SECOND_DIFFERENCE) for j, wj in enumerate(_SECOND_DIFFERENCE))
-
-    return np.stack([kernel(1, big) ** 2, kernel(1, 1) ** 2, kernel(big, big) ** 2])
+    ma, mb = np.array([(1, big), (1, 1), (big, big)])[list(which)].T
+    shift = _PAIR_J[None, :] * mb[:, None] - _PAIR_I[None, :] * ma[:, None]            # (k, 9)
+    g = _sw(np.asarray(u, dtype=float)[None, None, :] + shift[:, :, None], alpha + 2)  # (k, 9, n)
+    return np.einsum("j,kjn->kn", _PAIR_WEIGHTS, g) ** 2
 
 
 @lru_cache(maxsize=None)
@@ -446,7 +452,7 @@ def _linear_times_kernel(alpha: int, d: int, k: int, pieces) -> float:
         if hi <= lo:
             return 0.0
         u = (lo + hi) / 2.0 + (hi - lo) / 2.0 * x
-        return float(_kernels_squared(alpha, d, u)[k] @ ((c0 + c1 * u) * wq)) * (hi - lo) / 2.0
+        return float(_kernels_squared(alpha, d, u, (k,))[0] @ ((c0 + c1 * u) * wq)) * (hi - lo) / 2.0
 
     total = 0.0
     for lo, hi, c0, c1 in pieces:
