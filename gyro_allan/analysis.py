@@ -34,21 +34,22 @@ if TYPE_CHECKING:
     from gyro_allan.plot import PlotProcess
 
 
+def _import_analysis() -> None:
+    """Import the Allan and fit modules and load the compiled Allan kernel; a failed import
+    is left to the caller's own import, which reports it."""
+    try:
+        importlib.import_module("gyro_allan.report")          # core.allan (numba), core.fit (scipy)
+        from gyro_allan.core.jit import warm
+        warm()                                                 # the kernels from numba's cache
+    except Exception:  # noqa: BLE001 - reported by the import that needs the module
+        pass
+
+
 def preload() -> threading.Thread:
-    """Import the Allan and fit modules and load the compiled Allan kernel on a daemon
-    thread. Started before a bag is read, these imports run while SQLite and the file
-    reads hold no GIL, instead of before them; a failed import is left to the caller's
-    own import, which reports it. (matplotlib is imported by plot.PlotProcess' child.)"""
-
-    def work() -> None:
-        try:
-            importlib.import_module("gyro_allan.report")          # core.allan (numba), core.fit (scipy)
-            from gyro_allan.core.jit import warm
-            warm()                                                 # the kernels from numba's cache
-        except Exception:  # noqa: BLE001 - reported by the import that needs the module
-            pass
-
-    thread = threading.Thread(target=work, name="preload", daemon=True)
+    """_import_analysis on a daemon thread. Started before a bag is read in this process,
+    these imports run while SQLite and the file reads hold no GIL, instead of before them.
+    (matplotlib is imported by plot.PlotProcess' child.)"""
+    thread = threading.Thread(target=_import_analysis, name="preload", daemon=True)
     thread.start()
     return thread
 
@@ -395,17 +396,32 @@ def analyze_bag(path: str | Path, topic: str | None, axes: str, stamps: str, out
                 taus: str | list[float] = "log:10", overlapping: bool = True, ci: float = 0.68,
                 progress=None, keep_motion: bool = False, frame_id: str | None = None) -> dict:
     """read_source + analyze_series for one bag or recorder directory. The analysis modules
-    (preload) and matplotlib (plot.PlotProcess' child) are imported while it is read."""
+    and matplotlib (plot.PlotProcess' child) are imported while it is read: in a fresh
+    single-threaded process the read runs in a forked child (io.read_ahead), elsewhere
+    beside the imports' thread (preload)."""
     from contextlib import nullcontext
 
+    from gyro_allan.io import read_ahead
     from gyro_allan.plot import PlotProcess
 
-    with PlotProcess() if plot else nullcontext() as plotter:
-        loading = preload()
+    def read() -> ImuSeries:
+        series = read_source(path, topic, stamps, progress=progress, keep_motion=keep_motion, frame_id=frame_id)
         # the stamps' work is done once their segments are known: the Allan passes' angle
         # record takes their memory instead of adding to it
-        series = read_source(path, topic, stamps, progress=progress, keep_motion=keep_motion, frame_id=frame_id)
-        series = dataclasses.replace(series, stamp_ns=np.zeros(0, np.int64))
-        loading.join()
-        return analyze_series(series, parse_axes(axes), out, plot=plot, label=Path(path).name, taus=taus,
-                              overlapping=overlapping, ci=ci, plotter=plotter)
+        return dataclasses.replace(series, stamp_ns=np.zeros(0, np.int64))
+
+    forked = read_ahead.ForkedRead(read) if read_ahead.worth_forking() else None
+    try:
+        with PlotProcess() if plot else nullcontext() as plotter:
+            if forked is not None:
+                _import_analysis()
+                series = forked.result()
+            else:
+                loading = preload()
+                series = read()
+                loading.join()
+            return analyze_series(series, parse_axes(axes), out, plot=plot, label=Path(path).name, taus=taus,
+                                  overlapping=overlapping, ci=ci, plotter=plotter)
+    finally:
+        if forked is not None:
+            forked.close()

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from gyro_allan.errors import InputError, NoMessagesError
-from gyro_allan.io import imu_cdr
+from gyro_allan.io import imu_cdr, read_ahead
 from gyro_allan.io.timing import check_timing
 
 IMU_TYPES = {"sensor_msgs/msg/Imu", "sensor_msgs/Imu"}
@@ -224,7 +224,8 @@ def _sample_array(shape: tuple[int, ...], dtype, order: str = "C") -> np.ndarray
     from 4 MiB on; while a bag is read the page cache fills most of memory, and with this
     kernel's THP defrag setting (madvise) such a 2 MiB fault may compact memory first. The
     samples are written once, in order, so huge pages buy nothing here: a private anonymous
-    map, never madvised, is used instead (where mmap has MAP_PRIVATE, i.e. POSIX). Timed by
+    map, never madvised, is used instead (where mmap has MAP_PRIVATE, i.e. POSIX; in a
+    read_ahead child a memfd's shared map, which its parent maps after it). Timed by
     hand on the 10 h bench bag in the page cache, read_imu alone, three alternating runs:
     8.5-9.5 s (5.6-6.4 s system time) with numpy's arrays, 5.1-5.6 s (2.7-3.1 s) with these.
     """
@@ -232,7 +233,7 @@ def _sample_array(shape: tuple[int, ...], dtype, order: str = "C") -> np.ndarray
     nbytes = int(np.prod(shape)) * dtype.itemsize
     if nbytes == 0 or nbytes < _MAPPED_BYTES or not hasattr(mmap, "MAP_PRIVATE"):
         return np.empty(shape, dtype, order=order)
-    return np.ndarray(shape, dtype, buffer=mmap.mmap(-1, nbytes, flags=mmap.MAP_PRIVATE), order=order)
+    return np.ndarray(shape, dtype, buffer=read_ahead.shared_buffer(nbytes), order=order)
 
 
 #: rows whose pages _Prefault populates in one madvise call per column
