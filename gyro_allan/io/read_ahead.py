@@ -4,7 +4,7 @@ A fresh ``gyro-allan analyze BAG`` has two pieces of work before its first Allan
 bag's read (decode loops that hold the GIL) and the analysis' imports (scipy, numba and
 numba's cached kernels: 0.8 s, which hold the GIL too). On a thread beside each other they
 take their sum; here the read runs in a forked child on the other core. The child's sample
-arrays are memfd maps (``shared_buffer``), so its result reaches the parent without a copy:
+arrays are memfd maps (``shared_buffer``), so its result reaches the parent without copying them:
 their file descriptors go over a Unix socket (SCM_RIGHTS), the rest of the series is
 pickled beside them, and an error is raised here as the child raised it.
 
@@ -39,7 +39,7 @@ _MAX_FDS = 16
 
 def shared_buffer(nbytes: int) -> mmap.mmap:
     """A zero-filled anonymous map of nbytes for decoded samples: in a reading child a
-    memfd's, which the parent maps after it (read_forked); elsewhere a private one."""
+    memfd's, which the parent maps after it (ForkedRead); elsewhere a private one."""
     if not _IN_CHILD:
         return mmap.mmap(-1, nbytes, flags=mmap.MAP_PRIVATE)
     fd = os.memfd_create("gyro_allan-samples", os.MFD_CLOEXEC)
@@ -166,6 +166,7 @@ class ForkedRead:
                                  f"recording") from None
             try:
                 kind, payload, extra = pickle.loads(message)
+                self._reap()                                   # it ends once it has sent
                 if kind == "raised":
                     if payload is None:
                         raise RuntimeError(f"the process reading the recording failed:\n{extra}")
@@ -176,7 +177,6 @@ class ForkedRead:
                 maps = [mmap.mmap(fd, os.fstat(fd).st_size, flags=mmap.MAP_SHARED) for fd in fds]
                 arrays = {name: np.ndarray(shape, np.dtype(dtype), buffer=maps[i], offset=offset, strides=strides)
                           for name, (shape, dtype, strides, offset, i) in extra.items()}
-                self._reap()
                 return replace(payload, **arrays)
             finally:
                 for fd in fds:
