@@ -7,6 +7,9 @@
   <maintainer email="gyro-allan@example.com">gyro_allan developers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- the compiled loops, gyro_allan/core/_kernels.c: a C compiler and the Python headers -->
+  <build_depend>python3-dev</build_depend>
+
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
@@ -16,7 +19,6 @@
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-serial</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>

@@ -6,8 +6,9 @@ This host's speed drifts by up to 2x within an hour, so two revisions compare on
 interleaved in time. The baseline revision is checked out into a git worktree under
 --workdir; this tree is the candidate. Each run is ``gyro-allan analyze BAG --axes all``
 (the installed entry point, with PYTHONPATH set to the tree, so both revisions run from
-source with their own numba cache) on bench_end_to_end's 3 h sqlite3 and mcap bags
-(generated there if absent), one untimed run per tree first to fill its numba cache.
+source; a tree with compiled loops, gyro_allan/core/_kernels.c, has them built in place
+first, one with numba kernels fills its own numba cache) on bench_end_to_end's 3 h sqlite3
+and mcap bags (generated there if absent), one untimed run per tree first.
 Writes end_to_end_ab.{md,json} into --out (bench/results).
 """
 
@@ -61,6 +62,10 @@ def main() -> None:
     subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q", str(base), args.baseline],
                    check=True)
     trees = {"baseline": base, "candidate": ROOT}
+    for tree in trees.values():
+        if (tree / "gyro_allan" / "core" / "_kernels.c").exists():
+            subprocess.run([sys.executable, "setup.py", "-q", "build_ext", "--inplace"], cwd=tree, check=True,
+                           stdout=subprocess.DEVNULL)
     revs = {k: _rev(t) for k, t in trees.items()}
     dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no"],
                            capture_output=True, text=True).stdout.strip()
@@ -74,7 +79,7 @@ def main() -> None:
             if not bag.exists():
                 make_bag(bag, 3.0, 200.0, storage, seed=16)
             for tree in trees.values():
-                _run(tree, bag, args.workdir / "ab_out")          # fills the tree's numba cache
+                _run(tree, bag, args.workdir / "ab_out")          # caches: numba's, the bag's pages
             walls: dict[str, list[float]] = {k: [] for k in trees}
             steals: list[float] = []
             for _ in range(args.runs):

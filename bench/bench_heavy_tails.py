@@ -26,7 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gyro_allan.core.allan import STEP_PROBE, _lag1_power_sums, _smallest_step, allan_deviation
+from gyro_allan.core.allan import STEP_PROBE, allan_deviation
+from gyro_allan.core.kernels import lag1_power_sums, smallest_step
 from gyro_allan.core.fit import fit_noise_model, term_interval
 from gyro_allan.core.model import NoiseModel
 from gyro_allan.core.simulate import Simulator
@@ -63,8 +64,8 @@ def one(job: tuple) -> dict:
     res = allan_deviation(y, FS_HZ, "octave")
     t_allan = time.perf_counter() - t0
     t0 = time.perf_counter()
-    _lag1_power_sums(y, 1.0)
-    _smallest_step(y[:STEP_PROBE + 1], 1.0)
+    lag1_power_sums(y, 1.0)
+    smallest_step(y[:STEP_PROBE + 1], 1.0)
     t_kurt = time.perf_counter() - t0
     fit = fit_noise_model(res)
     e = fit.estimates.get("angle_random_walk")

@@ -58,11 +58,15 @@ print(json.dumps(out))
 
 
 def baseline_tree(rev: str, into: Path) -> Path:
-    """The baseline revision's gyro_allan package, extracted with git archive."""
-    blob = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "gyro_allan"], capture_output=True,
+    """The baseline revision's gyro_allan package (and setup.py), extracted with git archive;
+    a revision with compiled loops (gyro_allan/core/_kernels.c) has them built in place."""
+    blob = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "gyro_allan", "setup.py"], capture_output=True,
                           check=True).stdout
     with tarfile.open(fileobj=BytesIO(blob)) as tar:
         tar.extractall(into, filter="data")
+    if (into / "gyro_allan" / "core" / "_kernels.c").exists():
+        subprocess.run([sys.executable, "setup.py", "-q", "build_ext", "--inplace"], cwd=into, check=True,
+                       stdout=subprocess.DEVNULL)
     return into
 
 

@@ -35,12 +35,10 @@ if TYPE_CHECKING:
 
 
 def _import_analysis() -> None:
-    """Import the Allan and fit modules and load the compiled Allan kernel; a failed import
-    is left to the caller's own import, which reports it."""
+    """Import the Allan and fit modules (and so scipy and the compiled kernels); a failed
+    import is left to the caller's own import, which reports it."""
     try:
-        importlib.import_module("gyro_allan.report")          # core.allan (numba), core.fit (scipy)
-        from gyro_allan.core.jit import warm
-        warm()                                                 # the kernels from numba's cache
+        importlib.import_module("gyro_allan.report")          # core.allan, core.fit (scipy)
     except Exception:  # noqa: BLE001 - reported by the import that needs the module
         pass
 

@@ -761,7 +761,7 @@ def run() -> None:
     interpreter's teardown. Every output is closed by then (outputs.Outputs, the plot child
     waited for, a Dask cluster closed); the teardown of numba's and scipy's module graphs
     alone took 0.33 s of every run (start plus exit of a process that loads the analysis'
-    modules and kernels: 0.38 s -> 0.05 s, measured by hand)."""
+    modules and kernels: 0.38 s -> 0.05 s, measured by hand while the kernels were numba's)."""
     sys.stdout = _PipeSafe(sys.stdout)
     rc = main()
     sys.stdout.flush()

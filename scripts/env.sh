@@ -20,8 +20,9 @@ _gyro_allan_env() {
   fi
   "$venv/bin/python" -m pip install --quiet --disable-pip-version-check --no-deps --force-reinstall "$root" \
     >/dev/null || return 1
-  # numba's kernels compiled into its cache now, not by the first analysis (gyro_allan/core/jit.py)
-  (cd / && "$venv/bin/python" -m gyro_allan.core.jit) || return 1
+  # the compiled loops (gyro_allan/core/_kernels.c) also into the source tree, which the tests
+  # and the benches import; rebuilt only when the C file changed
+  (cd "$root" && "$venv/bin/python" setup.py -q build_ext --inplace >/dev/null) || return 1
   ROOT="$root"
   VENV="$venv"
 }

@@ -24,10 +24,10 @@ from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from functools import cached_property
 
-import numba
 import numpy as np
 
 from gyro_allan.core.edf import chi2_ppf, edf_segments, lag1_noise_id
+from gyro_allan.core.kernels import lag1_power_sums, overlapping_sums, smallest_step
 from gyro_allan.errors import InputError
 
 #: chunk length of the running sum: the chunk stays in cache
@@ -229,77 +229,12 @@ def tau_grid(spec: str | Sequence[float], n_samples: int, sample_rate_hz: float,
     return ms[(ms >= 1) & (ms <= m_max)]
 
 
-#: terms per block of _overlapping_sums (256 KiB of x); pieces of the record per thread pool
-_BLOCK = 32768
+#: pieces of the record per thread pool
 _PIECES = 16
-
-
-@numba.njit(cache=True, nogil=True, boundscheck=False,
-           fastmath={"reassoc", "nsz", "arcp", "contract"})
-def _overlapping_sum(x: np.ndarray, m: int, a: int, b: int) -> float:  # pragma: no cover - compiled
-    # Written by hand (numba): one fused pass over terms k = a..b-1, no temporaries. Three
-    # views indexed by one non-negative k let LLVM drop the negative-index checks and
-    # vectorise the sum (reassociation allowed): 4.8x the four-accumulator scalar loop it
-    # replaces, at the speed of numpy's own x.sum(); the summation order changes by ~1e-14.
-    far = x[2 * m + a:]
-    mid = x[m + a:]
-    near = x[a:]
-    acc = 0.0
-    for k in range(b - a):
-        d = (far[k] - mid[k]) - (mid[k] - near[k])
-        acc += d * d
-    return acc
-
-
-@numba.njit(cache=True, nogil=True)
-def _overlapping_sums(x: np.ndarray, ms: np.ndarray, lo: int, hi: int) -> np.ndarray:  # pragma: no cover - compiled
-    # Every tau's terms k in [lo, hi), a cache-sized block of k at a time for all taus: the
-    # block's x[k] stays in cache while each tau streams x[k + m] and x[k + 2m], so memory
-    # carries about 2 streams per tau instead of 3. Measured against one pass per tau (both on
-    # 2 threads): 36 M samples at 89 taus 2.24 -> 0.95 s, 2.16 M at 73 taus 0.048 -> 0.025 s;
-    # the sums agree to 3e-14 relative (summation order).
-    out = np.zeros(ms.size)
-    for b0 in range(lo, hi, _BLOCK):
-        b1 = min(b0 + _BLOCK, hi)
-        for i in range(ms.size):
-            stop = min(b1, x.size - 2 * ms[i])
-            if b0 < stop:
-                out[i] += _overlapping_sum(x, ms[i], b0, stop)
-    return out
-
-
-@numba.njit(cache=True, nogil=True, boundscheck=False, fastmath={"reassoc", "nsz", "arcp", "contract"})
-def _lag1_power_sums(y: np.ndarray, inv_k: float) -> tuple[float, float]:  # pragma: no cover - compiled
-    # Written by hand (numba): sum d^2 and d^4 of the rate's first differences d (each sample
-    # scaled by the exact power of two inv_k first, so no difference overflows), one vectorised
-    # pass and no temporaries (numpy: 3 arrays of the record's size); 0.021 s for 36 M samples
-    s2 = 0.0
-    s4 = 0.0
-    nxt = y[1:]
-    for k in range(y.size - 1):
-        d = nxt[k] * inv_k - y[k] * inv_k
-        d2 = d * d
-        s2 += d2
-        s4 += d2 * d2
-    return s2, s4
-
-
 #: differences of each segment the output's step is looked for in: a quantiser's one-LSB changes
 #: are among the first 2^20, and the branch that finds the least does not vectorise (over the
-#: whole record it tripled the pass above, 0.021 -> 0.064 s for 36 M samples)
+#: whole record it tripled the lag-1 pass, 0.021 -> 0.064 s for 36 M samples)
 STEP_PROBE = 1 << 20
-
-
-@numba.njit(cache=True, nogil=True, boundscheck=False)
-def _smallest_step(y: np.ndarray, inv_k: float) -> float:  # pragma: no cover - compiled
-    # Written by hand (numba): the least nonzero |y[k+1] - y[k]| without a temporary. On the
-    # samples, not the angle sums: equal samples give exactly 0, as a quantised output does
-    step = np.inf
-    for k in range(y.size - 1):
-        a = abs(y[k + 1] * inv_k - y[k] * inv_k)
-        if 0.0 < a < step:
-            step = a
-    return step
 
 
 def white_excess_kurtosis(sum_d2: float, sum_d4: float, count: int) -> float:
@@ -361,7 +296,7 @@ def second_difference_sums(x: np.ndarray, ms: np.ndarray, overlapping: bool = Tr
         n_terms = int(counts.max()) if counts.size else 0
         if n_phase < _CHUNK:
             # a short segment: a thread pool costs more than the sums
-            sums = _overlapping_sums(x, m_arr, 0, n_terms)
+            sums = overlapping_sums(x, m_arr, 0, n_terms)
             if progress is not None:
                 progress(len(ms_list), len(ms_list))
             return sums, counts
@@ -370,7 +305,7 @@ def second_difference_sums(x: np.ndarray, ms: np.ndarray, overlapping: bool = Tr
         cuts = np.linspace(0, n_terms, _PIECES + 1).astype(np.int64)
         done = 0
         with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
-            futures = [pool.submit(_overlapping_sums, x, m_arr, int(a), int(b)) for a, b in zip(cuts[:-1], cuts[1:])]
+            futures = [pool.submit(overlapping_sums, x, m_arr, int(a), int(b)) for a, b in zip(cuts[:-1], cuts[1:])]
             for _ in as_completed(futures):
                 done += 1
                 if progress is not None:
@@ -488,8 +423,8 @@ def allan_deviation(rate: np.ndarray, sample_rate_hz: float,
             progress(j + 1, len(segs))
         sums[reach] += s_j
         counts[reach] += c_j
-        lag1 += _lag1_power_sums(ys, 1.0 / k)
-        step = min(step, _smallest_step(ys[:STEP_PROBE + 1], 1.0 / k))
+        lag1 += lag1_power_sums(ys, 1.0 / k)
+        step = min(step, smallest_step(ys[:STEP_PROBE + 1], 1.0 / k))
         n_d += b - a - 1
         n_lag1 += b - a
         if j == longest:

@@ -28,10 +28,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 from scipy.optimize import nnls
 
+from gyro_allan.core.kernels import second_order_run
 from gyro_allan.core.model import FLICKER_AVAR_FACTOR, NoiseModel, markov_basis, markov_g
 from gyro_allan.errors import FitError
 
@@ -136,7 +136,7 @@ class SecondOrderStep:
         from scipy.linalg import expm      # imported where used: analyses never need it
 
         e = expm(m)
-        phi = np.ascontiguousarray(e[3:, 3:].T)       # C layout: the one compiled signature (core.jit)
+        phi = np.ascontiguousarray(e[3:, 3:].T)       # C layout, as _kernels.second_order_run reads it
         cov = phi @ e[:3, 3:]
         for _ in range(doublings):
             cov = phi @ cov @ phi.T + cov
@@ -154,26 +154,6 @@ class SecondOrderStep:
         var_x = q * q / (4.0 * zeta * omega0_rad_s**3)
         var_v = q * q / (4.0 * zeta * omega0_rad_s)
         return np.array([math.sqrt(var_x), math.sqrt(var_v) * self.dt_sub])
-
-
-@numba.njit(cache=True, nogil=True)
-def _second_order_run(phi: np.ndarray, chol: np.ndarray, state: np.ndarray, z: np.ndarray,
-                      n_sub: int) -> np.ndarray:  # pragma: no cover - compiled
-    # Written by hand (numba): a 2-state vector recursion has no vectorised numpy form, and a
-    # Python loop would take minutes for 10 h at 1 kHz.
-    n = z.shape[0]
-    y = np.empty(n)
-    x, v = state[0], state[1]
-    for k in range(n):
-        w0 = chol[0, 0] * z[k, 0] + chol[0, 1] * z[k, 1] + chol[0, 2] * z[k, 2]
-        w1 = chol[1, 0] * z[k, 0] + chol[1, 1] * z[k, 1] + chol[1, 2] * z[k, 2]
-        w2 = chol[2, 0] * z[k, 0] + chol[2, 1] * z[k, 1] + chol[2, 2] * z[k, 2]
-        nx = phi[0, 0] * x + phi[0, 1] * v + w0
-        nv = phi[1, 0] * x + phi[1, 1] * v + w1
-        y[k] = (phi[2, 0] * x + phi[2, 1] * v + w2) / n_sub
-        x, v = nx, nv
-    state[0], state[1] = x, v
-    return y
 
 
 def ramp_omega0_auto(tau_max_s: float) -> float:
@@ -335,7 +315,7 @@ class Simulator:
             self._b = float(b[-1])
         if self._ramp is not None:
             z = self._rng["rate_ramp"].standard_normal((n, 3))
-            y += _second_order_run(self._ramp.phi, self._ramp.chol, self._ramp_state, z, self._ramp.n_sub)
+            y += second_order_run(self._ramp.phi, self._ramp.chol, self._ramp_state, z, self._ramp.n_sub)
         elif self._r > 0:
             t_mid = (self.k + np.arange(n) + 0.5) * self.dt
             y += self._r * t_mid

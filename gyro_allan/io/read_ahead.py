@@ -1,8 +1,8 @@
 """Read a recording in a forked child, into shared memory, while this process imports the analysis.
 
 A fresh ``gyro-allan analyze BAG`` has two pieces of work before its first Allan pass: the
-bag's read (decode loops that hold the GIL) and the analysis' imports (scipy, numba and
-numba's cached kernels: 0.8 s, which hold the GIL too). On a thread beside each other they
+bag's read (decode loops that hold the GIL) and the analysis' imports (scipy and the fit's
+modules: 0.5 s, which hold the GIL too; 0.8 s while numba and its cached kernels were among them). On a thread beside each other they
 take their sum; here the read runs in a forked child on the other core. The child's sample
 arrays are memfd maps (``shared_buffer``), so its result reaches the parent without copying them:
 their file descriptors go over a Unix socket (SCM_RIGHTS), the rest of the series is

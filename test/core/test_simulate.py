@@ -177,27 +177,3 @@ print(done, (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - base) / 1024.0
                          text=True, timeout=600, check=True).stdout.split()
     assert int(out[0]) == 36_000_000
     assert float(out[1]) < 50.0, f"peak RSS grew by {out[1]} MB"
-
-
-def test_real_use_hits_the_kernels_core_jit_compiled(tmp_path):
-    """After `python -m gyro_allan.core.jit` (what scripts/env.sh runs on install), an Allan
-    curve and a second-order ramp simulation in a new process load every kernel from
-    numba's cache: no compile (a fresh venv's first analysis pays no JIT)."""
-    import subprocess
-    import sys
-
-    subprocess.run([sys.executable, "-m", "gyro_allan.core.jit"], check=True, timeout=300)
-    code = """
-import numpy as np
-from gyro_allan.core.allan import _overlapping_sums, allan_deviation
-from gyro_allan.core.model import NoiseModel
-from gyro_allan.core.simulate import Simulator, _second_order_run
-allan_deviation(np.random.default_rng(0).standard_normal(300_000), 100.0)
-Simulator(NoiseModel({"angle_random_walk": 1e-3, "rate_ramp": 1e-6}), 100.0, np.random.default_rng(0),
-          rate_ramp="second-order").generate(1000)
-for f in (_overlapping_sums, _second_order_run):
-    print(sum(f.stats.cache_hits.values()), sum(f.stats.cache_misses.values()))
-"""
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300)
-    rows = [tuple(map(int, ln.split())) for ln in out.stdout.split("\n") if ln.strip()]
-    assert rows == [(1, 0), (1, 0)], out.stdout
