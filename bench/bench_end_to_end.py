@@ -151,7 +151,8 @@ def gyro_allan_cmd(bag: Path, out: Path) -> list[str]:
 def part_3h(work: Path, repeat: int) -> tuple[list[str], dict]:
     n = 3 * 3600 * 200
     decoded_mb = n * (8 + 6 * 8) / 2**20
-    floor = _floor("import gyro_allan.cli, gyro_allan.analysis, gyro_allan.report, matplotlib.pyplot")
+    # what the analysing process imports (matplotlib is the plot child's, a process of its own)
+    floor = _floor("import gyro_allan.cli, gyro_allan.analysis; gyro_allan.analysis._import_analysis()")
     doc: dict = {"messages": n, "decoded_samples_mb": decoded_mb, "import_floor_mb": floor, "storage": {}}
     lines = [f"3 h at 200 Hz, 6 axes, white + rate random walk: {n} messages; decoded samples "
              f"{decoded_mb:.0f} MB; the analysis' imports alone peak at {floor:.0f} MB RSS. "
