@@ -14,8 +14,8 @@ speed drifts, so only runs interleaved in time compare). Each process reports:
 - the lag-1 power sums and the smallest step over 36 M samples, and the second-order
   ramp filter over 1 M steps.
 Each timing is the best of 3 calls in the process; the table gives the median over the
-rounds, and the largest relative difference between the two sides' results (summation
-order). Writes kernels.{md,json}.
+rounds, and the largest difference between the two sides' results relative to the largest
+result (summation order). Writes kernels.{md,json}.
 """
 
 from __future__ import annotations
@@ -130,7 +130,7 @@ def main() -> None:
     for k in values["current"]:
         a = np.array(values["baseline"][k])
         b = np.array(values["current"][k])
-        diff[k] = float(np.max(np.abs(b - a) / np.maximum(np.abs(a), 1e-300)))
+        diff[k] = float(np.max(np.abs(b - a)) / max(float(np.max(np.abs(a))), 1e-300))
     lines = [f"# Compiled loops against numba (`python bench/bench_kernels.py --baseline {args.baseline} "
              f"--rounds {args.rounds}`)", "",
              f"Baseline {rev} (numba {_numba_version()} kernels, on-disk cache) against {head}"
@@ -141,7 +141,7 @@ def main() -> None:
     for k, label in ROWS:
         b, c = med["baseline"][k], med["current"][k]
         lines.append(f"| {label} | {b:.4f} s | {c:.4f} s | {c / b:.2f} |")
-    lines += ["", "Largest relative difference between the two sides' results: "
+    lines += ["", "Largest difference between the two sides' results, relative to the largest result: "
               + ", ".join(f"{k} {v:.1e}" for k, v in diff.items()), "",
               f"{time.perf_counter() - t0:.0f} s in all."]
     out = Path(args.out)
