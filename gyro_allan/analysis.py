@@ -393,10 +393,10 @@ def used_line(used: dict) -> str:
 def analyze_bag(path: str | Path, topic: str | None, axes: str, stamps: str, out: Path, plot: bool = True,
                 taus: str | list[float] = "log:10", overlapping: bool = True, ci: float = 0.68,
                 progress=None, keep_motion: bool = False, frame_id: str | None = None) -> dict:
-    """read_source + analyze_series for one bag or recorder directory. The analysis modules
-    and matplotlib (plot.PlotProcess' child) are imported while it is read: in a fresh
-    single-threaded process the read runs in a forked child (io.read_ahead), elsewhere
-    beside the imports' thread (preload)."""
+    """read_source + analyze_series for one bag or recorder directory, with the analysis'
+    imports while it is read: in a fresh single-threaded process the read runs in a forked
+    child (io.read_ahead) and the plot child (plot.PlotProcess) starts once the imports are
+    done; elsewhere the read runs beside the imports' thread (preload) and the plot child's."""
     from contextlib import nullcontext
 
     from gyro_allan.io import read_ahead
@@ -408,18 +408,23 @@ def analyze_bag(path: str | Path, topic: str | None, axes: str, stamps: str, out
         # record takes their memory instead of adding to it
         return dataclasses.replace(series, stamp_ns=np.zeros(0, np.int64))
 
+    def analyze(series: ImuSeries, plotter: PlotProcess | None) -> dict:
+        return analyze_series(series, parse_axes(axes), out, plot=plot, label=Path(path).name, taus=taus,
+                              overlapping=overlapping, ci=ci, plotter=plotter)
+
     forked = read_ahead.ForkedRead(read) if read_ahead.worth_forking() else None
-    try:
+    if forked is None:
         with PlotProcess() if plot else nullcontext() as plotter:
-            if forked is not None:
-                _import_analysis()
-                series = forked.result()
-            else:
-                loading = preload()
-                series = read()
-                loading.join()
-            return analyze_series(series, parse_axes(axes), out, plot=plot, label=Path(path).name, taus=taus,
-                                  overlapping=overlapping, ci=ci, plotter=plotter)
+            loading = preload()
+            series = read()
+            loading.join()
+            return analyze(series, plotter)
+    try:
+        # the read's child and these imports have the cores to themselves; the plot child (its
+        # own imports, 0.6 CPU-s) starts once the imports are done, beside the read's end and
+        # the first Allan passes, instead of slowing both from the start
+        _import_analysis()
+        with PlotProcess() if plot else nullcontext() as plotter:
+            return analyze(forked.result(), plotter)
     finally:
-        if forked is not None:
-            forked.close()
+        forked.close()
