@@ -23,6 +23,7 @@ import tempfile
 from pathlib import Path
 
 from bench_end_to_end import _cpu_times, _exe, _steal, make_bag
+from bench_selection_speed import build_in_place
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -63,9 +64,7 @@ def main() -> None:
                    check=True)
     trees = {"baseline": base, "candidate": ROOT}
     for tree in trees.values():
-        if (tree / "gyro_allan" / "core" / "_kernels.c").exists():
-            subprocess.run([sys.executable, "setup.py", "-q", "build_ext", "--inplace"], cwd=tree, check=True,
-                           stdout=subprocess.DEVNULL)
+        build_in_place(tree)
     revs = {k: _rev(t) for k, t in trees.items()}
     dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no"],
                            capture_output=True, text=True).stdout.strip()

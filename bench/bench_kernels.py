@@ -48,7 +48,7 @@ except ImportError:                                  # the numba revision: the s
 import numpy as np
 overlapping_sums(np.zeros(64), np.ones(1, dtype=np.int64), 0, 62)
 startup = time.perf_counter() - t0
-from gyro_allan.core.allan import STEP_PROBE, angle_from_rate, second_difference_sums, tau_grid
+from gyro_allan.core.allan import angle_from_rate, second_difference_sums, tau_grid
 from gyro_allan.core.simulate import SecondOrderStep
 
 def best(f, *a):

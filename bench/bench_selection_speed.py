@@ -64,10 +64,16 @@ def baseline_tree(rev: str, into: Path) -> Path:
                           check=True).stdout
     with tarfile.open(fileobj=BytesIO(blob)) as tar:
         tar.extractall(into, filter="data")
-    if (into / "gyro_allan" / "core" / "_kernels.c").exists():
-        subprocess.run([sys.executable, "setup.py", "-q", "build_ext", "--inplace"], cwd=into, check=True,
-                       stdout=subprocess.DEVNULL)
+    build_in_place(into)
     return into
+
+
+def build_in_place(tree: Path) -> None:
+    """A source tree with compiled loops (gyro_allan/core/_kernels.c) gets them built beside
+    their source, so that PYTHONPATH=tree imports them; a tree with numba kernels needs nothing."""
+    if (tree / "gyro_allan" / "core" / "_kernels.c").exists():
+        subprocess.run([sys.executable, "setup.py", "-q", "build_ext", "--inplace"], cwd=tree, check=True,
+                       stdout=subprocess.DEVNULL)
 
 
 def run(tree: Path, curves: int) -> dict:

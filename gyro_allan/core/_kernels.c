@@ -5,8 +5,8 @@
  * cached on disk, and every process that computed one Allan curve paid numba's import
  * and its first dispatch (0.2 s + 0.1 s of decorators + 0.2 s to load the first cached
  * kernel, measured with -X importtime and perf_counter), half a second of one core
- * before the first sum; this module imports in 0.3 ms. The loops are as fast as the
- * numba ones (bench/bench_kernels.py times both in one run).
+ * before the first sum; this module imports in 0.3 ms (by hand). The loops are as fast
+ * as the numba ones (bench/bench_kernels.py times both in one run).
  *
  * The Allan functions take 1-D float64 buffers of any stride (a row-major Imu record's
  * column is strided by six), check them, and release the GIL while they loop, so
@@ -59,8 +59,8 @@ static int series_get(PyObject *obj, Series *s, const char *what) {
  * LANES independent partial sums (vector registers: one chain of additions would wait on
  * its own latency), added at the end. setup.py allows reassociation as numba's fastmath
  * did: the summation order differs from a plain loop's by ~1e-15 relative. Timed against
- * the numba kernel it replaces (2.16 M samples, 73 taus, one thread): 0.023 s each; a
- * single accumulator took 0.030 s. */
+ * the numba kernel it replaces (2.16 M samples, 73 taus, one thread, by hand): 0.023 s
+ * each; a single accumulator took 0.030 s. */
 #define LANES 16
 VECTOR_CLONES
 static double overlapping_sum(const double *x, Py_ssize_t m, Py_ssize_t a, Py_ssize_t b) {
