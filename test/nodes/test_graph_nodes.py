@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import signal
 import time
 from pathlib import Path
@@ -220,6 +221,7 @@ def start_stream(spawn, tmp_path, *emulator_args, speed="5"):
 
 
 def test_recorder_killed_with_sigkill_restarts_and_loses_at_most_a_second(spawn, listener, tmp_path):
+    from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import Imu
 
     from gyro_allan.io.bag import read_imu
@@ -240,10 +242,18 @@ def test_recorder_killed_with_sigkill_restarts_and_loses_at_most_a_second(spawn,
     os.killpg(rec.p.pid, signal.SIGKILL)
     rec.p.wait(5)
     last_seen_at_kill = stamps[-1]
+    recorded: list[int] = []          # the recorder's own sample count over every run, each second
+    listener.create_subscription(DiagnosticArray, "/diagnostics", lambda m: recorded.extend(
+        int(v.value) for s in m.status if s.name == "gyro_allan: imu_recorder" for v in s.values
+        if v.key == "samples"), 10)
     rec2 = spawn("recorder2", "gyro_allan.nodes.recorder", "--ros-args", "-p", f"output_dir:={out}",
                  "-p", "target_duration_s:=100000.0")
     wait_for(rec2, "earlier segment(s)", 30, listener)
-    listener.spin_for(8.0)
+    resumed = int(re.search(r"of data \((\d+) samples", rec2.text()).group(1))
+    # 6 s of data in the new segment, however long discovery matches the restarted recorder
+    # with the driver (under a full suite's load a fixed 8 s of spin once left 4.9 s of data)
+    listener.spin_for(40.0, until=lambda: bool(recorded) and recorded[-1] >= resumed + 600)
+    assert recorded and recorded[-1] >= resumed + 600, (resumed, recorded[-5:], rec2.text()[-2000:])
     rec2.stop()
     series, info = read_recording(out, "imu/data_raw")
     assert len(info["files"]) == 2
@@ -251,7 +261,7 @@ def test_recorder_killed_with_sigkill_restarts_and_loses_at_most_a_second(spawn,
     # everything up to one flush period (1 s) before the kill is on disk, but what reached this
     # listener and not yet the recorder, or came while the last flush ran (allowed: 0.25 s)
     assert last_seen_at_kill - first_segment_end <= int(1.25e9), (last_seen_at_kill - first_segment_end) * 1e-9
-    # both runs recorded (the second spun 8 s after it said it resumed), and the analysis reads both
+    # both runs recorded (the second until its own count rose by 6 s), and the analysis reads both
     sizes = [read_imu(seg, "/imu/data_raw").stamp_ns.size for seg in segments(out)]
     assert min(sizes) >= 100 * 5 and series.stamp_ns.size == sum(sizes), sizes
 
