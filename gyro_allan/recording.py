@@ -14,12 +14,14 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from gyro_allan.core.kernels import batch_medians
 from gyro_allan.errors import InputError, NoMessagesError
 from gyro_allan.io import imu_cdr
 from gyro_allan.io.timing import StampStream
@@ -456,11 +458,14 @@ def find_motion(stamp_ns: np.ndarray, gyro: np.ndarray, rate_hz: float, k_sigma:
     # run carried in still go through update()
     # (float64 rates only: update() compares a float32 batch in float32)
     full = stamp_ns.size // step if step > 1 and gyro.dtype == np.float64 else 0
-    # per axis: a bag's column-major column reshapes without a copy (the median's is one axis')
+    # per axis: a bag's column-major column reshapes without a copy; the medians by selection
+    # on every core (kernels.batch_medians, numpy.median's values: 1.44 s of the 10 h, 1 kHz
+    # bag's read with numpy.median)
     cols = [gyro[:full * step, k].reshape(full, step) for k in range(gyro.shape[1])]
     lo = np.column_stack([c.min(axis=1) for c in cols]).tolist()
     hi = np.column_stack([c.max(axis=1) for c in cols]).tolist()
-    med = np.column_stack([np.median(c, axis=1) for c in cols]).tolist()
+    med = np.column_stack([batch_medians(gyro[:, k], step, full, os.cpu_count() or 1)
+                           for k in range(gyro.shape[1])]).tolist()
     span_s = (stamp_ns[step - 1:full * step:step] * 1e-9 - stamp_ns[:full * step:step] * 1e-9).tolist()
     for j, a in enumerate(range(0, stamp_ns.size, step)):
         if j < full and q.motion_since_ns is None and all(c.quiet(lo[j][k], hi[j][k]) for k, c in checks.items()):

@@ -12,7 +12,11 @@
  * column is strided by six), check them, and release the GIL while they loop, so
  * allan.second_difference_sums runs pieces of one record on a thread pool. The fourth
  * function is the simulator's second-order rate-ramp filter (core/simulate.py), numba's
- * other kernel, moved here with them so that no path imports numba.
+ * other kernel, moved here with them so that no path imports numba. The fifth gives the
+ * medians of a record's fixed-size batches for the motion check of a bag
+ * (recording.find_motion): numpy.median over a (batches, step) view took 1.44 s of the
+ * 10 h, 1 kHz bag's read (three gyro axes, 10 s batches; copy, two-point partition and
+ * mean per row), by hand.
  *
  * Overlapping Allan variance: sum_k (x[k+2m] - 2 x[k+m] + x[k])^2 (IEEE Std 952-1997
  * eq. C.14; NIST SP 1065 eq. 11).
@@ -21,6 +25,7 @@
 #include <Python.h>
 
 #include <math.h>
+#include <stdlib.h>
 #include <string.h>
 
 /* terms per block of overlapping_sums (256 KiB of x) */
@@ -210,6 +215,116 @@ static PyObject *smallest_step(PyObject *self, PyObject *args) {
     return PyFloat_FromDouble(best);
 }
 
+/* Selection for batch_medians: a[k] becomes the k-th smallest of a[0..n) and everything
+ * before it <= a[k] (Hoare's FIND). Each round partitions without branches (Lomuto's scheme
+ * with an unconditional swap and a conditional step: on random samples a branch per element
+ * mispredicts half the time, which made a Hoare partition no faster than numpy.median), first
+ * on x < pivot and, when k lies at or beyond that, the rest on x <= pivot, so repeated
+ * values (a quantised output) end a round instead of degrading it. Pivot: the median of
+ * three. After 2 log2(n) + 8 rounds the rest is sorted: O(n) expected, O(n log n) at worst. */
+static int cmp_double(const void *p, const void *q) {
+    const double a = *(const double *)p, b = *(const double *)q;
+    return (a > b) - (a < b);
+}
+
+static Py_ssize_t partition_below(double *a, Py_ssize_t lo, Py_ssize_t hi, double pivot, int or_equal) {
+    Py_ssize_t s = lo;
+    for (Py_ssize_t i = lo; i <= hi; i++) {
+        const double x = a[i];
+        a[i] = a[s];
+        a[s] = x;
+        s += or_equal ? (x <= pivot) : (x < pivot);
+    }
+    return s;       /* a[lo..s) below (or equal to) the pivot, a[s..hi] not */
+}
+
+static void select_kth(double *a, Py_ssize_t n, Py_ssize_t k) {
+    Py_ssize_t lo = 0, hi = n - 1;
+    int rounds = 8;
+    for (Py_ssize_t m = n; m > 1; m >>= 1) rounds += 2;
+    while (hi > lo) {
+        if (--rounds < 0) {
+            qsort(a + lo, (size_t)(hi - lo + 1), sizeof(double), cmp_double);
+            return;
+        }
+        const double p = a[lo], q = a[lo + (hi - lo) / 2], r = a[hi];
+        const double pivot = p < q ? (q < r ? q : (p < r ? r : p)) : (p < r ? p : (q < r ? r : q));
+        const Py_ssize_t below = partition_below(a, lo, hi, pivot, 0);
+        if (k < below) {
+            hi = below - 1;
+            continue;
+        }
+        const Py_ssize_t upto = partition_below(a, below, hi, pivot, 1);
+        if (k < upto) return;          /* a[below..upto) all equal the pivot */
+        lo = upto;
+    }
+}
+
+PyDoc_STRVAR(batch_medians_doc,
+"batch_medians(y, step, first, out)\n--\n\n"
+"out[j] = the median of the step samples y[(first + j) step : (first + j + 1) step] of the\n"
+"float64 y (any stride), for j < len(out): numpy.median's value (the mean of the two middle\n"
+"samples of an even batch; nan if the batch holds a nan), by selection on a copy of each\n"
+"batch. Releases the GIL, so pieces of a record run on threads.");
+
+static PyObject *batch_medians(PyObject *self, PyObject *args) {
+    PyObject *yo, *oo;
+    Py_ssize_t step, first;
+    Py_buffer ob;
+    Series ys;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OnnO", &yo, &step, &first, &oo)) return NULL;
+    if (series_get(yo, &ys, "y") < 0) return NULL;
+    if (PyObject_GetBuffer(oo, &ob, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_FORMAT) < 0) {
+        PyBuffer_Release(&ys.view);
+        return NULL;
+    }
+    const Py_ssize_t nb = ob.len / (Py_ssize_t)sizeof(double);
+    if (ob.format == NULL || strcmp(ob.format, "d") != 0 || step < 1 || first < 0 || (first + nb) * step > ys.n) {
+        PyBuffer_Release(&ys.view);
+        PyBuffer_Release(&ob);
+        PyErr_SetString(PyExc_ValueError, "out must be float64, step >= 1, first >= 0, and the batches inside y");
+        return NULL;
+    }
+    double *buf = PyMem_RawMalloc((size_t)step * sizeof(double));
+    if (buf == NULL) {
+        PyBuffer_Release(&ys.view);
+        PyBuffer_Release(&ob);
+        return PyErr_NoMemory();
+    }
+    const double *y = ys.data;
+    const Py_ssize_t ystep = ys.step;
+    double *out = (double *)ob.buf;
+    Py_BEGIN_ALLOW_THREADS
+    const Py_ssize_t k = step / 2;
+    for (Py_ssize_t j = 0; j < nb; j++) {
+        const double *src = y + (first + j) * step * ystep;
+        int nan = 0;
+        for (Py_ssize_t i = 0; i < step; i++) {
+            const double v = src[i * ystep];
+            nan |= v != v;
+            buf[i] = v;
+        }
+        if (nan) {
+            out[j] = NAN;
+            continue;
+        }
+        select_kth(buf, step, k);
+        double med = buf[k];
+        if (step % 2 == 0) {
+            double below = buf[0];                  /* the lower middle: the largest before k */
+            for (Py_ssize_t i = 1; i < k; i++) below = buf[i] > below ? buf[i] : below;
+            med = (below + med) / 2.0;
+        }
+        out[j] = med;
+    }
+    Py_END_ALLOW_THREADS
+    PyMem_RawFree(buf);
+    PyBuffer_Release(&ys.view);
+    PyBuffer_Release(&ob);
+    Py_RETURN_NONE;
+}
+
 /* A C-contiguous float64 buffer of exactly `count` elements (writable if asked). */
 static int f64_get(PyObject *obj, Py_buffer *b, Py_ssize_t count, int writable, const char *what) {
     if (PyObject_GetBuffer(obj, b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0)) < 0)
@@ -220,6 +335,76 @@ static int f64_get(PyObject *obj, Py_buffer *b, Py_ssize_t count, int writable, 
         return -1;
     }
     return 0;
+}
+
+/* sum of y[k] inv_k - shift over a strided y, in LANES partial sums; compiled without
+ * reassociation (the lanes are written out, so they still fill vector registers), which
+ * keeps the same order of operations for every stride: a column and its contiguous copy
+ * give the same mean, bit for bit */
+VECTOR_CLONES __attribute__((optimize("no-associative-math")))
+static double scaled_sum(const double *y, Py_ssize_t n, Py_ssize_t step, double inv_k, double shift) {
+    double acc[LANES] = {0.0};
+    Py_ssize_t k = 0;
+    if (step == 1) {
+        for (; k + LANES <= n; k += LANES)
+            for (int j = 0; j < LANES; j++) acc[j] += y[k + j] * inv_k - shift;
+    } else {
+        for (; k + LANES <= n; k += LANES)
+            for (int j = 0; j < LANES; j++) acc[j] += y[(k + j) * step] * inv_k - shift;
+    }
+    double total = 0.0;
+    for (; k < n; k++) total += y[k * step] * inv_k - shift;
+    for (int j = 0; j < LANES; j++) total += acc[j];
+    return total;
+}
+
+PyDoc_STRVAR(angle_sums_doc,
+"angle_sums(y, inv_k, chunk, x) -> mean\n--\n\n"
+"The angle sums x[k] = sum_{i<k} (y[i] inv_k - mean), k = 0..n, of the float64 y (any stride)\n"
+"into the contiguous float64 x of n + 1 elements, and the mean of y inv_k they removed: the\n"
+"mean from a sum in partial sums plus one refinement pass over y inv_k - mean (which removes\n"
+"the first sum's rounding); the running sum restarts every chunk samples and adds the\n"
+"chunk's offset once per point (allan.angle_from_rate). inv_k is an exact power of two.");
+
+static PyObject *angle_sums(PyObject *self, PyObject *args) {
+    PyObject *yo, *xo;
+    double inv_k;
+    Py_ssize_t chunk;
+    Py_buffer xb;
+    Series ys;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OdnO", &yo, &inv_k, &chunk, &xo)) return NULL;
+    if (series_get(yo, &ys, "y") < 0) return NULL;
+    if (ys.n < 1 || chunk < 1) {
+        PyBuffer_Release(&ys.view);
+        PyErr_SetString(PyExc_ValueError, "y must hold a sample and chunk must be >= 1");
+        return NULL;
+    }
+    if (f64_get(xo, &xb, ys.n + 1, 1, "x") < 0) {
+        PyBuffer_Release(&ys.view);
+        return NULL;
+    }
+    const double *y = ys.data;
+    const Py_ssize_t n = ys.n, step = ys.step;
+    double *x = (double *)xb.buf, mu;
+    Py_BEGIN_ALLOW_THREADS
+    mu = scaled_sum(y, n, step, inv_k, 0.0) / (double)n;
+    mu += scaled_sum(y, n, step, inv_k, mu) / (double)n;
+    double carry = 0.0;
+    x[0] = 0.0;
+    for (Py_ssize_t a = 0; a < n; a += chunk) {
+        const Py_ssize_t b = n - a > chunk ? a + chunk : n;
+        double run = 0.0;
+        for (Py_ssize_t i = a; i < b; i++) {
+            run += y[i * step] * inv_k - mu;
+            x[i + 1] = run + carry;
+        }
+        carry = x[b];
+    }
+    Py_END_ALLOW_THREADS
+    PyBuffer_Release(&xb);
+    PyBuffer_Release(&ys.view);
+    return PyFloat_FromDouble(mu);
 }
 
 PyDoc_STRVAR(second_order_run_doc,
@@ -288,6 +473,8 @@ static PyMethodDef methods[] = {
     {"lag1_power_sums", lag1_power_sums, METH_VARARGS, lag1_power_sums_doc},
     {"smallest_step", smallest_step, METH_VARARGS, smallest_step_doc},
     {"second_order_run", second_order_run, METH_VARARGS, second_order_run_doc},
+    {"batch_medians", batch_medians, METH_VARARGS, batch_medians_doc},
+    {"angle_sums", angle_sums, METH_VARARGS, angle_sums_doc},
     {NULL, NULL, 0, NULL},
 };
 

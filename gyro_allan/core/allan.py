@@ -27,7 +27,7 @@ from functools import cached_property
 import numpy as np
 
 from gyro_allan.core.edf import chi2_ppf, edf_segments, lag1_noise_id
-from gyro_allan.core.kernels import lag1_power_sums, overlapping_sums, smallest_step
+from gyro_allan.core.kernels import angle_sums, lag1_power_sums, overlapping_sums, smallest_step
 from gyro_allan.errors import InputError
 
 #: chunk length of the running sum: the chunk stays in cache
@@ -141,42 +141,21 @@ def validate_rate(rate: np.ndarray, sample_rate_hz: float) -> np.ndarray:
     return y
 
 
-def accurate_mean(y: np.ndarray) -> float:
-    """Mean with one refinement pass (removes the rounding of the first pass's sum).
-
-    The refinement's differences y - mu go through one cache-sized buffer, chunk by chunk:
-    a whole-record temporary would be 288 MB of freshly faulted memory per axis at 10 h,
-    1 kHz."""
-    mu = float(np.mean(y))
-    buf = np.empty(min(_CHUNK, y.size))
-    total = 0.0
-    for a in range(0, y.size, _CHUNK):
-        seg = buf[:min(_CHUNK, y.size - a)]
-        np.subtract(y[a:a + seg.size], mu, out=seg)
-        total += float(seg.sum())
-    return mu + total / y.size
-
-
-def angle_from_rate(y: np.ndarray) -> np.ndarray:
-    """Angle sums x_k = sum_{i<k} (y_i - mean), k = 0..N, in units of rate samples.
+def angle_from_rate(y: np.ndarray, inv_k: float = 1.0) -> np.ndarray:
+    """Angle sums x_k = sum_{i<k} (y_i inv_k - mean), k = 0..N, in units of rate samples.
 
     The mean is removed first (it cancels exactly in a second difference but would
-    dominate the sums). The running sum restarts in every cache-sized chunk and the
+    dominate the sums), from a sum with one refinement pass over y - mean (which removes
+    the first sum's rounding). The running sum restarts in every cache-sized chunk and the
     chunk's offset is added once per point, so rounding grows with the partial sums of
     one chunk rather than with the whole record (float64 throughout; a bias of 1e6
     times the noise over 1e7 samples matches an extended-precision reference to 1e-12,
-    see test_allan.py).
+    see test_allan.py). inv_k, an exact power of two, scales the samples on the way (no
+    scaled copy). Compiled (kernels.angle_sums): numpy's mean, refinement and chunked
+    cumsum took 0.29 s of one core per 10 h, 1 kHz axis (by hand).
     """
-    mu = accurate_mean(y)
     x = np.empty(y.size + 1, dtype=np.float64)
-    x[0] = 0.0
-    carry = 0.0
-    for a in range(0, y.size, _CHUNK):
-        seg = x[a + 1:a + 1 + min(_CHUNK, y.size - a)]
-        np.subtract(y[a:a + seg.size], mu, out=seg)
-        np.cumsum(seg, out=seg)
-        seg += carry
-        carry = float(seg[-1])
+    angle_sums(y, inv_k, _CHUNK, x)
     return x
 
 
@@ -403,7 +382,7 @@ def allan_deviation(rate: np.ndarray, sample_rate_hz: float,
     ms = tau_grid(taus, lengths[longest], sample_rate_hz, with_octaves)
     # any finite scale: far from 1, the samples are divided by a power of two (exact, the
     # same digits) so that squared differences neither overflow nor underflow
-    peak = max(float(np.max(np.abs(y[a:b]))) for a, b in segs)
+    peak = max(max(float(np.max(y[a:b])), -float(np.min(y[a:b]))) for a, b in segs)   # no |y| temporary
     k = math.ldexp(1.0, math.frexp(peak)[1]) if peak > 0 and not 2.0**-60 < peak < 2.0**60 else 1.0
     sums = np.zeros(ms.size)
     counts = np.zeros(ms.size, dtype=np.int64)
@@ -416,7 +395,7 @@ def allan_deviation(rate: np.ndarray, sample_rate_hz: float,
         if not reach.any():
             continue
         ys = y[a:b]
-        x = angle_from_rate(ys / k if k != 1.0 else ys)
+        x = angle_from_rate(ys, 1.0 / k)
         # progress: taus of a single segment, segments of several
         s_j, c_j = second_difference_sums(x, ms[reach], overlapping, progress if len(segs) == 1 else None)
         if progress is not None and len(segs) > 1:

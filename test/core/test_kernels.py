@@ -55,6 +55,58 @@ def test_the_sample_kernels_read_any_stride_and_scale_before_differencing():
     assert tuple(kernels.lag1_power_sums(np.ones(1), 1.0)) == (0.0, 0.0)
 
 
+@pytest.mark.parametrize("step", [1, 2, 3, 10, 11, 1000, 1001])
+def test_batch_medians_are_numpys_on_every_layout_and_order(step):
+    """Exact, not close: a median is one sample (or the mean of two), whatever the selection
+    does on the way; quantised levels (many equal samples), sorted and reversed batches
+    (a selection's bad cases), a nan, and a strided or column-major column."""
+    rng = np.random.default_rng(step)
+    count = 13
+    n = count * step + 5                                  # a partial batch at the end is not one
+    data = {"normal": rng.standard_normal(n), "levels": rng.integers(-3, 4, n).astype(float),
+            "constant": np.full(n, -2.5), "sorted": np.sort(rng.standard_normal(n)),
+            "reversed": np.sort(rng.standard_normal(n))[::-1], "big": rng.standard_normal(n) * 1e300}
+    data["nan"] = data["normal"].copy()
+    data["nan"][2 * step] = np.nan
+    six = rng.standard_normal((n, 6))
+    data["row-major column"], data["column-major column"] = six[:, 4], np.asfortranarray(six)[:, 4]
+    for name, y in data.items():
+        want = np.median(np.asarray(y[:count * step]).reshape(count, step), axis=1)
+        for workers in (1, 2, 5):
+            got = kernels.batch_medians(y, step, count, workers)
+            np.testing.assert_array_equal(got, want, err_msg=f"{name}, {workers} workers")
+
+
+def test_angle_sums_remove_the_mean_exactly_and_read_any_stride():
+    """Against an extended-precision reference with a bias 1e6 x the noise; a strided or
+    reversed column gives its contiguous copy's sums bit for bit; inv_k (a power of two)
+    gives the pre-divided samples' sums bit for bit."""
+    from gyro_allan.core.allan import _CHUNK
+
+    rng = np.random.default_rng(3)
+    n = 3 * _CHUNK + 77                              # chunk edges and a partial last chunk
+    y = 1e6 + rng.standard_normal(n)
+    x = np.empty(n + 1)
+    mu = kernels.angle_sums(y, 1.0, _CHUNK, x)
+    yl = y.astype(np.longdouble)
+    want = np.concatenate([[0.0], np.cumsum(yl - np.mean(yl))])
+    assert abs(mu - float(np.mean(yl))) <= 1e-16 * 1e6
+    np.testing.assert_allclose(x, want.astype(float), rtol=0, atol=1e-12 * 1e6 * np.sqrt(n))
+    # the mean is gone to its last digit: what is left is n times mu's rounding (a ramp in x,
+    # which cancels in every second difference)
+    assert abs(x[-1]) <= n * np.spacing(mu)
+    six = rng.standard_normal((n, 6)) * 1e-3
+    for col in (six[:, 2], np.asfortranarray(six)[:, 2], six[::-1, 2]):
+        a, b = np.empty(n + 1), np.empty(n + 1)
+        kernels.angle_sums(col, 1.0, _CHUNK, a)
+        kernels.angle_sums(np.ascontiguousarray(col), 1.0, _CHUNK, b)
+        np.testing.assert_array_equal(a, b)
+    big, a, b = six[:, 0] * 2.0**200, np.empty(n + 1), np.empty(n + 1)
+    kernels.angle_sums(big, 2.0**-200, _CHUNK, a)
+    kernels.angle_sums(big / 2.0**200, 1.0, _CHUNK, b)
+    np.testing.assert_array_equal(a, b)
+
+
 def test_second_order_run_is_the_python_recursion():
     step = SecondOrderStep.build(1e-3, 0.01, 2e-6)
     rng = np.random.default_rng(5)
@@ -90,6 +142,12 @@ def test_the_kernels_refuse_what_they_cannot_read_instead_of_reading_past_it():
         _kernels.second_order_run(np.eye(3), np.eye(3), np.zeros(2), np.zeros((4, 2)), 1, np.zeros(4))
     with pytest.raises(TypeError, match="state must be"):
         _kernels.second_order_run(np.eye(3), np.eye(3), np.zeros(2)[::1].copy()[:1], np.zeros((4, 3)), 1, np.zeros(4))
+    with pytest.raises(ValueError, match="batches inside y"):
+        _kernels.batch_medians(x, 4, 2, np.zeros(1))           # batch 2 would end at 12 > 10
+    with pytest.raises(ValueError, match="need 12 samples"):
+        kernels.batch_medians(x, 4, 3)
+    with pytest.raises(TypeError, match="x must be C-contiguous float64 with 11"):
+        _kernels.angle_sums(x, 1.0, 4, np.zeros(10))          # one short of len(y) + 1
 
 
 def test_no_analysis_or_simulation_imports_numba():
