@@ -53,15 +53,16 @@ def preload() -> threading.Thread:
 
 
 def _axis_curve(series: ImuSeries, quantity: str, axis: str, taus: str | list[float], overlapping: bool,
-                ci: float):
-    """The Allan curve of one axis (its passes on every core) and the seconds it took."""
+                ci: float, angle_buffer: np.ndarray | None = None):
+    """The Allan curve of one axis (its passes on every core) and the seconds it took;
+    angle_buffer: the angle sums' scratch, shared by the axes of one series."""
     from gyro_allan.core.allan import allan_deviation
 
     data = series.gyro_rad_s if quantity == "gyro" else series.accel_m_s2
     y = np.ascontiguousarray(data[:, AXES[axis]])     # no copy for a bag's column-major samples
     t0 = time.perf_counter()
     res = allan_deviation(y, series.sample_rate_hz, taus, overlapping=overlapping, ci=ci, with_octaves=True,
-                          segments=series.timing["segments"])
+                          segments=series.timing["segments"], angle_buffer=angle_buffer)
     return res, time.perf_counter() - t0
 
 
@@ -178,9 +179,10 @@ def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, 
     warnings += [w for w in [gravity_warning(series)] if w] if any(q == "accel" for q, _ in axes) else []
     t0 = time.perf_counter()
     # One axis' Allan passes at a time, on every core (the kernel releases the GIL), so one
-    # angle record is alive beside the samples; each fit (GIL-bound) runs on its own thread
-    # while the next axis' passes run.
+    # angle record is alive beside the samples (one buffer, faulted in once for all axes);
+    # each fit (GIL-bound) runs on its own thread while the next axis' passes run.
     results, errors, jobs = {}, {}, {}
+    angle = np.empty(longest + 1)
     unmeasured = unmeasured_axes(series, axes)
     if unmeasured and len(unmeasured) == len(axes):
         raise InputError(f"{series.topic}: {', '.join(unmeasured)} {'is' if len(axes) == 1 else 'are'} 0 in every "
@@ -190,7 +192,7 @@ def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, 
             if f"{q}_{a}" in unmeasured:
                 continue
             try:
-                res, t_allan = _axis_curve(series, q, a, taus, overlapping, ci)
+                res, t_allan = _axis_curve(series, q, a, taus, overlapping, ci, angle)
             except GyroAllanError as exc:
                 errors[f"{q}_{a}"] = str(exc)
                 continue
@@ -202,6 +204,7 @@ def _analyze_series(series: ImuSeries, axes: list[tuple[str, str]], o: Outputs, 
                 results[key] = job.result()
             except GyroAllanError as exc:
                 errors[f"{key[0]}_{key[1]}"] = str(exc)
+    del angle
     t_axes = time.perf_counter() - t0
     if not results:
         key, why = next(iter(errors.items())) if errors else ("", "no axes selected")

@@ -141,7 +141,7 @@ def validate_rate(rate: np.ndarray, sample_rate_hz: float) -> np.ndarray:
     return y
 
 
-def angle_from_rate(y: np.ndarray, inv_k: float = 1.0) -> np.ndarray:
+def angle_from_rate(y: np.ndarray, inv_k: float = 1.0, out: np.ndarray | None = None) -> np.ndarray:
     """Angle sums x_k = sum_{i<k} (y_i inv_k - mean), k = 0..N, in units of rate samples.
 
     The mean is removed first (it cancels exactly in a second difference but would
@@ -152,9 +152,10 @@ def angle_from_rate(y: np.ndarray, inv_k: float = 1.0) -> np.ndarray:
     times the noise over 1e7 samples matches an extended-precision reference to 1e-12,
     see test_allan.py). inv_k, an exact power of two, scales the samples on the way (no
     scaled copy). Compiled (kernels.angle_sums): numpy's mean, refinement and chunked
-    cumsum took 0.29 s of one core per 10 h, 1 kHz axis (by hand).
+    cumsum took 0.29 s of one core per 10 h, 1 kHz axis (by hand). out: a float64 buffer of
+    at least N + 1 elements to write them into (its first N + 1 are returned).
     """
-    x = np.empty(y.size + 1, dtype=np.float64)
+    x = np.empty(y.size + 1, dtype=np.float64) if out is None else out[:y.size + 1]
     angle_sums(y, inv_k, _CHUNK, x)
     return x
 
@@ -350,7 +351,8 @@ def allan_deviation(rate: np.ndarray, sample_rate_hz: float,
                     taus: str | Sequence[float] = "log:10", overlapping: bool = True,
                     ci: float = 0.68, alphas: np.ndarray | None = None,
                     progress: ProgressFn | None = None, with_octaves: bool = False,
-                    segments: Sequence[tuple[int, int]] | None = None) -> AllanResult:
+                    segments: Sequence[tuple[int, int]] | None = None,
+                    angle_buffer: np.ndarray | None = None) -> AllanResult:
     """Overlapping (default) or non-overlapping Allan deviation of rate samples.
 
     IEEE Std 952-1997 eq. C.14 / NIST SP 1065 eq. 11 (overlapping), eq. 6 (non-overlapping),
@@ -368,6 +370,10 @@ def allan_deviation(rate: np.ndarray, sample_rate_hz: float,
         with_octaves: add the octave taus (m = 2^k) the fit uses to the grid.
         segments: uniform stretches as [start, stop) indices into rate (samples outside
             them are not used); None is the whole record. The longest sets the longest tau.
+        angle_buffer: contiguous float64 scratch of at least (longest segment + 1) elements
+            for the angle sums, which a caller analysing several axes of one record passes to
+            each (a fresh record's 288 MB at 10 h, 1 kHz is faulted in, and its first huge
+            pages compacted, anew for every axis otherwise: 0.1-1 s each, by hand).
 
     Returns:
         AllanResult with ADEV and bounds in the input unit; n_terms and the EDF count
@@ -386,7 +392,6 @@ def allan_deviation(rate: np.ndarray, sample_rate_hz: float,
     k = math.ldexp(1.0, math.frexp(peak)[1]) if peak > 0 and not 2.0**-60 < peak < 2.0**60 else 1.0
     sums = np.zeros(ms.size)
     counts = np.zeros(ms.size, dtype=np.int64)
-    x_longest = None
     lag1 = np.zeros(2)             # sum d^2, d^4 of the rate's first differences (heavy tails)
     step = math.inf                # their smallest nonzero size (a quantiser's LSB)
     n_d = n_lag1 = 0               # those differences, and the samples they come from
@@ -395,7 +400,11 @@ def allan_deviation(rate: np.ndarray, sample_rate_hz: float,
         if not reach.any():
             continue
         ys = y[a:b]
-        x = angle_from_rate(ys, 1.0 / k)
+        if angle_buffer is not None and (angle_buffer.dtype != np.float64 or angle_buffer.ndim != 1
+                                         or not angle_buffer.flags.c_contiguous or angle_buffer.size < b - a + 1):
+            raise InputError(f"angle_buffer must be contiguous 1-D float64 of at least {b - a + 1} elements — "
+                             f"allocate np.empty(longest segment + 1)")
+        x = angle_from_rate(ys, 1.0 / k, angle_buffer)
         # progress: taus of a single segment, segments of several
         s_j, c_j = second_difference_sums(x, ms[reach], overlapping, progress if len(segs) == 1 else None)
         if progress is not None and len(segs) > 1:
@@ -406,13 +415,12 @@ def allan_deviation(rate: np.ndarray, sample_rate_hz: float,
         step = min(step, smallest_step(ys[:STEP_PROBE + 1], 1.0 / k))
         n_d += b - a - 1
         n_lag1 += b - a
-        if j == longest:
-            x_longest = x
+        if j == longest and alphas is None:
+            # identified on the longest segment, which reaches every tau of the grid (here,
+            # before a later segment's angle sums may take its buffer)
+            alphas = identify_alphas(x, ms)
     m_f = ms.astype(float)
     avar = sums / (2.0 * m_f**2 * counts)
-    if alphas is None:
-        # identified on the longest segment, which reaches every tau of the grid
-        alphas = identify_alphas(x_longest, ms)
     alphas = np.asarray(alphas, dtype=np.int64)
     phase = tuple(n + 1 for n in lengths)
     edf = np.array([edf_segments(int(a), int(m), phase, overlapping) for a, m in zip(alphas, ms)])

@@ -161,3 +161,21 @@ def test_adis16405_real_recording_matches_allantools(adis_path):
                                     taus=ours.tau_s)
     assert_allclose(ours.adev, dev, rtol=1e-10)
     assert np.all(ours.adev_lo < ours.adev) and np.all(ours.adev < ours.adev_hi)
+
+
+def test_an_angle_buffer_shared_by_axes_and_segments_changes_no_digit():
+    """One scratch buffer for every axis (analysis._analyze_series) and every segment: the
+    longest segment's alphas are taken before a later, shorter segment reuses the buffer."""
+    rng = np.random.default_rng(11)
+    n = 50_000
+    segs = [(0, 9_000), (9_500, 40_000), (40_100, n)]           # the longest in the middle
+    buf = np.full(31_001, np.nan)
+    for y in (rng.standard_normal(n), 1e-3 * np.cumsum(rng.standard_normal(n)) + rng.standard_normal(n)):
+        want = allan_deviation(y, 100.0, "log:10", with_octaves=True, segments=segs)
+        got = allan_deviation(y, 100.0, "log:10", with_octaves=True, segments=segs, angle_buffer=buf)
+        for field in ("adev", "adev_lo", "adev_hi", "edf", "alpha", "n_terms"):
+            np.testing.assert_array_equal(getattr(got, field), getattr(want, field), err_msg=field)
+    with pytest.raises(InputError, match="at least 30501 elements"):
+        allan_deviation(y, 100.0, segments=segs, angle_buffer=np.empty(30_000))
+    with pytest.raises(InputError, match="contiguous 1-D float64"):
+        allan_deviation(y, 100.0, segments=segs, angle_buffer=np.empty(62_002)[::2])
