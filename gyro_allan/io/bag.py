@@ -386,6 +386,27 @@ def _blocks(path: Path, topic: str, reader, conns, with_log: bool):
         yield np.array(logs, np.int64), raws
 
 
+def _rows_equal(block: np.ndarray, start: int, ref: np.ndarray) -> np.ndarray:
+    """Which rows of the (n, size) uint8 block hold the bytes ref at start: compared as
+    little-endian 8-byte words (the last one masked), which reads each row's bytes once;
+    np.all(block[:, start:start + len(ref)] == ref, axis=1) reduced a short axis per row,
+    0.66 s of the 10 h bag's read (by hand). Rows too short for whole words: that."""
+    width = len(ref)
+    words = -(-width // 8)
+    if width == 0 or start + 8 * words > block.shape[1] or block.strides[1] != 1:
+        return np.all(block[:, start:start + width] == ref, axis=1)
+    w = block[:, start:start + 8 * words].view("<u8")
+    pad = np.zeros(8 * words, np.uint8)
+    pad[:width] = ref
+    mask = np.zeros(8 * words, np.uint8)
+    mask[:width] = 0xFF
+    r, m = pad.view("<u8"), mask.view("<u8")
+    same = (w[:, 0] & m[0]) == r[0]
+    for j in range(1, words):
+        same &= (w[:, j] & m[j]) == r[j]
+    return same
+
+
 def _decode(payload, ros1: bool, deserialize, msgtype: str, out=None, frame_id: str | None = None):
     """Decode one block: an (n, size) uint8 array of equal-size messages, or a list of bytes;
     into ``out`` (stamps, gyro, accel of n rows) when given, and then the arrays returned are
@@ -442,13 +463,13 @@ def _decode(payload, ros1: bool, deserialize, msgtype: str, out=None, frame_id: 
                 # two IMUs on one topic share a size when their frame_ids are as long: compare the bytes
                 fb = buf[:, 16:16 + flen]
                 ref = fb[int(np.argmax(ok))]
-                same = np.all(fb == ref, axis=1)
+                same = _rows_equal(buf, 16, ref)
                 found = [ref, *(np.unique(fb[ok & ~same], axis=0) if not same[ok].all() else ())]
                 names = [bytes(f).decode(errors="replace") for f in found]
                 frames.update(dict.fromkeys(names))
                 if frame_id is not None:
                     want = np.frombuffer(frame_id.encode(), np.uint8)
-                    match = np.all(fb == want, axis=1) if want.size == flen else np.zeros(len(fb), bool)
+                    match = _rows_equal(buf, 16, want) if want.size == flen else np.zeros(len(fb), bool)
                     valid[idx[ok & ~match]] = False
             rest = idx[~ok]
         for i in rest:

@@ -116,6 +116,39 @@ def test_single_mcap_file_and_frame_id_that_changes_within_the_topic(tmp_path):
         assert s.frame_id == fid and s.frame_ids == ("imu_link_long_name", "imu")
 
 
+@pytest.mark.parametrize("pair", [("imu_a", "imu_b"), ("imu_link_left_0001", "imu_link_left_0002"),
+                                  ("left_imu_link_x", "rght_imu_link_x")])
+def test_two_frames_of_one_length_are_told_apart_by_every_byte(tmp_path, pair):
+    """Same-size messages: the frame ids are compared in 8-byte words (io.bag._rows_equal);
+    a difference in the first byte, the last byte of a last partial word, or a whole word."""
+    st, g, a = data()
+    d = tmp_path / "same_length_ids"
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+    store = get_typestore(Stores.ROS2_KILTED)
+    with Writer(d, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        c = w.add_connection("/imu", "sensor_msgs/msg/Imu", typestore=store)
+        for i in range(N):
+            fid = pair[1] if i % 5 == 2 else pair[0]
+            w.write(c, int(st[i]), imu_cdr.encode_cdr(st[i:i + 1], g[i:i + 1], a[i:i + 1], fid)[0].tobytes())
+    f = next(d.glob("*.mcap"))
+    with pytest.raises(InputError, match=rf"carries messages of 2 frames \('{pair[0]}', '{pair[1]}'\)"):
+        read_imu(f, "/imu")
+    for fid, rows in ((pair[0], np.arange(N) % 5 != 2), (pair[1], np.arange(N) % 5 == 2)):
+        s = read_imu(f, "/imu", frame_id=fid)
+        np.testing.assert_array_equal(s.gyro_rad_s, g[rows])
+
+
+def test_rows_equal_is_the_byte_comparison_on_any_width_and_row_stride():
+    rng = np.random.default_rng(0)
+    for width in (0, 1, 7, 8, 9, 16, 17, 40):
+        for size in (16 + width, 16 + width + 3, 300):              # too short for whole words, or not
+            blk = rng.integers(0, 3, (500, size + 5)).astype(np.uint8)[:, :size]     # strided rows
+            ref = blk[3, 16:16 + width].copy()
+            blk[::7, 16:16 + width] = ref
+            np.testing.assert_array_equal(bag._rows_equal(blk, 16, ref), np.all(blk[:, 16:16 + width] == ref, axis=1))
+
+
 def test_disorder_duplicates_and_gaps_are_reported_with_positions(tmp_path):
     st, g, a = data()
     st = st.copy()
