@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench_selection_speed import baseline_tree
+from bench_selection_speed import baseline_tree, revisions
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -96,13 +96,7 @@ def main() -> None:
     ap.add_argument("--hours", type=float, default=10.0)
     ap.add_argument("--out", default=str(HERE / "results"))
     args = ap.parse_args()
-    git = ["git", "-C", str(ROOT)]
-    rev = subprocess.run([*git, "rev-parse", "--short", args.baseline], capture_output=True, text=True,
-                         check=True).stdout.strip()
-    head = subprocess.run([*git, "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                          check=True).stdout.strip()
-    dirty = bool(subprocess.run([*git, "status", "--porcelain", "gyro_allan", "setup.py"], capture_output=True,
-                                text=True, check=True).stdout.strip())
+    rev, head, dirty = revisions(args.baseline)
     t0 = time.perf_counter()
     runs: dict[str, list[dict]] = {"baseline": [], "current": []}
     values: dict[str, dict] = {}

@@ -68,6 +68,20 @@ def baseline_tree(rev: str, into: Path) -> Path:
     return into
 
 
+def revisions(baseline: str) -> tuple[str, str, bool]:
+    """The baseline's and HEAD's short hashes, and whether this tree's package (gyro_allan,
+    setup.py) has uncommitted changes: what a bench against a named revision reports."""
+    git = ["git", "-C", str(ROOT)]
+
+    def short(rev: str) -> str:
+        return subprocess.run([*git, "rev-parse", "--short", rev], capture_output=True, text=True,
+                              check=True).stdout.strip()
+
+    dirty = bool(subprocess.run([*git, "status", "--porcelain", "gyro_allan", "setup.py"], capture_output=True,
+                                text=True, check=True).stdout.strip())
+    return short(baseline), short("HEAD"), dirty
+
+
 def build_in_place(tree: Path) -> None:
     """A source tree with compiled loops (gyro_allan/core/_kernels.c) gets them built beside
     their source, so that PYTHONPATH=tree imports them; a tree with numba kernels needs nothing."""
@@ -90,12 +104,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--out", default=str(HERE / "results"))
     args = ap.parse_args()
-    rev = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", args.baseline], capture_output=True,
-                         text=True, check=True).stdout.strip()
-    head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
-                          text=True, check=True).stdout.strip()
-    dirty = bool(subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "gyro_allan"],
-                                capture_output=True, text=True, check=True).stdout.strip())
+    rev, head, dirty = revisions(args.baseline)
     times: dict[str, dict[str, list[float]]] = {"baseline": {c: [] for c in CASES},
                                                  "current": {c: [] for c in CASES}}
     chosen: dict[str, dict[str, list[str]]] = {}

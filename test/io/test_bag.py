@@ -93,18 +93,22 @@ def test_prefault_populates_the_sample_pages_and_leaves_decoded_rows_as_they_are
     assert np.all(a[1000:] == 0.0) and np.all(b[1000:] == 0)   # fresh anonymous pages are zero
 
 
-def test_single_mcap_file_and_frame_id_that_changes_within_the_topic(tmp_path):
-    st, g, a = data()
-    d = tmp_path / "two_ids"
+def two_frame_mcap(d, st, g, a, frame_of) -> Path:
+    """An mcap bag of the N samples on /imu, message i with header.frame_id frame_of(i)."""
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
     store = get_typestore(Stores.ROS2_KILTED)
     with Writer(d, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         c = w.add_connection("/imu", "sensor_msgs/msg/Imu", typestore=store)
         for i in range(N):
-            fid = "imu" if i % 3 else "imu_link_long_name"
-            w.write(c, int(st[i]), imu_cdr.encode_cdr(st[i:i + 1], g[i:i + 1], a[i:i + 1], fid)[0].tobytes())
-    f = next(d.glob("*.mcap"))
+            w.write(c, int(st[i]), imu_cdr.encode_cdr(st[i:i + 1], g[i:i + 1], a[i:i + 1], frame_of(i))[0].tobytes())
+    return next(d.glob("*.mcap"))
+
+
+def test_single_mcap_file_and_frame_id_that_changes_within_the_topic(tmp_path):
+    st, g, a = data()
+    d = tmp_path / "two_ids"
+    f = two_frame_mcap(d, st, g, a, lambda i: "imu" if i % 3 else "imu_link_long_name")
     # two frames on one topic are two IMUs, or one renamed: refused, each read by its frame_id
     with pytest.raises(InputError, match=r"carries messages of 2 frames \('imu_link_long_name', 'imu'\)"):
         read_imu(f, "/imu")
@@ -122,16 +126,7 @@ def test_two_frames_of_one_length_are_told_apart_by_every_byte(tmp_path, pair):
     """Same-size messages: the frame ids are compared in 8-byte words (io.bag._rows_equal);
     a difference in the first byte, the last byte of a last partial word, or a whole word."""
     st, g, a = data()
-    d = tmp_path / "same_length_ids"
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.typesys import Stores, get_typestore
-    store = get_typestore(Stores.ROS2_KILTED)
-    with Writer(d, version=9, storage_plugin=StoragePlugin.MCAP) as w:
-        c = w.add_connection("/imu", "sensor_msgs/msg/Imu", typestore=store)
-        for i in range(N):
-            fid = pair[1] if i % 5 == 2 else pair[0]
-            w.write(c, int(st[i]), imu_cdr.encode_cdr(st[i:i + 1], g[i:i + 1], a[i:i + 1], fid)[0].tobytes())
-    f = next(d.glob("*.mcap"))
+    f = two_frame_mcap(tmp_path / "same_length_ids", st, g, a, lambda i: pair[1] if i % 5 == 2 else pair[0])
     with pytest.raises(InputError, match=rf"carries messages of 2 frames \('{pair[0]}', '{pair[1]}'\)"):
         read_imu(f, "/imu")
     for fid, rows in ((pair[0], np.arange(N) % 5 != 2), (pair[1], np.arange(N) % 5 == 2)):
