@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench_selection_speed import baseline_tree, revisions
+from bench_selection_speed import alternating, revisions
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -98,15 +98,7 @@ def main() -> None:
     args = ap.parse_args()
     rev, head, dirty = revisions(args.baseline)
     t0 = time.perf_counter()
-    runs: dict[str, list[dict]] = {"baseline": [], "current": []}
-    values: dict[str, dict] = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        trees = {"baseline": baseline_tree(rev, Path(tmp)), "current": ROOT}
-        for _ in range(args.rounds):
-            for name, tree in trees.items():
-                got = run(tree, args.hours)
-                runs[name].append(got["times"])
-                values[name] = got["values"]
+    runs, values = alternating(rev, args.rounds, lambda tree: run(tree, args.hours))
     med = {name: {k: float(np.median([r[k] for r in rs])) for k, _ in ROWS} for name, rs in runs.items()}
     diff = _largest_difference(values["current"], values["baseline"])
     lines = [f"# In-memory stages of the analysis (`python bench/bench_axes_stage.py --baseline {args.baseline} "

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench_selection_speed import baseline_tree, revisions
+from bench_selection_speed import alternating, revisions
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -107,18 +107,7 @@ def main() -> None:
     args = ap.parse_args()
     rev, head, dirty = revisions(args.baseline)
     t0 = time.perf_counter()
-    runs: dict[str, list[dict]] = {"baseline": [], "current": []}
-    values: dict[str, dict] = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        base = baseline_tree(rev, Path(tmp))
-        trees = {"baseline": base, "current": ROOT}
-        for tree in trees.values():
-            run(tree)                                  # untimed: numba's cache, the pages
-        for _ in range(args.rounds):
-            for name, tree in trees.items():
-                got = run(tree)
-                runs[name].append(got["times"])
-                values[name] = got["values"]
+    runs, values = alternating(rev, args.rounds, run, warm=True)      # warm: numba's cache, the pages
     med = {name: {k: float(np.median([r[k] for r in rs])) for k, _ in ROWS} for name, rs in runs.items()}
     diff = {}
     for k in values["current"]:

@@ -82,6 +82,24 @@ def revisions(baseline: str) -> tuple[str, str, bool]:
     return short(baseline), short("HEAD"), dirty
 
 
+def alternating(rev: str, rounds: int, run, warm: bool = False) -> tuple[dict[str, list[dict]], dict[str, dict]]:
+    """run(tree) -> {"times": ..., "values": ...} for the baseline revision (extracted with
+    baseline_tree) and this tree, alternating for ``rounds`` (after one untimed run of each
+    when warm): each side's times per round, and its last values."""
+    runs: dict[str, list[dict]] = {"baseline": [], "current": []}
+    values: dict[str, dict] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        trees = {"baseline": baseline_tree(rev, Path(tmp)), "current": ROOT}
+        for tree in trees.values() if warm else ():
+            run(tree)
+        for _ in range(rounds):
+            for name, tree in trees.items():
+                got = run(tree)
+                runs[name].append(got["times"])
+                values[name] = got["values"]
+    return runs, values
+
+
 def build_in_place(tree: Path) -> None:
     """A source tree with compiled loops (gyro_allan/core/_kernels.c) gets them built beside
     their source, so that PYTHONPATH=tree imports them; a tree with numba kernels needs nothing."""
