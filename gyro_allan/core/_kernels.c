@@ -1,5 +1,6 @@
-/* The Allan variance's three record-length loops (gyro_allan.core.allan) and the
- * simulator's rate-ramp filter, compiled by setup.py when the package is installed.
+/* The Allan variance's record-length loops (gyro_allan.core.allan), the simulator's
+ * rate-ramp filter and the motion check's batch medians, compiled by setup.py when the
+ * package is installed.
  *
  * Written by hand in C, not numba, for the start-up: these loops were numba kernels
  * cached on disk, and every process that computed one Allan curve paid numba's import
@@ -10,13 +11,15 @@
  *
  * The Allan functions take 1-D float64 buffers of any stride (a row-major Imu record's
  * column is strided by six), check them, and release the GIL while they loop, so
- * allan.second_difference_sums runs pieces of one record on a thread pool. The fourth
- * function is the simulator's second-order rate-ramp filter (core/simulate.py), numba's
- * other kernel, moved here with them so that no path imports numba. The fifth gives the
- * medians of a record's fixed-size batches for the motion check of a bag
- * (recording.find_motion): numpy.median over a (batches, step) view took 1.44 s of the
- * 10 h, 1 kHz bag's read (three gyro axes, 10 s batches; copy, two-point partition and
- * mean per row), by hand.
+ * allan.second_difference_sums runs pieces of one record on a thread pool. The
+ * simulator's second-order rate-ramp filter (core/simulate.py), numba's other kernel,
+ * moved here with them so that no path imports numba. Two loops were numpy
+ * until they showed in a profile of the 10 h, 1 kHz analysis (by hand): the angle record
+ * (angle_sums: numpy's mean, its refinement and a chunked cumsum, 0.29 s of one core an
+ * axis) and the medians of a record's fixed-size batches for the motion check of a bag
+ * (batch_medians, recording.find_motion: numpy.median over a (batches, step) view, 1.44 s
+ * of the read for three gyro axes in 10 s batches; a copy, a two-point partition and a
+ * mean per row).
  *
  * Overlapping Allan variance: sum_k (x[k+2m] - 2 x[k+m] + x[k])^2 (IEEE Std 952-1997
  * eq. C.14; NIST SP 1065 eq. 11).

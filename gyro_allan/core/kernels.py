@@ -1,7 +1,8 @@
 """The record-length loops, compiled: typed wrappers of the C extension ``_kernels``.
 
-``_kernels.c`` holds the Allan variance's three loops, the simulator's second-order
-rate-ramp filter and the motion check's batch medians; setup.py compiles it when the package is installed (``pip install .``,
+``_kernels.c`` holds the Allan variance's loops (angle sums, overlapping sums, lag-1 power
+sums, smallest step), the simulator's second-order rate-ramp filter and the motion check's
+batch medians; setup.py compiles it when the package is installed (``pip install .``,
 ``colcon build``), and ``scripts/env.sh`` also builds it into the source tree, which the
 tests import. Why C and not numba, and how fast: the file's head comment.
 """
