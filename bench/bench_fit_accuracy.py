@@ -2,6 +2,7 @@
 
     python bench/bench_fit_accuracy.py [--seeds 100] [--seed-base 20000] [--jobs 2] [--quick]
         [--only CASE:HOURS] [--out bench/results]
+    python bench/bench_fit_accuracy.py --render DIR   # a saved run's tables and targets again, runs nothing
 
 Monte Carlo on synthetic data with known truth (gyro_allan.core.simulate), every seed a
 new recording. Thresholds were chosen on --seed-base 0; the tables report --seed-base
@@ -191,6 +192,7 @@ def summarise(runs: list[dict]) -> list[dict]:
                 cis = [c for c in cis if c is not None]
                 if cis:
                     entry["coverage68"] = float(np.mean([lo <= tv <= hi for lo, hi in cis]))
+                    entry["coverage_runs"] = len(cis)
                 if name in truth.parameters and method == "allan-gls":
                     pv = truth.parameters[name]
                     got = [(r["methods"][method]["params"][name], r["methods"][method]["param_ci68"][name])
@@ -266,10 +268,12 @@ def targets(rows: list[dict]) -> list[str]:
                f"({worst[0]['case']} {worst[0]['hours'] * 60:.0f} min, {SYM[worst[1]]}) (target <= 5 %): "
                f"{'met' if worst[2]['wrongly_kept'] <= 0.05 else 'MISSED'}")
     cov = [(r, n, e) for r in gls for n, e in r["terms"].items() if "coverage68" in e]
-    bad = [(r, n, e) for r, n, e in cov if abs(e["coverage68"] - 0.68) > 0.05]
+    bad = [(r, n, e) for r, n, e in cov
+           if _outside_band(round(e["coverage68"] * _coverage_runs(r, e)), _coverage_runs(r, e))]
     out.append(f"68 % coverage outside 68 +- 5 %: {len(bad)} of {len(cov)} kept terms"
                + (": " + ", ".join(f"{r['case']} {r['hours'] * 60:.0f} min {SYM[n]} {100 * e['coverage68']:.0f} %"
                                    for r, n, e in bad) if bad else "") + f" {'(met)' if not bad else '(MISSED)'}")
+    out.append(coverage_calibration(cov, len(bad)))
     unannounced = max(r["misfit_without_statement"] for r in gls)
     out.append(f"chi2/dof > 3 without the no-fit statement: {100 * unannounced:.0f} % of runs at worst "
                f"(target 0): {'met' if unannounced == 0 else 'MISSED'}")
@@ -292,6 +296,37 @@ def targets(rows: list[dict]) -> list[str]:
                        f"{100 * crb_median_rel_err_k(hours):.1f} %): "
                        f"{'met' if e.get('median_abs', 1) <= goal else 'MISSED'}")
     return out
+
+
+def _coverage_runs(row: dict, e: dict) -> int:
+    """How many 68 % intervals a coverage is over (results before coverage_runs: the kept runs)."""
+    return e.get("coverage_runs", round(row["runs"] * (1.0 - e.get("wrongly_omitted", 0.0))))
+
+
+def _outside_band(hits: np.ndarray | int, n: int) -> np.ndarray | bool:
+    """hits of n outside 68 +- 5 %, counted in runs so 63 of 100 is inside as 73 of 100 is
+    (in floats, 0.63 - 0.68 is 0.05000000000000004)."""
+    return np.abs(hits - 0.68 * n) > 0.05 * n + 1e-9
+
+
+def coverage_calibration(cov: list[tuple[dict, str, dict]], n_outside: int) -> str:
+    """What calibrated 68 % intervals would show on these rows, as one line: the pooled
+    coverage and its binomial standard error, Pearson's chi-square of the rows against 68 %
+    (sum (h - 0.68 n)^2 / (0.68 * 0.32 n), ~ chi2(rows) when every interval is calibrated;
+    Pearson 1900), and how many rows a calibrated interval leaves outside 68 +- 5 % at these
+    run counts (the sum of each row's exact Binomial(n, 0.68) mass outside the band)."""
+    from scipy.stats import binom, chi2
+
+    ns = np.array([_coverage_runs(r, e) for r, _, e in cov])
+    hits = np.array([round(e["coverage68"] * n) for (_, _, e), n in zip(cov, ns)])
+    pooled, se = hits.sum() / ns.sum(), math.sqrt(0.68 * 0.32 / ns.sum())
+    stat = float(np.sum((hits - 0.68 * ns) ** 2 / (0.68 * 0.32 * ns)))
+    p_out = np.array([binom.pmf(x, n, 0.68)[_outside_band(x, n)].sum()
+                      for n in ns for x in [np.arange(n + 1)]])
+    return (f"68 % coverage against calibration: pooled {100 * pooled:.1f} % +- {100 * se:.1f} over {ns.sum()} "
+            f"intervals; the rows' chi-square {stat:.1f} on {ns.size} (p = {chi2.sf(stat, ns.size):.2g}); "
+            f"calibrated intervals would leave {p_out.sum():.1f} +- {math.sqrt(np.sum(p_out * (1 - p_out))):.1f} "
+            f"of {ns.size} rows outside 68 +- 5 % at these run counts (here {n_outside})")
 
 
 def crb_median_rel_err_k(hours: float, fs: float = 200.0, n_rad: float = 1e-3, k: float = 2e-5) -> float:
@@ -369,6 +404,22 @@ def plot(rows: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
+def render(out: Path) -> None:
+    """Re-write out/fit_accuracy.md from out/fit_accuracy.json (markdown and targets of this
+    version), keeping the lines above the old file's first table (notes written by hand)."""
+    saved = json.loads((out / "fit_accuracy.json").read_text())
+    md = out / "fit_accuracy.md"
+    old = md.read_text().splitlines() if md.exists() else []
+    notes = old[:next((i for i, line in enumerate(old) if line.startswith("|")), len(old))]
+    checks = targets(saved["rows"])
+    text = "\n".join(notes + [markdown(saved["rows"], saved["real"]), "", *(f"- {c}" for c in checks)]) + "\n"
+    tmp = md.with_suffix(".md.tmp")
+    tmp.write_text(text)
+    tmp.replace(md)
+    for c in checks:
+        print(c)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, default=100)
@@ -378,7 +429,13 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="crm100 at 1 h only (a smoke run)")
     ap.add_argument("--only", help="one case and length, e.g. crm100:3 (for a tighter coverage estimate)")
     ap.add_argument("--out", default="bench/results")
+    ap.add_argument("--render", metavar="DIR",
+                    help="runs nothing: re-writes DIR/fit_accuracy.md from DIR/fit_accuracy.json with this "
+                         "version's tables and targets, keeping the notes above its first table")
     args = ap.parse_args()
+    if args.render:
+        render(Path(args.render))
+        return
     tasks = [(case, h, s) for case, (_, _, hours) in CASES.items() for h in hours
              for s in range(args.seed_base, args.seed_base + args.seeds)
              if not args.quick or (case == "N+B" and h == 1.0)]
