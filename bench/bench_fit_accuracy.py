@@ -46,6 +46,7 @@ from pathlib import Path
 
 import numpy as np
 from scipy.optimize import least_squares
+from scipy.stats import binom, chi2
 
 from gyro_allan.core.allan import allan_deviation
 from gyro_allan.core.fit import closed_loop_fraction, fit_noise_model, gls_fit, readoff, select_model, term_interval
@@ -315,8 +316,6 @@ def coverage_calibration(cov: list[tuple[dict, str, dict]], n_outside: int) -> s
     (sum (h - 0.68 n)^2 / (0.68 * 0.32 n), ~ chi2(rows) when every interval is calibrated;
     Pearson 1900), and how many rows a calibrated interval leaves outside 68 +- 5 % at these
     run counts (the sum of each row's exact Binomial(n, 0.68) mass outside the band)."""
-    from scipy.stats import binom, chi2
-
     ns = np.array([_coverage_runs(r, e) for r, _, e in cov])
     hits = np.array([round(e["coverage68"] * n) for (_, _, e), n in zip(cov, ns)])
     pooled, se = hits.sum() / ns.sum(), math.sqrt(0.68 * 0.32 / ns.sum())

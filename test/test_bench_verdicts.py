@@ -3,6 +3,7 @@ against what calibrated intervals give (bench/bench_fit_accuracy.py)."""
 
 import importlib.util
 import math
+import os
 import re
 from pathlib import Path
 
@@ -12,9 +13,14 @@ _PATH = Path(__file__).resolve().parents[1] / "bench" / "bench_fit_accuracy.py"
 
 
 def _bench():
+    env = dict(os.environ)       # the bench pins BLAS threads for its workers: not for this session's
     spec = importlib.util.spec_from_file_location("bench_fit_accuracy", _PATH)
     mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    try:
+        spec.loader.exec_module(mod)
+    finally:
+        os.environ.clear()
+        os.environ.update(env)
     return mod
 
 
