@@ -134,6 +134,7 @@ def one_run(task: tuple[str, float, int]) -> dict:
                                    "param_ci68": {n: list(e.param_ci68) for n, e in fit.estimates.items()
                                                   if e.param}}
     out["selection"] = {"chosen": sel.chosen.label, "runner_up": sel.runner_up.label if sel.runner_up else None,
+                        "true_subset": set(sel.chosen.names) == set(truth.names),
                         "fits": sel.fits, "statement": sel.statement is not None,
                         "chi2_per_dof": fit.chi2_per_dof}
     out["dominant"] = dominant_terms(truth, octave.tau_s)
@@ -194,6 +195,16 @@ def summarise(runs: list[dict]) -> list[dict]:
                 if cis:
                     entry["coverage68"] = float(np.mean([lo <= tv <= hi for lo, hi in cis]))
                     entry["coverage_runs"] = len(cis)
+                if method == "allan-gls" and "true_subset" in sub[0]["selection"]:
+                    # the same coverage split by whether the chosen subset is the truth's: a
+                    # wrongly kept or dropped term moves the others' values (and intervals) with it
+                    for key, want in (("true_subset", True), ("other_subset", False)):
+                        hit = [lo <= tv <= hi for r in sub if r["selection"]["true_subset"] is want
+                               for lo, hi in [r["methods"][method]["ci68"].get(name, (math.nan, math.nan))]
+                               if not math.isnan(lo)]
+                        entry[f"coverage_runs_{key}"] = len(hit)
+                        if hit:
+                            entry[f"coverage68_{key}"] = float(np.mean(hit))
                 if name in truth.parameters and method == "allan-gls":
                     pv = truth.parameters[name]
                     got = [(r["methods"][method]["params"][name], r["methods"][method]["param_ci68"][name])
@@ -201,6 +212,10 @@ def summarise(runs: list[dict]) -> list[dict]:
                     if got:
                         entry["param_median_abs"] = float(np.median([abs(v / pv - 1) for v, _ in got]))
                         entry["param_coverage68"] = float(np.mean([c[0] <= pv <= c[1] for _, c in got]))
+                        true = [c[0] <= pv <= c[1] for r in sub if r["selection"].get("true_subset")
+                                for c in [r["methods"][method]["param_ci68"].get(name)] if c is not None]
+                        if true:
+                            entry["param_coverage68_true_subset"] = float(np.mean(true))
                 row["terms"][name] = entry
             rows.append(row)
     return rows
@@ -273,7 +288,8 @@ def targets(rows: list[dict]) -> list[str]:
            if _outside_band(round(e["coverage68"] * _coverage_runs(r, e)), _coverage_runs(r, e))]
     out.append(f"68 % coverage outside 68 +- 5 %: {len(bad)} of {len(cov)} kept terms"
                + (": " + ", ".join(f"{r['case']} {r['hours'] * 60:.0f} min {SYM[n]} {100 * e['coverage68']:.0f} %"
-                                   for r, n, e in bad) if bad else "") + f" {'(met)' if not bad else '(MISSED)'}")
+                                   + _split_text(e) for r, n, e in bad) if bad else "")
+               + f" {'(met)' if not bad else '(MISSED)'}")
     out.append(coverage_calibration(cov, len(bad)))
     unannounced = max(r["misfit_without_statement"] for r in gls)
     out.append(f"chi2/dof > 3 without the no-fit statement: {100 * unannounced:.0f} % of runs at worst "
@@ -286,8 +302,10 @@ def targets(rows: list[dict]) -> list[str]:
         for n, e in r["terms"].items():
             if "param_median_abs" in e:
                 out.append(f"{r['case']} {SYM[n]}: amplitude median |err| {100 * e.get('median_abs', math.nan):.1f} %, "
-                           f"coverage {100 * e.get('coverage68', math.nan):.0f} %; parameter median |err| "
-                           f"{100 * e['param_median_abs']:.1f} %, coverage {100 * e['param_coverage68']:.0f} %")
+                           f"coverage {100 * e.get('coverage68', math.nan):.0f} %{_split_text(e)}; parameter median "
+                           f"|err| {100 * e['param_median_abs']:.1f} %, coverage {100 * e['param_coverage68']:.0f} %"
+                           + (f" ({_pct(e, 'param_coverage68_true_subset', 0)} where the true subset was chosen)"
+                              if "param_coverage68_true_subset" in e else ""))
     for hours, goal in ((2 / 3, 0.12), (3.0, 0.06)):
         r = next((r for r in gls if r["case"] == "N+K" and abs(r["hours"] - hours) < 1e-9), None)
         if r:
@@ -297,6 +315,15 @@ def targets(rows: list[dict]) -> list[str]:
                        f"{100 * crb_median_rel_err_k(hours):.1f} %): "
                        f"{'met' if e.get('median_abs', 1) <= goal else 'MISSED'}")
     return out
+
+
+def _split_text(e: dict) -> str:
+    """' (true subset chosen: 64 % of 271; other: 34 % of 29)' when the runs recorded it."""
+    if "coverage_runs_true_subset" not in e:
+        return ""
+    parts = [f"{label}: {_pct(e, 'coverage68_' + key, 0)} of {e['coverage_runs_' + key]}"
+             for key, label in (("true_subset", "true subset chosen"), ("other_subset", "other"))]
+    return " (" + "; ".join(parts) + ")"
 
 
 def _coverage_runs(row: dict, e: dict) -> int:

@@ -51,3 +51,26 @@ def test_calibrated_rows_pass_and_narrow_intervals_fail():
     narrow = rng.binomial(n, 0.62, rows) / n          # intervals ~12 % too narrow
     p_narrow = float(re.search(r"\(p = ([0-9.e+-]+)\)", b.coverage_calibration(_rows(narrow, n), 0)).group(1))
     assert p_narrow < 1e-6
+
+
+def test_coverage_is_split_by_whether_the_true_subset_was_chosen():
+    b = _bench()
+    truth = b.CASES["N+K"][0]
+    iv = {"angle_random_walk": [0.0, 1.0], "rate_random_walk": [0.0, 1.0]}
+    miss = {"angle_random_walk": [0.0, 1.0], "rate_random_walk": [1.0, 2.0]}   # misses K's 2e-5
+
+    def run(true_subset: bool, ci: dict) -> dict:
+        return {"case": "N+K", "hours": 1.0, "allan_s": 0.0,
+                "dominant": {n: True for n in truth.names},
+                "selection": {"chosen": "N+K" if true_subset else "N+B+K", "true_subset": true_subset,
+                              "statement": False, "chi2_per_dof": 1.0},
+                "methods": {m: {"time_s": 0.0, "ieee_selection_s": 0.0,
+                                "values": {"angle_random_walk": 1e-3, "rate_random_walk": 2e-5}, "ci68": ci,
+                                "params": {}, "param_ci68": {}} for m in b.METHODS}}
+
+    runs = [run(True, iv)] * 6 + [run(True, miss)] * 2 + [run(False, miss)] * 2
+    k = next(r for r in b.summarise(runs) if r["method"] == "allan-gls")["terms"]["rate_random_walk"]
+    assert k["coverage68"] == 0.6 and k["coverage_runs"] == 10
+    assert k["coverage68_true_subset"] == 0.75 and k["coverage_runs_true_subset"] == 8
+    assert k["coverage68_other_subset"] == 0.0 and k["coverage_runs_other_subset"] == 2
+    assert b._split_text(k) == " (true subset chosen: 75 % of 8; other: 0 % of 2)"
