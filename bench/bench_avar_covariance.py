@@ -33,13 +33,13 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import argparse
 import json
 import multiprocessing as mp
-import subprocess
 import time
 from pathlib import Path
 
 import numpy as np
 
 from bench_fit_accuracy import CASES, recording
+from bench_selection_speed import revisions
 from gyro_allan.core.allan import allan_deviation
 from gyro_allan.core.fit import _model_stats, avar_covariance
 from gyro_allan.core.model import avar_basis
@@ -48,7 +48,8 @@ HERE = Path(__file__).resolve().parent
 
 
 def octave_avar(task: tuple[str, float, int]) -> tuple[np.ndarray, object]:
-    """One recording's octave AVAR (the grid the fit uses), and the result for the first seed."""
+    """One recording's octave AVAR (the grid the fit uses) and its Allan result, whose grid
+    (taus, segments) is every seed's: the caller keeps the first."""
     case, hours, seed = task
     y, rate = recording(case, hours, seed)
     res = allan_deviation(y, rate, "log:10", with_octaves=True).octave()
@@ -122,16 +123,17 @@ def main() -> None:
             if "rate_ramp" in CASES[case][0].names:
                 rows.append(check(case, hours, avars, got[0][1], ramp_cross=True))
     wall = time.perf_counter() - t0
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, capture_output=True,
-                            text=True).stdout.strip()
+    _, commit, dirty = revisions("HEAD")
+    commit += " with uncommitted changes to the package" if dirty else ""
     head = (f"# The AVAR covariance model against Monte Carlo (`python bench/bench_avar_covariance.py "
             f"--cases {args.cases} --runs {args.runs} --seed-base {args.seed_base}`, at {commit}, {wall:.0f} s)")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "avar_covariance.json").write_text(json.dumps({"commit": commit, "seed_base": args.seed_base,
                                                           "wall_s": wall, "rows": rows}, indent=1))
-    (out / "avar_covariance.md").write_text(markdown(rows, head))
-    print(markdown(rows, head).split("\n\n")[1])
+    text = markdown(rows, head)
+    (out / "avar_covariance.md").write_text(text)
+    print(text.split("\n\n")[1])
     print(f"wrote {out}/avar_covariance.{{md,json}}")
 
 
