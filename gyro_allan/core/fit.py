@@ -870,6 +870,8 @@ _PROFILE_PER_OCTAVE = 2
 _PARAMETRIC_BASES = 3
 #: grid points of a profile fitted fully after the screen
 _PROFILE_FULL = 3
+#: screens of a profile's grid at most: the base model's covariance, then the best fit's
+_PROFILE_SCREENS = 4
 #: a profile is refined until -2 ln L rises by at most this over one step (about 2 sd)
 _PROFILE_RISE = 4.0
 #: ... or its step in ln p is this small
@@ -914,37 +916,70 @@ def _profile(res: AllanResult, names: tuple[str, ...], name: str, fixed: dict[st
             tried[p] = _subset_fit(res, names, floor, {**fixed, name: p})
         return tried[p]
 
-    # screen the grid by one GLS solve each at the base model's covariance (whitener),
-    # then fit fully the best few: the full iterated fit costs ~10 solves
-    proxy = np.array([_screen(res, names, {**fixed, name: float(p)}, whitener) for p in grid])
-    best = min((float(grid[i]) for i in np.argsort(proxy)[:_PROFILE_FULL]), key=lambda p: at(p).neg2_log_l)
-    step = math.log(grid[1] / grid[0]) if grid.size > 1 else 0.0
-    edge = best in (float(grid[0]), float(grid[-1]))
-    for _ in range(2):
-        step /= 2.0
-        best = min((best * math.exp(-step), best, best * math.exp(step)), key=lambda p: at(float(p)).neg2_log_l)
-    # go on halving while the profile rises by more than _PROFILE_RISE over one step, so the
-    # curvature below is the minimum's own: a sinusoid's f0 is known to ~0.1 %, 40x finer
-    # than the grid's step after two halvings, and a parabola through points that far out
-    # made its 68 % intervals cover 37 % of 100 recordings (tuning seeds 60000.., by hand). (Shrinking the step at once to
-    # where a parabola through the rise reaches _PROFILE_RISE lost the minimum: each step's
-    # three-point search moves the best by one step only.)
-    while step > _PROFILE_MIN_STEP:
-        rise = min(at(best * math.exp(-step)).neg2_log_l, at(best * math.exp(step)).neg2_log_l) \
-            - at(best).neg2_log_l
-        if rise <= _PROFILE_RISE:
+    # screen the grid by one GLS solve each at the base model's covariance (whitener), then
+    # fit fully the best few: the full iterated fit costs ~10 solves
+    def screened(w: np.ndarray, keep: list[float]) -> float:
+        proxy = np.array([_screen(res, names, {**fixed, name: float(p)}, w) for p in grid])
+        return min([float(grid[i]) for i in np.argsort(proxy)[:_PROFILE_FULL]] + keep, key=lambda p: at(p).neg2_log_l)
+
+    first = screened(whitener, [])
+    # The base model's covariance (without this term) can rank the grid wrongly: an N-only
+    # fit of a Markov hump ranks the longest T_c first, and the search below moves a step at
+    # a time, so N + M1 was left at T_c = 134 s, -2 ln L 60 above its minimum at 22 s, and
+    # lost to N + K + M1 (the absent K kept in 10 % of 300 N + M recordings, seeds 70000..,
+    # bench_fit_accuracy.py). So the grid is screened again at the best full fit's own
+    # covariance until its best stays, then walked, fully fitted, to a grid point whose
+    # neighbours are no better; both that point and the first screen's best are refined
+    # (a sinusoid's minimum is narrower than the grid's step, so the deeper grid point need
+    # not hold the deeper minimum) and the lower minimum is kept.
+    walked = first
+    for _ in range(_PROFILE_SCREENS - 1):
+        new = screened(at(walked).gls.whitener, [walked])
+        if new == walked:
             break
-        step /= 2.0
-        best = min((best * math.exp(-step), best, best * math.exp(step)), key=lambda p: at(float(p)).neg2_log_l)
-    fit = at(float(best))
-    lo_fit, hi_fit = at(best * math.exp(-step)), at(best * math.exp(step))
-    curv = (lo_fit.neg2_log_l + hi_fit.neg2_log_l - 2.0 * fit.neg2_log_l) / step**2 if step > 0 else 0.0
-    if curv > 0:   # the parabola's vertex through the last three points
-        shift = -(hi_fit.neg2_log_l - lo_fit.neg2_log_l) / (2.0 * step * curv)
-        if abs(shift) < step:
-            vertex = best * math.exp(shift)
-            if at(vertex).neg2_log_l < fit.neg2_log_l:
-                best, fit = vertex, at(vertex)
+        walked = new
+    i = int(np.argmin(np.abs(grid - walked)))
+    while True:
+        j = min((k for k in (i - 1, i, i + 1) if 0 <= k < grid.size), key=lambda k: at(float(grid[k])).neg2_log_l)
+        if j == i:
+            break
+        i = j
+    walked = float(grid[i])
+
+    def refine(best: float) -> tuple[float, float]:
+        step = math.log(grid[1] / grid[0]) if grid.size > 1 else 0.0
+        for _ in range(2):
+            step /= 2.0
+            best = min((best * math.exp(-step), best, best * math.exp(step)), key=lambda p: at(float(p)).neg2_log_l)
+        # go on halving while the profile rises by more than _PROFILE_RISE over one step, so
+        # the curvature below is the minimum's own: a sinusoid's f0 is known to ~0.1 %, 40x
+        # finer than the grid's step after two halvings, and a parabola through points that
+        # far out made its 68 % intervals cover 37 % of 100 recordings (tuning seeds 60000..,
+        # by hand). (Shrinking the step at once to where a parabola through the rise reaches
+        # _PROFILE_RISE lost the minimum: each step's three-point search moves the best by
+        # one step only.)
+        while step > _PROFILE_MIN_STEP:
+            rise = min(at(best * math.exp(-step)).neg2_log_l, at(best * math.exp(step)).neg2_log_l) \
+                - at(best).neg2_log_l
+            if rise <= _PROFILE_RISE:
+                break
+            step /= 2.0
+            best = min((best * math.exp(-step), best, best * math.exp(step)), key=lambda p: at(float(p)).neg2_log_l)
+        fit = at(float(best))
+        lo_fit, hi_fit = at(best * math.exp(-step)), at(best * math.exp(step))
+        curv = (lo_fit.neg2_log_l + hi_fit.neg2_log_l - 2.0 * fit.neg2_log_l) / step**2 if step > 0 else 0.0
+        if curv > 0:   # the parabola's vertex through the last three points
+            shift = -(hi_fit.neg2_log_l - lo_fit.neg2_log_l) / (2.0 * step * curv)
+            if abs(shift) < step:
+                vertex = best * math.exp(shift)
+                if at(vertex).neg2_log_l < fit.neg2_log_l:
+                    best = vertex
+        return float(best), step
+
+    (best, step), start = min(((refine(p), p) for p in dict.fromkeys((first, walked))),
+                              key=lambda e: at(e[0][0]).neg2_log_l)
+    fit = at(best)
+    edge = start in (float(grid[0]), float(grid[-1]))
     # 68 % interval where -2 ln L rises by 1: from the curvature in ln p at the last step,
     # or, where that is not convex, from every parameter value tried
     lo_fit, hi_fit = at(best * math.exp(-step)), at(best * math.exp(step))

@@ -358,6 +358,23 @@ class TestAnnexCTerms:
                 errs.append(abs(fit.estimates["markov_1"].param / 30.0 - 1))
         assert found >= 5 and np.median(errs) < 0.3
 
+    def test_the_markov_profile_reaches_the_grids_best_correlation_time(self):
+        # N + M1 is profiled from the covariance of an N-only fit, which ranks the longest
+        # T_c first: in 4 of these 12 recordings (seeds 40..51) the profile stopped at
+        # T_c = 33-67 s with -2 ln L 0.6-11 above the best grid point (31-43 s), and in 3 of
+        # them N + K + M1 won with an absent K (by hand, before the profile screened again).
+        # The profile must end no worse than any grid point.
+        from gyro_allan.core.fit import _param_grid, _subset_fit, select_model
+        names = ("angle_random_walk", "markov_1")
+        for seed in range(40, 52):
+            y = simulate(self.TRUTH, 3600, 100.0, np.random.default_rng(seed))
+            res = allan_deviation(y, 100.0, "log:10", with_octaves=True).octave()
+            sel = select_model(res)
+            profiled = sel.by_names(names)
+            grid = min(_subset_fit(res, names, 0.0, {"markov_1": float(t)}).neg2_log_l
+                       for t in _param_grid("markov_1", res))
+            assert profiled.neg2_log_l <= grid + 1e-6, (seed, profiled.params, profiled.neg2_log_l, grid)
+
     def test_model_json_carries_the_parameter_and_the_ekf_summary(self, tmp_path):
         from gyro_allan.report import load_model_json
         fit = fit_of(self.TRUTH, 3600, 100.0, 41)
