@@ -74,3 +74,47 @@ def test_coverage_is_split_by_whether_the_true_subset_was_chosen():
     assert k["coverage68_true_subset"] == 0.75 and k["coverage_runs_true_subset"] == 8
     assert k["coverage68_other_subset"] == 0.0 and k["coverage_runs_other_subset"] == 2
     assert b._split_text(k) == " (true subset chosen: 75 % of 8; other: 0 % of 2)"
+
+
+def _covariance_bench():
+    import sys
+    env, path = dict(os.environ), list(sys.path)
+    sys.path.insert(0, str(_PATH.parent))
+    try:
+        spec = importlib.util.spec_from_file_location("bench_avar_covariance", _PATH.parent / "bench_avar_covariance.py")
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+    finally:
+        os.environ.clear()
+        os.environ.update(env)
+        sys.path[:] = path
+    return mod
+
+
+def test_the_exact_gaussian_covariance_reproduces_the_avar_and_greenhalls_variances():
+    # the covariance bench's exact reference (Isserlis' theorem over every pair of Allan
+    # differences): its lag-0 kernel is each term's AVAR, a Markov term's included, and for
+    # power laws its diagonal is that of Greenhall & Riley's EDF, which the fit uses (they
+    # agree to 3e-4 here: past 100 terms the EDF takes the paper's large-M forms)
+    from gyro_allan.core.allan import allan_deviation
+    from gyro_allan.core.fit import _model_stats, avar_covariance
+    from gyro_allan.core.model import NoiseModel, avar_basis
+    b = _covariance_bench()
+    rate = 100.0
+    markov = NoiseModel({"angle_random_walk": 1e-4, "markov_1": 3e-4}, parameters={"markov_1": 3.0})
+    tau = np.array([0.01, 0.32, 2.56, 10.24, 81.92])
+    c0 = [b.difference_covariance(markov, np.zeros(1, dtype=np.int64), int(round(t * rate)), int(round(t * rate)),
+                                  1.0 / rate)[0] for t in tau]
+    np.testing.assert_allclose(c0, markov.avar(tau), rtol=1e-9)
+    truth = NoiseModel({"angle_random_walk": 1e-3, "rate_random_walk": 2e-5})
+    y = np.random.default_rng(3).standard_normal(30_000)
+    res = allan_deviation(y, rate, "log:10", with_octaves=True).octave()
+    names = truth.names
+    c2 = np.array([truth.coefficients[n] ** 2 for n in names])
+    g = avar_basis(res.tau_s, names, None)
+    edf, shares = _model_stats(c2, names, res, None, g)
+    model = avar_covariance(g @ c2, edf, shares, names, res)
+    exact = b.exact_covariance(truth, res)
+    np.testing.assert_allclose(np.diag(exact), np.diag(model), rtol=1e-3)
+    # and a term without a closed-form C (bias instability) has no exact reference here
+    assert b.exact_covariance(NoiseModel({"angle_random_walk": 1e-3, "bias_instability": 1e-4}), res) is None

@@ -925,13 +925,14 @@ def _profile(res: AllanResult, names: tuple[str, ...], name: str, fixed: dict[st
     first = screened(whitener, [])
     # The base model's covariance (without this term) can rank the grid wrongly: an N-only
     # fit of a Markov hump ranks the longest T_c first, and the search below moves a step at
-    # a time, so N + M1 was left at T_c = 134 s, -2 ln L 60 above its minimum at 22 s, and
-    # lost to N + K + M1 (the absent K kept in 10 % of 300 N + M recordings, seeds 70000..,
-    # bench_fit_accuracy.py). So the grid is screened again at the best full fit's own
-    # covariance until its best stays, then walked, fully fitted, to a grid point whose
-    # neighbours are no better; both that point and the first screen's best are refined
-    # (a sinusoid's minimum is narrower than the grid's step, so the deeper grid point need
-    # not hold the deeper minimum) and the lower minimum is kept.
+    # a time, so N + M1 was left at T_c = 33-134 s, -2 ln L up to 65 above its minimum, and
+    # lost to N + K + M1 in 15 of the 29 of 300 N + M recordings that kept the absent K
+    # (seeds 70000.., bench_fit_accuracy.py; on fresh seeds 21 of 300, 11 with what follows).
+    # So the grid is screened again at the best full fit's own covariance until its best
+    # stays, then walked, fully fitted, to a grid point whose neighbours are no better; both
+    # that point and the first screen's best are refined (a sinusoid's minimum is narrower
+    # than the grid's step, so the deeper grid point need not hold the deeper minimum) and
+    # the lower minimum is kept.
     walked = first
     for _ in range(_PROFILE_SCREENS - 1):
         new = screened(at(walked).gls.whitener, [walked])
