@@ -905,8 +905,10 @@ def _screen(res: AllanResult, names: tuple[str, ...], params: Mapping[str, float
 def _profile(res: AllanResult, names: tuple[str, ...], name: str, fixed: dict[str, float],
              floor: float, grid: np.ndarray, whitener: np.ndarray, carry: SubsetFit | None = None
              ) -> SubsetFit:
-    """Best fit over the grid of ``name``'s parameter (the others fixed), refined by halving
-    the grid step twice around the best; carries the 68 % profile interval (-2 ln L within 1).
+    """Best fit over the grid of ``name``'s parameter (the others fixed): the grid screened,
+    the best few fitted fully, screened again at the best fit's covariance and walked to a
+    grid point no neighbour beats, then refined by halving the grid step around it; carries
+    the 68 % profile interval (-2 ln L within 1).
     carry: an earlier profile of the same names over another parameter, whose interval and
     covariance spread are kept (its interval is conditional on the value this one had)."""
     tried: dict[float, SubsetFit] = {}
