@@ -132,14 +132,14 @@ def check(case: str, hours: float, avars: np.ndarray, res, ramp_cross: bool = Fa
     sd_m, sd_e = np.sqrt(np.diag(cov)), np.sqrt(np.diag(emp))
     rho_m = np.diag(cov, 1) / (sd_m[:-1] * sd_m[1:])
     rho_e = np.diag(emp, 1) / (sd_e[:-1] * sd_e[1:])
-    w = np.linalg.solve(np.linalg.cholesky(cov), (avars - model).T)
+    chol = np.linalg.cholesky(cov)
+    w = np.linalg.solve(chol, (avars - model).T)
     ev = np.linalg.eigvalsh(np.cov(w))
     runs, p = avars.shape[0], model.size
     exact = None if ramp_cross else exact_covariance(truth, res)
     extra = {}
     if exact is not None:
         sd_x = np.sqrt(np.diag(exact))
-        chol = np.linalg.cholesky(cov)
         white = np.linalg.solve(chol, np.linalg.solve(chol, exact).T)
         ev_x = np.linalg.eigvalsh((white + white.T) / 2.0)
         extra = {"sd_ratio_exact_model": (sd_x / sd_m).tolist(), "sd_ratio_mc_exact": (sd_e / sd_x).tolist(),

@@ -12,15 +12,20 @@ import numpy as np
 _PATH = Path(__file__).resolve().parents[1] / "bench" / "bench_fit_accuracy.py"
 
 
-def _bench():
-    env = dict(os.environ)       # the bench pins BLAS threads for its workers: not for this session's
-    spec = importlib.util.spec_from_file_location("bench_fit_accuracy", _PATH)
+def _bench(path: Path = _PATH):
+    """A bench module, imported as the benches import each other (their folder on sys.path),
+    with the environment its import pins (BLAS threads for its workers) restored after."""
+    import sys
+    env, sys_path = dict(os.environ), list(sys.path)
+    sys.path.insert(0, str(path.parent))
+    spec = importlib.util.spec_from_file_location(path.stem, path)
     mod = importlib.util.module_from_spec(spec)
     try:
         spec.loader.exec_module(mod)
     finally:
         os.environ.clear()
         os.environ.update(env)
+        sys.path[:] = sys_path
     return mod
 
 
@@ -76,21 +81,6 @@ def test_coverage_is_split_by_whether_the_true_subset_was_chosen():
     assert b._split_text(k) == " (true subset chosen: 75 % of 8; other: 0 % of 2)"
 
 
-def _covariance_bench():
-    import sys
-    env, path = dict(os.environ), list(sys.path)
-    sys.path.insert(0, str(_PATH.parent))
-    try:
-        spec = importlib.util.spec_from_file_location("bench_avar_covariance", _PATH.parent / "bench_avar_covariance.py")
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
-    finally:
-        os.environ.clear()
-        os.environ.update(env)
-        sys.path[:] = path
-    return mod
-
-
 def test_the_exact_gaussian_covariance_reproduces_the_avar_and_greenhalls_variances():
     # the covariance bench's exact reference (Isserlis' theorem over every pair of Allan
     # differences): its lag-0 kernel is each term's AVAR, a Markov term's included, and for
@@ -99,7 +89,7 @@ def test_the_exact_gaussian_covariance_reproduces_the_avar_and_greenhalls_varian
     from gyro_allan.core.allan import allan_deviation
     from gyro_allan.core.fit import _model_stats, avar_covariance
     from gyro_allan.core.model import NoiseModel, avar_basis
-    b = _covariance_bench()
+    b = _bench(_PATH.parent / "bench_avar_covariance.py")
     rate = 100.0
     markov = NoiseModel({"angle_random_walk": 1e-4, "markov_1": 3e-4}, parameters={"markov_1": 3.0})
     tau = np.array([0.01, 0.32, 2.56, 10.24, 81.92])
